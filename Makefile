@@ -1,0 +1,47 @@
+# PRLP — the two set-up commands are `make demo` and `make test`; each builds .venv itself.
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.prlp-installed
+WHEELS ?= /opt/wheels
+FIND_LINKS := $(if $(wildcard $(WHEELS)),--find-links $(WHEELS),)
+export MLFLOW_DISABLE_TELEMETRY := true
+export DVC_NO_ANALYTICS := 1
+export PREFECT_SERVER_ANALYTICS_ENABLED := false
+export DO_NOT_TRACK := 1
+export PYTHONDONTWRITEBYTECODE :=
+
+.PHONY: venv demo test test-fast bench lint format clean
+
+venv: $(STAMP)
+
+# uv installs in seconds (pip takes minutes); it ignores pip's config, so torch's CPU wheel
+# folder is passed explicitly and torch is pinned in pyproject.toml. Bytecode is compiled so
+# that imports stay fast although this environment sets PYTHONDONTWRITEBYTECODE.
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "make: $(PYTHON) not found (PRLP needs Python 3.11)"; exit 1; }
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@$(BIN)/python -m pip install -q --disable-pip-version-check uv
+	VIRTUAL_ENV=$(VENV) $(BIN)/uv pip install --compile-bytecode $(FIND_LINKS) -e '.[dev]'
+	@touch $@
+
+demo: venv
+	$(BIN)/prlp demo
+
+test: venv
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+bench: venv
+	$(BIN)/python -m benchmarks $(BENCH_ARGS)
+
+lint: venv
+	$(BIN)/ruff check prlp flows tests benchmarks
+	$(BIN)/ruff format --check prlp flows tests benchmarks
+
+format: venv
+	$(BIN)/ruff check --fix prlp flows tests benchmarks
+	$(BIN)/ruff format prlp flows tests benchmarks
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .prlp

@@ -1,0 +1,275 @@
+"""``params.yaml`` → validated, typed configuration.
+
+Every section of ``params.yaml`` is a pydantic model that forbids unknown keys, so a typo or a
+mistyped value is an error naming the key and the file. Stages read only their own section
+(DVC stages declare exactly those keys in ``dvc.yaml``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from prlp.errors import ConfigError, located
+
+DEFAULT_PARAMS = Path("params.yaml")
+
+
+class Section(BaseModel):
+    """Base of every config section: unknown keys are errors, values are validated strictly."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class VciImport(Section):
+    """How VCI drone tracks are turned into ego-vehicle views."""
+
+    rear_axle_offset_m: float = 1.0
+    fov_x_min_m: float = 0.0
+    fov_x_max_m: float = 30.0
+    fov_y_abs_m: float = 15.0
+    min_ego_speed_mps: float = 0.5
+    min_covisible_frames: int = Field(10, ge=1)
+
+
+class KittiImport(Section):
+    """KITTI tracking import options."""
+
+    max_range_m: float = 50.0
+
+
+class ImportParams(Section):
+    """Dataset adapters (``prlp import``)."""
+
+    kitti: KittiImport = KittiImport()
+    vci: VciImport = VciImport()
+
+
+class InteractionRule(Section):
+    """Automatic replacement of the paper's manual removal of car-following scenes.
+
+    A track is kept only if, at some frame, the pedestrian is within ``max_distance_m`` and either
+    its TTC is below ``max_ttc_s`` or it is within ``lateral_m`` of the ego path.
+    """
+
+    enabled: bool = True
+    max_distance_m: float = 30.0
+    max_ttc_s: float = 10.0
+    lateral_m: float = 5.0
+
+
+class FeatureParams(Section):
+    """Feature extraction (``prlp features``): paper section 2.1."""
+
+    fps: float = Field(6.5, gt=0)
+    max_gap_s: float = Field(1.0, gt=0)
+    min_track_frames: int = Field(10, ge=2)
+    lowess_window_s: float = Field(1.5, gt=0)
+    lowess_iterations: int = Field(0, ge=0)
+    ttc_cap_s: float = Field(10.0, gt=0)
+    interaction: InteractionRule = InteractionRule()
+
+
+class TrajectoryParams(Section):
+    """LSTM trajectory prediction (paper section 2.2)."""
+
+    t_pred: int = Field(5, ge=1)
+    t_pred_study: list[int] = [1, 2, 3, 4, 5, 6, 7, 8]
+    min_obs: int = Field(4, ge=2)
+    max_obs: int = Field(12, ge=2)
+    hidden_size: int = Field(64, ge=1)
+    num_layers: int = Field(1, ge=1)
+    target: Literal["absolute", "offset", "residual_cv"] = "residual_cv"
+    extra_inputs: bool = False
+    epochs: int = Field(30, ge=1)
+    batch_size: int = Field(256, ge=1)
+    learning_rate: float = Field(3e-3, gt=0)
+    weight_decay: float = Field(0.0, ge=0)
+    folds: int = Field(5, ge=2)
+    repeats: int = Field(1, ge=1)
+    threads: int = Field(1, ge=1)
+
+
+class ClusteringParams(Section):
+    """Risk-level discovery (paper section 2.3)."""
+
+    features: list[str] = ["x", "y", "vx", "vy", "ttc"]
+    k: int | None = Field(4, ge=2)
+    k_min: int = Field(2, ge=2)
+    k_max: int = Field(8, ge=2)
+    method: Literal["auto", "kpca_kmc", "sc"] = "auto"
+    kpca_gamma: float | None = None
+    kpca_components: int = Field(5, ge=1)
+    sc_neighbors: int = Field(10, ge=2)
+    exact_max_states: int = Field(4000, ge=100)
+    nystrom_components: int = Field(300, ge=10)
+    silhouette_sample: int = Field(4000, ge=100)
+
+    @model_validator(mode="after")
+    def _k_range(self) -> ClusteringParams:
+        if self.k_min > self.k_max:
+            raise ValueError(f"k_min ({self.k_min}) must not exceed k_max ({self.k_max})")
+        return self
+
+
+class ClassifierParams(Section):
+    """Kernel SVM risk-level classifiers."""
+
+    kernels: list[Literal["linear", "quadratic", "cubic", "gaussian"]] = [
+        "linear",
+        "quadratic",
+        "cubic",
+        "gaussian",
+    ]
+    c: float = Field(10.0, gt=0)
+    folds: int = Field(5, ge=2)
+    max_train_states: int = Field(20000, ge=100)
+    speed_rows: int = Field(100000, ge=1000)
+
+
+class RiskParams(Section):
+    """Risk identification: clustering, classifiers, evaluation."""
+
+    clustering: ClusteringParams = ClusteringParams()
+    classifier: ClassifierParams = ClassifierParams()
+    folds: int = Field(5, ge=2)
+
+
+class GateParams(Section):
+    """Promotion gate from challenger to champion."""
+
+    max_dangerous_error: float = Field(0.05, ge=0, le=1)
+    max_alert_error: float = Field(0.15, ge=0, le=1)
+    error_tolerance: float = Field(0.005, ge=0, le=1)
+    max_accuracy_drop: float = Field(0.01, ge=0, le=1)
+
+
+class TrackerParams(Section):
+    """Multi-pedestrian tracker."""
+
+    gate_m: float = Field(1.5, gt=0)
+    min_hits: int = Field(3, ge=1)
+    max_misses: int = Field(3, ge=0)
+    process_noise: float = Field(1.0, gt=0)
+    measurement_noise_m: float = Field(0.1, gt=0)
+
+
+class IngestParams(Section):
+    """Bag ingest and perception."""
+
+    sensors: str = "data/sensors.yaml"
+    detector: Literal["lidar", "hog", "onnx", "topic", "fusion"] = "lidar"
+    onnx_model: str | None = None
+    max_range_m: float = Field(25.0, gt=0)
+    tracker: TrackerParams = TrackerParams()
+
+
+class OrchestrationParams(Section):
+    """Prefect flows."""
+
+    task_runner: Literal["threads", "dask", "ray", "sequential"] = "threads"
+    max_workers: int = Field(2, ge=1)
+    dask_address: str | None = None
+    cron: str = "0 2 * * *"
+    timezone: str = "UTC"
+    retries: int = Field(2, ge=0)
+    retry_delay_s: float = Field(2.0, ge=0)
+
+
+class MlflowParams(Section):
+    """MLflow tracking and registry."""
+
+    experiment: str = "prlp"
+    tracking_uri: str | None = None
+    retries: int = Field(3, ge=0)
+    backoff_s: float = Field(1.0, ge=0)
+
+
+class Params(Section):
+    """The whole ``params.yaml``."""
+
+    seed: int = 42
+    datasets: list[str] = ["kitti", "vci-dut"]
+    import_: ImportParams = Field(ImportParams(), alias="import")
+    features: FeatureParams = FeatureParams()
+    trajectory: TrajectoryParams = TrajectoryParams()
+    risk: RiskParams = RiskParams()
+    gate: GateParams = GateParams()
+    ingest: IngestParams = IngestParams()
+    orchestration: OrchestrationParams = OrchestrationParams()
+    mlflow: MlflowParams = MlflowParams()
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+
+def load_params(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Params:
+    """Load and validate ``params.yaml``.
+
+    Args:
+        path: The params file. Defaults to ``./params.yaml``; if that does not exist, the
+            embedded defaults are used.
+        overrides: Dotted-key overrides applied on top of the file (``{"trajectory.epochs": 2}``).
+
+    Returns:
+        The validated parameters.
+
+    Raises:
+        ConfigError: The file is unreadable or a key is unknown or has a wrong type. The message
+            names the file and the dotted key.
+    """
+    explicit = path is not None
+    path = Path(path) if path is not None else DEFAULT_PARAMS
+    raw: dict[str, Any] = {}
+    if path.exists():
+        try:
+            raw = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(located(path, f"not valid YAML ({exc})")) from exc
+        if not isinstance(raw, dict):
+            raise ConfigError(located(path, "expected a mapping of sections at the top level"))
+    elif explicit:
+        raise ConfigError(located(path, "no such params file"))
+    for dotted, value in (overrides or {}).items():
+        _set_dotted(raw, dotted, value)
+    try:
+        return Params.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(located(path, _describe(exc))) from exc
+
+
+def _set_dotted(raw: dict[str, Any], dotted: str, value: Any) -> None:
+    node = raw
+    *parents, leaf = dotted.split(".")
+    for key in parents:
+        node = node.setdefault(key, {})
+    node[leaf] = value
+
+
+def _describe(exc: ValidationError) -> str:
+    """One line per problem: ``unknown key 'a.b'`` or ``a.b: <reason> (got <value>)``."""
+    lines = []
+    for err in exc.errors():
+        key = ".".join(str(p) for p in err["loc"]).replace("import_", "import")
+        if err["type"] == "extra_forbidden":
+            lines.append(f"unknown key '{key}'")
+        else:
+            lines.append(f"key '{key}': {err['msg']} (got {err.get('input')!r})")
+    return "; ".join(lines)
+
+
+def flatten(params: Params) -> dict[str, Any]:
+    """Flatten params to dotted keys (for MLflow params and logging)."""
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for key, sub in value.items():
+                walk(f"{prefix}.{key}" if prefix else key, sub)
+        else:
+            out[prefix] = value
+
+    walk("", params.model_dump(by_alias=True))
+    return out

@@ -1,0 +1,162 @@
+"""Arrow schemas of the tables passed between stages, and the one validation used at every boundary.
+
+Tables (see DESIGN.md):
+
+* **tracks**: pedestrian positions in the vehicle frame (origin rear-axle midpoint, x forward,
+  y left, metres), one row per track and frame.
+* **features**: tracks resampled to the feature rate and smoothed, plus relative velocity
+  ``vx, vy`` (m/s) and ``ttc`` (s, capped).
+* **risk**: per observed state and horizon ``k``: predicted state, level name and per-level
+  probabilities.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from prlp import LEVELS
+from prlp.errors import SchemaError, located
+
+TRACKS = pa.schema(
+    [
+        pa.field("dataset", pa.string(), nullable=False),
+        pa.field("scene", pa.string(), nullable=False),
+        pa.field("track_id", pa.string(), nullable=False),
+        pa.field("frame", pa.int64(), nullable=False),
+        pa.field("t", pa.float64(), nullable=False),
+        pa.field("x", pa.float64(), nullable=False),
+        pa.field("y", pa.float64(), nullable=False),
+        pa.field("ego_speed", pa.float64(), nullable=True),
+        pa.field("ego_yaw_rate", pa.float64(), nullable=True),
+        pa.field("source", pa.string(), nullable=False),
+    ]
+)
+
+FEATURES = pa.schema(
+    [
+        *TRACKS,
+        pa.field("vx", pa.float64(), nullable=False),
+        pa.field("vy", pa.float64(), nullable=False),
+        pa.field("ttc", pa.float64(), nullable=False),
+    ]
+)
+
+RISK = pa.schema(
+    [
+        pa.field("dataset", pa.string(), nullable=False),
+        pa.field("scene", pa.string(), nullable=False),
+        pa.field("track_id", pa.string(), nullable=False),
+        pa.field("frame", pa.int64(), nullable=False),
+        pa.field("t", pa.float64(), nullable=False),
+        pa.field("k", pa.int64(), nullable=False),
+        pa.field("x", pa.float64(), nullable=False),
+        pa.field("y", pa.float64(), nullable=False),
+        pa.field("vx", pa.float64(), nullable=False),
+        pa.field("vy", pa.float64(), nullable=False),
+        pa.field("ttc", pa.float64(), nullable=False),
+        pa.field("level", pa.string(), nullable=False),
+        *[
+            pa.field(f"p_{name.lower().replace(' ', '_')}", pa.float64(), nullable=False)
+            for name in LEVELS
+        ],
+    ]
+)
+
+SCHEMAS: dict[str, pa.Schema] = {"tracks": TRACKS, "features": FEATURES, "risk": RISK}
+KEYS: dict[str, tuple[str, ...]] = {
+    "tracks": ("track_id", "frame"),
+    "features": ("track_id", "frame"),
+    "risk": ("track_id", "frame", "k"),
+}
+FINITE_COLUMNS: dict[str, tuple[str, ...]] = {
+    "tracks": ("t", "x", "y"),
+    "features": ("t", "x", "y", "vx", "vy", "ttc"),
+    "risk": ("x", "y", "vx", "vy", "ttc"),
+}
+
+
+def probability_column(level: str) -> str:
+    """Column name of the probability of ``level`` in the risk table (``p_dangerous``...)."""
+    return f"p_{level.lower().replace(' ', '_')}"
+
+
+def validate(df: pd.DataFrame, kind: str, source: str | Path | None = None) -> pd.DataFrame:
+    """Check a table against its schema and return it with columns in schema order and types.
+
+    Extra columns are kept after the schema columns. Integer-valued float columns are cast.
+
+    Args:
+        df: The table.
+        kind: ``"tracks"``, ``"features"`` or ``"risk"``.
+        source: File or stage the table came from, named in errors.
+
+    Returns:
+        The validated table (a new DataFrame).
+
+    Raises:
+        SchemaError: Empty table, missing column, wrong type, null in a non-nullable column,
+            NaN/inf positions, or duplicate keys. The message names the source and the column.
+    """
+    if kind not in SCHEMAS:
+        raise ValueError(f"unknown table kind {kind!r}; expected one of {sorted(SCHEMAS)}")
+    schema = SCHEMAS[kind]
+    where = source if source is not None else f"{kind} table"
+    if len(df) == 0:
+        raise SchemaError(located(where, f"{kind} table is empty"))
+    missing = [name for name in schema.names if name not in df.columns]
+    if missing:
+        raise SchemaError(located(where, f"missing column(s) {', '.join(missing)} in {kind} table"))
+    out = pd.DataFrame(index=pd.RangeIndex(len(df)))
+    for field in schema:
+        col = df[field.name].reset_index(drop=True)
+        out[field.name] = _coerce(col, field, where)
+    for name in FINITE_COLUMNS[kind]:
+        bad = ~np.isfinite(out[name].to_numpy(dtype=float))
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise SchemaError(
+                located(
+                    where,
+                    f"column {name} has {int(bad.sum())} NaN/inf value(s) (first at row {row})",
+                )
+            )
+    keys = list(KEYS[kind])
+    dup = out.duplicated(keys)
+    if dup.any():
+        first = out.loc[dup, keys].iloc[0].to_dict()
+        raise SchemaError(located(where, f"duplicate key {keys} = {first} in {kind} table"))
+    extra = [c for c in df.columns if c not in schema.names]
+    for name in extra:
+        out[name] = df[name].reset_index(drop=True)
+    return out
+
+
+def _coerce(col: pd.Series, field: pa.Field, where: str | Path) -> pd.Series:
+    """Cast one column to its schema type, or raise a SchemaError naming it."""
+    name = field.name
+    if not field.nullable and col.isna().any():
+        raise SchemaError(
+            located(where, f"column {name} has {int(col.isna().sum())} missing (null/NaN) value(s)")
+        )
+    try:
+        if pa.types.is_string(field.type):
+            return col.astype(object).where(col.isna(), col.astype(str)).astype("string")
+        if pa.types.is_integer(field.type):
+            values = pd.to_numeric(col, errors="raise")
+            if not np.all(np.equal(np.mod(values, 1), 0)):
+                raise ValueError("non-integer values")
+            return values.astype("int64")
+        return pd.to_numeric(col, errors="raise").astype("float64")
+    except (TypeError, ValueError) as exc:
+        raise SchemaError(
+            located(where, f"column {name} cannot be read as {field.type} ({exc})")
+        ) from exc
+
+
+def empty(kind: str) -> pd.DataFrame:
+    """An empty DataFrame with the columns of ``kind`` (for stages that found nothing)."""
+    return SCHEMAS[kind].empty_table().to_pandas()
