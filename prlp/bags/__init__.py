@@ -1,0 +1,1 @@
+"""Drive recordings: reading (rosbags AnyReader), sensors file, decoding, writing, ingest."""

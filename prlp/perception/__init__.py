@@ -1,0 +1,1 @@
+"""Pedestrian perception: LiDAR and 2D detection, camera-LiDAR fusion, multi-object tracking."""
