@@ -23,10 +23,11 @@ features:
   lowess_iterations: 0        # LOWESS robustifying iterations (0 = plain local regression)
   ttc_cap_s: 10.0             # TTC when not closing, and its upper bound (s); paper: 10
   interaction:                # automatic replacement of the paper's manual car-following removal
-    enabled: true             # drop tracks with no interaction with the ego vehicle
-    max_distance_m: 30.0      # interaction needs the pedestrian within this distance (m) ...
-    max_ttc_s: 10.0           # ... and TTC below this (s) ...
-    lateral_m: 5.0            # ... or within this lateral distance of the ego path (m)
+    enabled: true             # drop tracks that never interact with the ego vehicle; paper: removed by hand
+    max_distance_m: 30.0      # an interacting frame has the pedestrian within this distance (m) ...
+    path_half_width_m: 2.0    # ... and in the ego path (x >= 0, |y| <= this, m) ...
+    horizon_s: 5.0            # ... now or within this time at its current relative velocity (s)
+    min_frames: 2             # keep a track if at least this many of its frames interact
 
 trajectory:
   t_pred: 5                   # prediction horizon of the production model (frames); paper: 5
@@ -47,6 +48,7 @@ trajectory:
 
 risk:
   folds: 5                    # folds of the end-to-end risk evaluation (grouped by track)
+  trajectory: lstm            # trajectory model of the evaluation: lstm (fit per fold) | cv
   clustering:
     features: [x, y, vx, vy, ttc]  # state vector S_all; paper: [px, py, vx, vy, TTC]
     k: 4                      # number of risk levels; null = choose by the BIC/silhouette rule; paper: 4
@@ -56,41 +58,87 @@ risk:
     kpca_gamma: null          # RBF kernel width of KPCA; null = 1 / n_features
     kpca_components: 5        # KPCA components kept before KMeans
     sc_neighbors: 10          # kNN graph neighbours of spectral clustering
-    exact_max_states: 4000    # above this many states use the Nystroem approximation
+    exact_max_states: 4000    # above this many states: Nystroem KPCA / sampled spectral + extension
     nystrom_components: 300   # Nystroem landmark count of the approximation
-    silhouette_sample: 4000   # states sampled to compute silhouettes
+    silhouette_sample: 2000   # states sampled to compute silhouettes (standard error ~0.01)
   classifier:
     kernels: [linear, quadratic, cubic, gaussian]  # SVM kernels compared; paper: the same four
     c: 10.0                   # SVM box constraint C
     folds: 5                  # cross-validation folds of the classifier study; paper: 5
     max_train_states: 20000   # subsample of states used to fit an SVM
     speed_rows: 100000        # rows used to measure prediction speed (observations/s)
+    accuracy_tolerance: 0.005 # best kernel = fastest within this CV-accuracy gap of the most accurate
 
-gate:
-  max_dangerous_error: 0.05   # promote only if the Dangerous miss rate is below this
-  max_alert_error: 0.15       # promote only if the Alert miss rate is below this
-  error_tolerance: 0.005      # allowed worsening of a miss rate against the champion
-  max_accuracy_drop: 0.01     # allowed drop of overall accuracy against the champion
+gate:                         # challenger -> champion rule (prlp/registry/gate.py); per dataset
+  max_dangerous_error: 0.05   # promote only if the Dangerous miss rate is strictly below this (share)
+  max_alert_error: 0.15       # promote only if the Alert miss rate is strictly below this (share)
+  error_tolerance: 0.005      # a miss rate may exceed the champion's by at most this; ties promote
+  max_accuracy_drop: 0.01     # overall accuracy may fall below the champion's by at most this
 
 ingest:
   sensors: data/sensors.yaml  # the sensors file mapping roles to topics
-  detector: lidar             # lidar | hog | onnx | topic | fusion
-  onnx_model: null            # path of an ONNX detector when detector = onnx
-  max_range_m: 25.0           # pedestrians farther than this are ignored (m)
+  detector: auto              # auto | lidar | hog | onnx | topic | fusion. auto: LiDAR clusters
+                              #   (fused with the recorded detections topic when present); camera-only
+                              #   (topic, else onnx_model, else HOG) when a bag has no LiDAR.
+                              #   hog|onnx|topic|fusion: that 2D detector fused with LiDAR; fusion =
+                              #   topic if recorded, else onnx if onnx_model is set, else HOG
+  onnx_model: null            # path of a YOLO-style ONNX detector file (used by onnx/fusion); never downloaded
+  max_range_m: 25.0           # pedestrians farther than this from the vehicle are ignored (m)
+  sync_tolerance_s: 0.05      # bag reading: max header-time gap sweep <-> paired image/detections (s)
+  ego_max_gap_s: 0.5          # bag reading: frames this far outside the odometry span get no ego state (s)
+  lidar:
+    min_range_m: 1.0          # drop returns closer than this to the LiDAR (ego body) (m)
+    ground_cell_m: 1.0        # ground grid cell: lowest point per cell is the ground (m)
+    ground_max_step_m: 0.3    # a cell's lowest point this far from its 5x5 neighbours' median is not ground (m)
+    min_height_m: 0.2         # obstacle points start this high above the local ground (m)
+    max_height_m: 3.0         # obstacle points end this high above the local ground (m)
+    cluster_cell_m: 0.2       # bird's-eye-view grid cell of connected-component clustering (m)
+    ped_min_height_m: 1.0     # a pedestrian cluster's top is at least this high (m)
+    ped_max_height_m: 2.1     # ... and at most this high above the ground (m)
+    ped_max_bottom_m: 0.8     # ... its lowest point at most this high (m)
+    ped_min_vertical_extent_m: 0.5 # ... and its points span at least this height (m)
+    ped_min_width_m: 0.25     # min width across the viewing ray, sqrt(12)*std (rejects poles, grazing wall slices) (m)
+    ped_max_footprint_m: 1.2  # largest x or y extent of a pedestrian cluster (m)
+    min_points_at_10m: 20.0   # minimum points of a pedestrian at 10 m, scaled by (10/r)^2, floor 3
+    surface_correction: true  # shift the centroid of the visible surface back to the body centre
+    body_radius_m: [0.1, 0.35] # clip range of the body radius estimated from the points' spread (m)
+  camera:
+    min_score: 0.3            # minimum 2D detection score (HOG SVM margin / ONNX confidence)
+    nms_iou: 0.5              # non-maximum suppression IoU of 2D boxes
+    hog_scale: 1.05           # HOG detectMultiScale pyramid scale factor
+    hog_min_image_height: 720 # HOG upscales smaller images to at least this height (px)
+    onnx_input_size: 640      # square input of the ONNX detector when its input shape is dynamic (px)
+    onnx_person_class: 0      # class index of "person" in the ONNX detector's output (COCO: 0)
+    ground_z_m: 0.0           # ground height in the base frame for camera-only depth (m)
+    min_box_points: 3         # LiDAR points inside a box needed to fuse it with LiDAR depth
   tracker:
-    gate_m: 1.5               # association gate (m)
-    min_hits: 3               # detections before a track is confirmed
+    gate_m: 1.5               # association gate: max distance prediction-detection (m)
+    min_hits: 3               # detections before a track is confirmed (its first rows are kept)
     max_misses: 3             # missed frames before a track ends
-    process_noise: 1.0        # constant-velocity Kalman process noise (m/s^2)
-    measurement_noise_m: 0.1  # position measurement noise (m)
+    process_noise: 1.0        # constant-velocity Kalman process noise, acceleration std (m/s^2)
+    measurement_noise_m: 0.1  # position measurement noise std (m)
+    initial_speed_sigma: 2.0  # velocity std of a new track (m/s)
 
 orchestration:
-  task_runner: threads        # threads | dask | ray | sequential
-  max_workers: 2              # concurrent bag workers
-  dask_address: null          # scheduler address of an existing Dask cluster (null = local)
-  cron: "0 2 * * *"           # nightly schedule of `prlp deploy serve`
+  task_runner: threads        # threads | dask | ray | sequential (env PRLP_TASK_RUNNER overrides)
+  max_workers: 2              # concurrent bag workers (threads, or local Dask worker processes)
+  dask_address: null          # scheduler of an existing Dask cluster, tcp://host:8786 (env PRLP_DASK_ADDRESS); null = local cluster
+  dask_processes: true        # local Dask cluster: one process per worker (true) or threads (false)
+  ray_address: null           # address of an existing Ray cluster, ray://host:10001 (env PRLP_RAY_ADDRESS); null = local Ray
+  landing: data/landing       # drop zone the ingest flow scans for new bags
+  raw: data/raw               # ingested bags are moved here (DVC-tracked)
+  quarantine: data/quarantine # bags that failed to ingest, each with <name>.error.json
+  tracks: data/interim/bags.tracks.parquet      # tracks of every ingested bag (rewritten atomically)
+  manifest: data/interim/bags.manifest.parquet  # one row per bag seen: id (sha256), name, status, error
+  dvc_add: true               # version the ingested data with `dvc add` (warns and continues outside a DVC repo)
+  dvc_push: true              # push the data version to the DVC remote (skipped with a warning when none is set)
+  git_commit: false           # commit the .dvc files to git after an ingest
+  cron: "0 2 * * *"           # nightly schedule of `prlp deploy serve` / `prlp deploy apply`
   timezone: UTC               # timezone of the cron schedule
-  retries: 2                  # retries of a task on a transient error
+  work_pool: prlp-process     # Prefect work pool of `prlp deploy apply` (process type)
+  retrain_limit: prlp-retrain # Prefect global concurrency limit (1 slot) held while retraining
+  lock_timeout_s: 3600.0      # wait at most this long for a running retrain to finish (s)
+  retries: 2                  # retries of a task on a transient error (I/O, network), not on a corrupt bag
   retry_delay_s: 2.0          # delay between retries (s)
 
 mlflow:
@@ -98,3 +146,5 @@ mlflow:
   tracking_uri: null          # null = $MLFLOW_TRACKING_URI or sqlite:///.prlp/mlflow.db
   retries: 3                  # retries when the tracking server is unreachable
   backoff_s: 1.0              # first retry delay, doubled each time (s)
+  lock_timeout_s: 120.0       # how long a promotion waits for the registry gate lock (s)
+  lock_ttl_s: 300.0           # a gate lock older than this is stale and taken over (s)

@@ -51,14 +51,17 @@ class ImportParams(Section):
 class InteractionRule(Section):
     """Automatic replacement of the paper's manual removal of car-following scenes.
 
-    A track is kept only if, at some frame, the pedestrian is within ``max_distance_m`` and either
-    its TTC is below ``max_ttc_s`` or it is within ``lateral_m`` of the ego path.
+    The ego path is the strip ``x ≥ 0, |y| ≤ path_half_width_m``. A frame interacts when the
+    pedestrian is within ``max_distance_m`` and, moving at its current relative velocity, is in
+    the path or enters it within ``horizon_s``. A track is kept when at least ``min_frames`` of
+    its frames interact (see :mod:`prlp.features.interaction`).
     """
 
     enabled: bool = True
-    max_distance_m: float = 30.0
-    max_ttc_s: float = 10.0
-    lateral_m: float = 5.0
+    max_distance_m: float = Field(30.0, gt=0)
+    path_half_width_m: float = Field(2.0, gt=0)
+    horizon_s: float = Field(5.0, gt=0)
+    min_frames: int = Field(2, ge=1)
 
 
 class FeatureParams(Section):
@@ -74,7 +77,7 @@ class FeatureParams(Section):
 
 
 class TrajectoryParams(Section):
-    """LSTM trajectory prediction (paper section 2.2)."""
+    """LSTM trajectory prediction (paper section 2.2) and its ADE study (section 3.2)."""
 
     t_pred: int = Field(5, ge=1)
     t_pred_study: list[int] = [1, 2, 3, 4, 5, 6, 7, 8]
@@ -84,17 +87,27 @@ class TrajectoryParams(Section):
     num_layers: int = Field(1, ge=1)
     target: Literal["absolute", "offset", "residual_cv"] = "residual_cv"
     extra_inputs: bool = False
+    ensemble: int = Field(1, ge=1)
     epochs: int = Field(30, ge=1)
     batch_size: int = Field(256, ge=1)
     learning_rate: float = Field(3e-3, gt=0)
     weight_decay: float = Field(0.0, ge=0)
     folds: int = Field(5, ge=2)
     repeats: int = Field(1, ge=1)
+    study_mode: Literal["slice", "per_horizon"] = "slice"
     threads: int = Field(1, ge=1)
+
+    @model_validator(mode="after")
+    def _windows(self) -> TrajectoryParams:
+        if self.min_obs > self.max_obs:
+            raise ValueError(f"min_obs ({self.min_obs}) must not exceed max_obs ({self.max_obs})")
+        if not self.t_pred_study or min(self.t_pred_study) < 1:
+            raise ValueError("t_pred_study must list horizons >= 1")
+        return self
 
 
 class ClusteringParams(Section):
-    """Risk-level discovery (paper section 2.3)."""
+    """Risk-level discovery (paper section 2.3); rule documented in ``prlp.risk.clustering``."""
 
     features: list[str] = ["x", "y", "vx", "vy", "ttc"]
     k: int | None = Field(4, ge=2)
@@ -106,7 +119,7 @@ class ClusteringParams(Section):
     sc_neighbors: int = Field(10, ge=2)
     exact_max_states: int = Field(4000, ge=100)
     nystrom_components: int = Field(300, ge=10)
-    silhouette_sample: int = Field(4000, ge=100)
+    silhouette_sample: int = Field(2000, ge=100)
 
     @model_validator(mode="after")
     def _k_range(self) -> ClusteringParams:
@@ -116,7 +129,7 @@ class ClusteringParams(Section):
 
 
 class ClassifierParams(Section):
-    """Kernel SVM risk-level classifiers."""
+    """Kernel SVM risk-level classifiers (paper Tables II/III)."""
 
     kernels: list[Literal["linear", "quadratic", "cubic", "gaussian"]] = [
         "linear",
@@ -128,14 +141,16 @@ class ClassifierParams(Section):
     folds: int = Field(5, ge=2)
     max_train_states: int = Field(20000, ge=100)
     speed_rows: int = Field(100000, ge=1000)
+    accuracy_tolerance: float = Field(0.005, ge=0, le=1)
 
 
 class RiskParams(Section):
-    """Risk identification: clustering, classifiers, evaluation."""
+    """Risk identification: clustering, classifiers, end-to-end evaluation."""
 
     clustering: ClusteringParams = ClusteringParams()
     classifier: ClassifierParams = ClassifierParams()
     folds: int = Field(5, ge=2)
+    trajectory: Literal["lstm", "cv"] = "lstm"
 
 
 class GateParams(Section):
@@ -147,34 +162,85 @@ class GateParams(Section):
     max_accuracy_drop: float = Field(0.01, ge=0, le=1)
 
 
+class LidarParams(Section):
+    """LiDAR pedestrian detection (:mod:`prlp.perception.lidar`)."""
+
+    min_range_m: float = Field(1.0, ge=0)
+    ground_cell_m: float = Field(1.0, gt=0)
+    ground_max_step_m: float = Field(0.3, gt=0)
+    min_height_m: float = Field(0.2, ge=0)
+    max_height_m: float = Field(3.0, gt=0)
+    cluster_cell_m: float = Field(0.2, gt=0)
+    ped_min_height_m: float = Field(1.0, gt=0)
+    ped_max_height_m: float = Field(2.1, gt=0)
+    ped_max_bottom_m: float = Field(0.8, gt=0)
+    ped_min_vertical_extent_m: float = Field(0.5, ge=0)
+    ped_min_width_m: float = Field(0.25, ge=0)
+    ped_max_footprint_m: float = Field(1.2, gt=0)
+    min_points_at_10m: float = Field(20.0, ge=0)
+    surface_correction: bool = True
+    body_radius_m: tuple[float, float] = (0.1, 0.35)
+
+
+class CameraParams(Section):
+    """2D detection and camera geometry (:mod:`prlp.perception.detect2d`, ``fusion``)."""
+
+    min_score: float = Field(0.3, ge=0)
+    nms_iou: float = Field(0.5, gt=0, le=1)
+    hog_scale: float = Field(1.05, gt=1)
+    hog_min_image_height: int = Field(720, ge=128)
+    onnx_input_size: int = Field(640, ge=32)
+    onnx_person_class: int = Field(0, ge=0)
+    ground_z_m: float = 0.0
+    min_box_points: int = Field(3, ge=1)
+
+
 class TrackerParams(Section):
-    """Multi-pedestrian tracker."""
+    """Multi-pedestrian tracker (:mod:`prlp.perception.tracking`)."""
 
     gate_m: float = Field(1.5, gt=0)
     min_hits: int = Field(3, ge=1)
     max_misses: int = Field(3, ge=0)
     process_noise: float = Field(1.0, gt=0)
     measurement_noise_m: float = Field(0.1, gt=0)
+    initial_speed_sigma: float = Field(2.0, gt=0)
 
 
 class IngestParams(Section):
     """Bag ingest and perception."""
 
     sensors: str = "data/sensors.yaml"
-    detector: Literal["lidar", "hog", "onnx", "topic", "fusion"] = "lidar"
+    detector: Literal["auto", "lidar", "hog", "onnx", "topic", "fusion"] = "auto"
     onnx_model: str | None = None
     max_range_m: float = Field(25.0, gt=0)
+    sync_tolerance_s: float = Field(0.05, gt=0)
+    ego_max_gap_s: float = Field(0.5, ge=0)
+    lidar: LidarParams = LidarParams()
+    camera: CameraParams = CameraParams()
     tracker: TrackerParams = TrackerParams()
 
 
 class OrchestrationParams(Section):
-    """Prefect flows."""
+    """Prefect flows: task runner, data layout of the ingest flow, schedule, retries."""
 
     task_runner: Literal["threads", "dask", "ray", "sequential"] = "threads"
     max_workers: int = Field(2, ge=1)
     dask_address: str | None = None
+    dask_processes: bool = True
+    ray_address: str | None = None
+    landing: str = "data/landing"
+    raw: str = "data/raw"
+    quarantine: str = "data/quarantine"
+    tracks: str = "data/interim/bags.tracks.parquet"
+    manifest: str = "data/interim/bags.manifest.parquet"
+    dvc_add: bool = True
+    dvc_push: bool = True
+    git_commit: bool = False
     cron: str = "0 2 * * *"
     timezone: str = "UTC"
+    work_pool: str = "prlp-process"
+    retrain_limit: str = "prlp-retrain"
+    lock_timeout_s: float = Field(3600.0, gt=0)
     retries: int = Field(2, ge=0)
     retry_delay_s: float = Field(2.0, ge=0)
 
@@ -186,6 +252,8 @@ class MlflowParams(Section):
     tracking_uri: str | None = None
     retries: int = Field(3, ge=0)
     backoff_s: float = Field(1.0, ge=0)
+    lock_timeout_s: float = Field(120.0, gt=0)
+    lock_ttl_s: float = Field(300.0, gt=0)
 
 
 class Params(Section):

@@ -1,9 +1,153 @@
-"""CLI commands: data (placeholder, filled in by its issue)."""
+"""CLI commands for public data: ``prlp import kitti|vci``, ``prlp features``, ``prlp stats``.
+
+Heavy libraries (pandas, statsmodels, matplotlib) are imported inside the commands so that
+``prlp --help`` stays instant.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
+
+import_app = typer.Typer(
+    help="Import a public dataset as a tracks table (vehicle frame).", no_args_is_help=True
+)
+
+PARAMS_HELP = "Params file (default: ./params.yaml, else built-in defaults)."
+_PARAMS = typer.Option(None, "--params", help=PARAMS_HELP, dir_okay=False)
+
+
+def _echo_tracks(df, out: Path) -> None:  # noqa: ANN001 - pandas imported lazily
+    typer.echo(
+        f"wrote {out}: {df['track_id'].nunique()} tracks, {len(df)} rows, "
+        f"{df['scene'].nunique()} scenes ({df['dataset'].iloc[0]})"
+    )
+
+
+@import_app.command("kitti")
+def import_kitti(
+    src: Path = typer.Argument(..., help="KITTI tracking folder with label/, calib/, oxts/."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output tracks Parquet file."),
+    params: Path | None = _PARAMS,
+) -> None:
+    """KITTI tracking pedestrians → tracks in the vehicle (IMU) frame, with OXTS ego motion."""
+    from prlp.config import load_params
+    from prlp.datasets import load_kitti
+    from prlp.io import write_parquet
+
+    cfg = load_params(params)
+    df = load_kitti(src, cfg.import_)
+    write_parquet(df, out)
+    _echo_tracks(df, out)
+
+
+@import_app.command("vci")
+def import_vci(
+    src: Path = typer.Argument(..., help="VCI-DUT or VCI-CITR folder (or one clip's CSV)."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output tracks Parquet file."),
+    dataset: str | None = typer.Option(
+        None, "--dataset", help="vci-dut or vci-citr (default: detected from names)."
+    ),
+    params: Path | None = _PARAMS,
+) -> None:
+    """VCI drone tracks → tracks seen from every driving vehicle in turn (frontal view)."""
+    from prlp.config import load_params
+    from prlp.datasets import load_vci
+    from prlp.io import write_parquet
+
+    cfg = load_params(params)
+    df = load_vci(src, cfg.import_, dataset)
+    write_parquet(df, out)
+    _echo_tracks(df, out)
+
+
+def features(
+    src: Path = typer.Argument(..., help="Tracks Parquet file."),
+    out: Path = typer.Option(..., "-o", "--out", help="Output features Parquet file."),
+    params: Path | None = _PARAMS,
+) -> None:
+    """Tracks → features: resample, LOWESS-smooth, relative velocity, TTC, interaction rule."""
+    from prlp.config import load_params
+    from prlp.features import build_features
+    from prlp.io import read_parquet, write_parquet
+
+    cfg = load_params(params)
+    tracks = read_parquet(src)
+    df, summary = build_features(tracks, cfg.features, source=src)
+    write_parquet(df, out)
+    s = summary
+    typer.echo(
+        f"wrote {out}: {s.tracks} tracks, {s.rows} rows at {cfg.features.fps} fps "
+        f"(from {s.input_tracks} tracks / {s.segments} segments: {s.short_segments} too short, "
+        f"{s.no_interaction} without interaction)"
+    )
+
+
+def stats(
+    inputs: list[Path] = typer.Argument(..., help="Features Parquet file(s)."),
+    out_dir: Path = typer.Option(
+        Path("reports/stats"), "-o", "--out", help="Folder for stats.json, stats.csv, PNG."
+    ),
+    params: Path | None = _PARAMS,
+) -> None:
+    """Print the paper's Table I (tracks, points, rate per dataset); save the Fig. 6-like plot."""
+    import pandas as pd
+    from rich.console import Console
+    from rich.table import Table
+
+    from prlp.config import load_params
+    from prlp.io import atomic_path, read_parquet, write_json
+    from prlp.report.summary import (
+        PAPER_TABLE_I,
+        feature_quantiles,
+        plot_feature_distributions,
+        table_one,
+    )
+    from prlp.schema import validate
+
+    load_params(params)  # validates the file, like every stage
+    frames = [validate(read_parquet(p), "features", p) for p in inputs]
+    features_df = pd.concat(frames, ignore_index=True)
+    table = table_one(features_df)
+
+    view = Table(title="Table I: details of the data (features tables)")
+    for col in ("dataset", "tracks", "points", "rate (fps)", "scenes", "mean track (s)"):
+        view.add_column(col, justify="left" if col == "dataset" else "right")
+    for name, row in table.iterrows():
+        view.add_row(
+            str(name),
+            str(int(row["tracks"])),
+            str(int(row["points"])),
+            f"{row['rate_fps']:.2f}",
+            str(int(row["scenes"])),
+            f"{row['mean_track_s']:.1f}",
+        )
+    for name, ref in PAPER_TABLE_I.items():
+        view.add_row(
+            f"paper {name}", str(ref["tracks"]), str(ref["points"]), f"{ref['rate_fps']}", "", "",
+            style="dim",
+        )
+    Console().print(view)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out_dir / "stats.csv") as tmp:
+        table.to_csv(tmp, float_format="%.4f")
+    write_json(
+        {
+            "table_i": {k: dict(v) for k, v in table.to_dict(orient="index").items()},
+            "paper_table_i": PAPER_TABLE_I,
+            "quantiles": feature_quantiles(features_df),
+            "inputs": [str(p) for p in inputs],
+        },
+        out_dir / "stats.json",
+    )
+    png = plot_feature_distributions(features_df, out_dir / "feature_distributions.png")
+    typer.echo(f"wrote {out_dir / 'stats.json'}, {out_dir / 'stats.csv'}, {png}")
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
+    app.add_typer(import_app, name="import")
+    app.command("features")(features)
+    app.command("stats")(stats)

@@ -1,0 +1,64 @@
+# PRLP pipeline (DVC 3). `dvc repro` runs it; `dvc exp run -S trajectory.epochs=10` tries a change.
+#
+# Every step runs once per dataset of `datasets` in params.yaml (foreach), writing per-dataset
+# outputs; the last stage merges the per-dataset metrics into metrics/<step>.json, one top-level
+# key per dataset. Layout:
+#   data/external/<ds>        link to the dataset's source folder (public data or data/raw)
+#   data/interim/<ds>/        tracks.parquet (+ the ingest manifest for bags)
+#   data/processed/<ds>/      features.parquet
+#   models/<ds>/              trajectory.pt, levels, classifier
+#   data/metrics/<ds>/        per-dataset metrics parts (<step>.json, key = <ds>)
+#   metrics/                  merged metrics (DVC metrics, git-tracked)
+#   plots/<ds>/               plot data (CSV/JSON, git-tracked), `dvc plots show --json`
+#
+# Commands run with the first `python`/`prlp` on PATH: activate the venv (`. .venv/bin/activate`)
+# or use `make repro`, `prlp.dvcutil.run_dvc` or the flows, which put .venv/bin first on PATH.
+# Every command loads and validates the WHOLE params.yaml, so a bad key stops the first stage.
+
+stages:
+  # Validate params.yaml and link data/external/<ds> to the dataset's source: the public data
+  # under $PRLP_SHARED_DATA (default ../shared/data), the bags under data/raw (`dvc add data/raw`).
+  # DVC cannot read environment variables, so this cheap stage runs every time; its marker
+  # output never changes, so nothing downstream reruns unless the data behind the link changed.
+  sources:
+    foreach: ${datasets}
+    do:
+      cmd: python -m prlp.dvcutil --params params.yaml sources ${item} -o data/external/${item}.json
+      always_changed: true
+      params:
+        - datasets
+      outs:
+        - data/external/${item}.json:
+            cache: false
+
+  # Source → tracks table (vehicle frame): `prlp import kitti`, `prlp import vci --dataset <ds>`
+  # or `prlp ingest` for bags (see prlp.dvcutil.import_command). The stage declares the params of
+  # every adapter (one foreach body serves all datasets); a change reruns the cheap imports, and
+  # the downstream stages only if a tracks table actually changed.
+  import:
+    foreach: ${datasets}
+    do:
+      cmd: python -m prlp.dvcutil --params params.yaml import ${item} -o data/interim/${item}
+      deps:
+        - data/external/${item}.json
+        - data/external/${item}
+        - data/sensors.yaml
+      params:
+        - import
+        - ingest
+      outs:
+        - data/interim/${item}
+
+  # Tracks → features: 6.5 fps resampling, LOWESS smoothing, relative velocity, TTC.
+  features:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        prlp features data/interim/${item}/tracks.parquet
+        -o data/processed/${item}/features.parquet --params params.yaml
+      deps:
+        - data/interim/${item}/tracks.parquet
+      params:
+        - features
+      outs:
+        - data/processed/${item}/features.parquet

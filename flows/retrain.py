@@ -1,0 +1,149 @@
+"""Retrain flow: ``dvc repro`` → MLflow run → registered models → promotion gate.
+
+The pipeline is reproduced with the project's own ``dvc.yaml`` (so the flow and the audit trail
+are the same thing), then :mod:`prlp.registry` logs the run, registers ``prlp-trajectory``,
+``prlp-risk-classifier`` and ``prlp-risk`` and applies the gate. The flow returns a
+:class:`RetrainResult` and publishes a markdown artifact ``prlp-retrain`` with the headline
+metrics and the gate's decision. Two retrains never overlap: see
+:func:`flows.runners.retrain_lock`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from prefect import flow, get_run_logger, task
+from prefect.artifacts import create_markdown_artifact
+from prefect.cache_policies import NO_CACHE
+from prefect.runtime import flow_run
+
+from flows import runners, versioning
+from flows.bagstore import INGESTED, Layout, read_manifest
+from flows.project import project_params
+from prlp.config import Params
+
+
+@dataclass
+class RetrainResult:
+    """Outcome of a retrain (the flow's return value).
+
+    Attributes:
+        run_id: MLflow parent run of the retrain.
+        version: The new ``prlp-risk`` version.
+        promoted: Whether the gate promoted it to ``champion``.
+        reason: The gate's reason.
+        metrics: Headline metrics per dataset (accuracy, Dangerous/Alert miss rates).
+        repro: Last lines of ``dvc repro``.
+    """
+
+    run_id: str
+    version: str | None
+    promoted: bool
+    reason: str
+    metrics: dict[str, dict[str, float]] = field(default_factory=dict)
+    repro: str = ""
+
+    def to_markdown(self) -> str:
+        """The artifact text: verdict, reason, metrics table."""
+        verdict = "promoted to champion" if self.promoted else "rejected"
+        lines = [
+            f"# Retrain: prlp-risk v{self.version or '?'} {verdict}",
+            "",
+            f"**Gate:** {self.reason}",
+            "",
+            f"MLflow run: `{self.run_id}`",
+            "",
+            "| dataset | accuracy | Dangerous miss rate | Alert miss rate |",
+            "|---|---|---|---|",
+        ]
+        for ds, m in sorted(self.metrics.items()):
+            lines.append(
+                f"| {ds} | {m.get('accuracy', float('nan')):.3f} | "
+                f"{m.get('dangerous_error', float('nan')):.3f} | "
+                f"{m.get('alert_error', float('nan')):.3f} |"
+            )
+        return "\n".join(lines) + "\n"
+
+
+@task(name="dvc repro", cache_policy=NO_CACHE)
+def repro(root: Path, targets: list[str] | None, force: bool) -> str:
+    """Reproduce the DVC pipeline of the project (``dvc repro [targets]``); return its output."""
+    args = ["repro", *(["--force"] if force else []), *(targets or [])]
+    out = versioning.dvc(args, root)
+    return "\n".join(out.strip().splitlines()[-10:])
+
+
+@task(name="register and gate", cache_policy=NO_CACHE, persist_result=False)
+def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
+    """Log the retrain to MLflow, register the models, run the promotion gate."""
+    from prlp.registry import publish
+
+    tags = {"prefect.flow_run_id": str(flow_run.id or "")}
+    run_id, decision = publish.publish(root, params, bag_ids=bag_ids, extra_tags=tags)
+    metrics = {
+        ds: {
+            "accuracy": m.accuracy,
+            "dangerous_error": m.dangerous_error,
+            "alert_error": m.alert_error,
+        }
+        for ds, m in decision.candidate.datasets.items()
+    }
+    return RetrainResult(
+        run_id=run_id,
+        version=decision.version,
+        promoted=decision.promote,
+        reason=decision.reason,
+        metrics=metrics,
+    )
+
+
+@flow(name="prlp-retrain", log_prints=True)
+def retrain(
+    project_dir: str = ".",
+    params_file: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    targets: list[str] | None = None,
+    force: bool = False,
+) -> RetrainResult:
+    """Reproduce the pipeline, log and register the models, and gate the new risk model.
+
+    Args:
+        project_dir: Project directory (``dvc.yaml``, ``params.yaml``).
+        params_file: Params file (default: ``<project_dir>/params.yaml``).
+        overrides: Dotted-key overrides of the params the flow reads (not of ``dvc repro``,
+            which reads ``params.yaml`` itself: use ``dvc exp run -S`` for that).
+        targets: DVC stages to reproduce (default: the whole pipeline).
+        force: Re-run stages even if their inputs did not change.
+
+    Returns:
+        The retrain result (also published as the ``prlp-retrain`` markdown artifact).
+    """
+    logger = get_run_logger()
+    root = Path(project_dir).resolve()
+    params = project_params(root, params_file, overrides)
+    with runners.retrain_lock(root, params.orchestration):
+        output = repro(root, targets, force)
+        logger.info("dvc repro: %s", output.splitlines()[-1] if output else "done")
+        result = register(root, params, _bag_ids(root, params))
+    result.repro = output
+    logger.info(
+        "prlp-risk v%s: %s (%s)",
+        result.version,
+        "promoted" if result.promoted else "rejected",
+        result.reason,
+    )
+    try:
+        create_markdown_artifact(
+            result.to_markdown(), key="prlp-retrain", description=result.reason[:200]
+        )
+    except Exception as exc:  # an artifact is a nicety, never a failure
+        logging.getLogger("prlp.flows").warning("no retrain artifact: %s", exc)
+    return result
+
+
+def _bag_ids(root: Path, params: Params) -> list[str]:
+    manifest = read_manifest(Layout.from_params(root, params.orchestration).manifest)
+    return sorted(manifest.loc[manifest["status"] == INGESTED, "bag_id"])

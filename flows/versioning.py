@@ -1,0 +1,174 @@
+"""DVC and git from the flows, run in the project directory.
+
+DVC is this interpreter's own (``python -m dvc``). Nothing here fails an ingest because there is
+no repository, git or remote: it says so in a warning.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from prlp.errors import PRLPError
+
+log = logging.getLogger("prlp.flows")
+
+
+class CommandError(PRLPError):
+    """An external command (dvc, git) failed; the message carries the tail of its output."""
+
+
+@dataclass
+class VersionReport:
+    """What happened to the data version after an ingest.
+
+    Attributes:
+        added: Paths given to ``dvc add``.
+        pushed: Whether ``dvc push`` ran and succeeded.
+        commit: The git commit made, if any.
+        warnings: Why a step was skipped.
+    """
+
+    added: list[str] = field(default_factory=list)
+    pushed: bool = False
+    commit: str | None = None
+    warnings: list[str] = field(default_factory=list)
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("DVC_NO_ANALYTICS", "1")
+    # DVC stage commands run the first `python` on PATH: make it this interpreter's venv.
+    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
+    return env
+
+
+def run(args: list[str], cwd: Path, timeout: float | None = None) -> str:
+    """Run a command in ``cwd``; return its stdout.
+
+    Raises:
+        CommandError: Non-zero exit; the message ends with the last lines of its output.
+    """
+    proc = subprocess.run(
+        args, cwd=cwd, env=_env(), capture_output=True, text=True, timeout=timeout, check=False
+    )
+    if proc.returncode != 0:
+        tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-15:])
+        raise CommandError(
+            f"`{' '.join(args[:4])}` failed in {cwd} (exit {proc.returncode}): {tail}"
+        )
+    return proc.stdout
+
+
+def dvc(args: list[str], cwd: Path, timeout: float | None = None) -> str:
+    """Run ``dvc <args>`` with this interpreter (the venv's DVC)."""
+    return run([sys.executable, "-m", "dvc", *args], cwd, timeout)
+
+
+def is_dvc_repo(root: Path) -> bool:
+    """Whether ``root`` is (inside) a DVC repository."""
+    return any((p / ".dvc").is_dir() for p in (root, *root.parents))
+
+
+def is_git_repo(root: Path) -> bool:
+    """Whether ``root`` is inside a git work tree."""
+    if shutil.which("git") is None:
+        return False
+    try:
+        return run(["git", "rev-parse", "--is-inside-work-tree"], root).strip() == "true"
+    except CommandError:
+        return False
+
+
+def has_remote(root: Path) -> bool:
+    """Whether the DVC repository has a default remote."""
+    try:
+        return bool(dvc(["remote", "default"], root).strip())
+    except CommandError:
+        return False
+
+
+def version_data(
+    root: Path, targets: list[Path], *, push: bool, git_commit: bool, message: str
+) -> VersionReport:
+    """``dvc add`` the targets, optionally commit the ``.dvc`` files to git, and push.
+
+    Args:
+        root: Project directory.
+        targets: Folders or files to version (existing ones only are added).
+        push: Push the new data version to the default DVC remote.
+        git_commit: Commit the ``.dvc`` files (and their ``.gitignore``) to git.
+        message: Git commit message.
+
+    Returns:
+        A report; every skipped step has a warning (no DVC repo, no git, no remote).
+
+    Raises:
+        CommandError: ``dvc add``, ``git commit`` or ``dvc push`` failed.
+    """
+    report = VersionReport()
+    if not is_dvc_repo(root):
+        report.warnings.append(f"{root} is not a DVC repository: data not versioned")
+        return report
+    existing = [t for t in targets if t.exists()]
+    if not existing:
+        return report
+    report.added = [t.relative_to(root).as_posix() for t in existing]
+    dvc(["add", "--quiet", *report.added], root)
+    if git_commit:
+        report.commit = _git_commit(root, existing, message, report)
+    if push:
+        if has_remote(root):
+            dvc(["push", "--quiet", *report.added], root)
+            report.pushed = True
+        else:
+            report.warnings.append("no default DVC remote: data version not pushed")
+    for warning in report.warnings:
+        log.warning(warning)
+    return report
+
+
+def _git_commit(root: Path, targets: list[Path], message: str, report: VersionReport) -> str | None:
+    if not is_git_repo(root):
+        report.warnings.append(f"{root} is not a git repository: .dvc files not committed")
+        return None
+    files = []
+    for target in targets:
+        for candidate in (
+            target.with_name(target.name + ".dvc"),
+            target.parent / ".gitignore",
+        ):
+            if candidate.exists() and not _ignored(root, candidate):
+                files.append(candidate.relative_to(root).as_posix())
+    if not files:
+        report.warnings.append("the .dvc files are git-ignored: nothing committed")
+        return None
+    run(["git", "add", "--", *sorted(set(files))], root)
+    staged = run(["git", "diff", "--cached", "--name-only", "--", *files], root).strip()
+    if not staged:
+        return None
+    run(["git", "commit", "--quiet", "-m", message, "--", *sorted(set(files))], root)
+    return run(["git", "rev-parse", "HEAD"], root).strip()
+
+
+def _ignored(root: Path, path: Path) -> bool:
+    return (
+        subprocess.run(
+            ["git", "check-ignore", "-q", str(path)], cwd=root, capture_output=True, check=False
+        ).returncode
+        == 0
+    )
+
+
+def pipeline_changed(root: Path) -> bool:
+    """Whether ``dvc status`` reports a stage whose inputs changed (True if it cannot tell)."""
+    try:
+        return bool(json.loads(dvc(["status", "--json"], root) or "{}"))
+    except (CommandError, ValueError):
+        return True

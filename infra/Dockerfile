@@ -1,0 +1,41 @@
+# PRLP image: the prlp package, the flows and the whole stack (CPU torch), used by the Prefect
+# worker, the MLflow server and the Dask workers of infra/compose.yaml and the k8s manifests.
+#   docker build -f infra/Dockerfile -t prlp:latest .
+FROM python:3.11.11-slim-bookworm
+
+ENV PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PYTHONUNBUFFERED=1 \
+    MLFLOW_DISABLE_TELEMETRY=true \
+    DVC_NO_ANALYTICS=1 \
+    PREFECT_SERVER_ANALYTICS_ENABLED=false \
+    DO_NOT_TRACK=1
+
+# git: DVC and the lineage tags need it. Debian's stable security updates keep it current.
+# hadolint ignore=DL3008
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends git \
+    && rm -rf /var/lib/apt/lists/*
+
+WORKDIR /opt/prlp
+
+# torch 2.13.0 CPU build first, from PyTorch's CPU wheel index (the default index resolves to a
+# multi-GB CUDA build), so the layer is cached across code changes.
+RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0
+
+COPY pyproject.toml README.md ./
+COPY prlp ./prlp
+COPY flows ./flows
+RUN pip install . boto3==1.44.5 dvc-s3==3.3.0
+
+COPY params.yaml prefect.yaml ./
+COPY infra ./infra
+COPY data/sensors.yaml* ./data/
+COPY dvc.yaml* ./
+
+RUN useradd --create-home --uid 10001 prlp \
+    && mkdir -p /srv/prlp \
+    && chown -R prlp:prlp /srv/prlp /opt/prlp
+USER 10001
+
+CMD ["prlp", "--help"]

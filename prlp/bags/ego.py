@@ -1,0 +1,199 @@
+"""Ego motion from a bag: ``nav_msgs/Odometry``, or ``NavSatFix`` + ``Imu`` when there is none.
+
+The result is a table ``stamp_ns, t, x, y, yaw, speed, yaw_rate`` in a planar world frame
+(odometry frame, or a local east-north frame at the first GPS fix) and an interpolator giving
+the :class:`~prlp.bags.frames.EgoState` at any sensor stamp.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from prlp.bags import decode, msgs
+from prlp.bags.frames import EgoState
+from prlp.bags.reader import open_bag, read_messages, topic_types
+from prlp.bags.sensors import Sensors, autodetect
+from prlp.errors import BagError, located
+
+EGO_COLUMNS = ("stamp_ns", "t", "x", "y", "yaw", "speed", "yaw_rate")
+_EARTH_RADIUS_M = 6_378_137.0
+
+
+def check_increasing(stamps: np.ndarray, bag: str | Path, topic: str) -> None:
+    """Raise a :class:`BagError` if header stamps of a topic ever go backwards."""
+    if len(stamps) > 1:
+        back = np.flatnonzero(np.diff(stamps) < 0)
+        if back.size:
+            i = int(back[0]) + 1
+            raise BagError(
+                located(
+                    bag,
+                    f"time goes backwards on {topic}: message {i} has stamp {stamps[i]} ns, "
+                    f"earlier than the previous {stamps[i - 1]} ns",
+                )
+            )
+
+
+def _odometry_table(messages: list[Any]) -> pd.DataFrame:
+    rows = []
+    for m in messages:
+        p = m.pose.pose
+        tw = m.twist.twist
+        rows.append(
+            (
+                decode.stamp_ns(m),
+                p.position.x,
+                p.position.y,
+                decode.quaternion_yaw(p.orientation),
+                tw.linear.x,
+                tw.angular.z,
+            )
+        )
+    return pd.DataFrame(rows, columns=["stamp_ns", "x", "y", "yaw", "speed", "yaw_rate"])
+
+
+def _gps_table(fixes: list[Any], imus: list[Any]) -> pd.DataFrame:
+    good = [
+        f
+        for f in fixes
+        if f.status.status >= 0 and np.isfinite(f.latitude) and np.isfinite(f.longitude)
+    ]
+    if len(good) < 2:
+        raise ValueError("fewer than 2 valid GPS fixes")
+    stamps = np.array([decode.stamp_ns(f) for f in good], dtype=np.int64)
+    lat = np.radians([f.latitude for f in good])
+    lon = np.radians([f.longitude for f in good])
+    x = _EARTH_RADIUS_M * np.cos(lat[0]) * (lon - lon[0])
+    y = _EARTH_RADIUS_M * (lat - lat[0])
+    ts = (stamps - stamps[0]) / 1e9
+    vx, vy = np.gradient(x, ts), np.gradient(y, ts)
+    speed = np.hypot(vx, vy)
+    if imus:
+        istamps = np.array([decode.stamp_ns(m) for m in imus], dtype=np.int64)
+        it = (istamps - stamps[0]) / 1e9
+        iyaw = np.unwrap([decode.quaternion_yaw(m.orientation) for m in imus])
+        yaw = np.interp(ts, it, iyaw)
+        yaw_rate = np.interp(ts, it, [m.angular_velocity.z for m in imus])
+    else:
+        yaw = np.unwrap(np.arctan2(vy, vx))
+        yaw_rate = np.gradient(yaw, ts)
+    yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
+    return pd.DataFrame(
+        {"stamp_ns": stamps, "x": x, "y": y, "yaw": yaw, "speed": speed, "yaw_rate": yaw_rate}
+    )
+
+
+def ego_from_reader(reader: Any, bag: str | Path, sensors: Sensors) -> pd.DataFrame | None:
+    """Ego motion table of an open bag, or None when it has neither odometry nor GPS.
+
+    Raises:
+        BagError: A configured topic is missing or has the wrong type, time goes backwards,
+            or the messages are unusable.
+    """
+    types = topic_types(reader)
+    for role in ("odometry", "gps", "imu"):
+        topic = getattr(sensors, role)
+        if topic is not None:
+            require_topic(types, bag, role, topic)
+    if sensors.odometry is not None:
+        ms = [m for _, _, _, m in read_messages(reader, bag, [sensors.odometry])]
+        table = _odometry_table(ms)
+        topic = sensors.odometry
+    elif sensors.gps is not None:
+        fixes, imus = [], []
+        for topic_, _, _, m in read_messages(reader, bag, [sensors.gps, sensors.imu or ""]):
+            (fixes if topic_ == sensors.gps else imus).append(m)
+        try:
+            table = _gps_table(fixes, imus)
+        except ValueError as exc:
+            raise BagError(located(bag, f"cannot derive ego motion from {sensors.gps}: {exc}"))
+        topic = sensors.gps
+    else:
+        return None
+    if table.empty:
+        raise BagError(located(bag, f"ego topic {topic} has no messages"))
+    check_increasing(table["stamp_ns"].to_numpy(), bag, topic)
+    values = table[["x", "y", "yaw", "speed", "yaw_rate"]].to_numpy(dtype=float)
+    if not np.isfinite(values).all():
+        raise BagError(located(bag, f"ego topic {topic} has NaN/inf poses or twists"))
+    table.insert(1, "t", (table["stamp_ns"] - table["stamp_ns"].iloc[0]) / 1e9)
+    return table[list(EGO_COLUMNS)]
+
+
+def require_topic(types: dict[str, str], bag: str | Path, role: str, topic: str) -> str:
+    """Check that ``topic`` exists in the bag with a type accepted for ``role``.
+
+    Returns:
+        The topic's message type.
+
+    Raises:
+        BagError: Missing topic (listing what the bag has) or unexpected message type.
+    """
+    if topic not in types:
+        have = ", ".join(sorted(types)) or "none"
+        raise BagError(located(bag, f"{role} topic {topic} is not in the bag (topics: {have})"))
+    msgtype = types[topic]
+    if msgtype not in msgs.ROLE_TYPES[role]:
+        expected = " or ".join(msgs.ROLE_TYPES[role])
+        raise BagError(
+            located(bag, f"{role} topic {topic} has message type {msgtype}, expected {expected}")
+        )
+    return msgtype
+
+
+def read_ego_motion(bag: str | Path, sensors: Sensors | None = None) -> pd.DataFrame:
+    """Read the ego motion of a bag.
+
+    Args:
+        bag: ROS 1 ``.bag`` file or ROS 2 bag directory.
+        sensors: Topic map; by default topics are found by message type (odometry preferred,
+            else GPS with IMU).
+
+    Returns:
+        Columns ``stamp_ns`` (header stamp), ``t`` (s from the first sample), ``x, y`` (m, world
+        frame), ``yaw`` (rad), ``speed`` (m/s, forward), ``yaw_rate`` (rad/s).
+
+    Raises:
+        BagError: The bag cannot be read, or has no odometry or GPS topic.
+    """
+    with open_bag(bag) as reader:
+        if sensors is None:
+            sensors = autodetect(topic_types(reader))
+        table = ego_from_reader(reader, bag, sensors)
+    if table is None:
+        raise BagError(located(bag, "no odometry (nav_msgs/Odometry) or GPS (NavSatFix) topic"))
+    return table
+
+
+class EgoInterpolator:
+    """Ego state at any stamp by linear interpolation of an ego table (yaw unwrapped).
+
+    Args:
+        table: Output of :func:`read_ego_motion`.
+        max_gap_s: Stamps further than this outside the table's span get None.
+    """
+
+    def __init__(self, table: pd.DataFrame, max_gap_s: float = 0.5) -> None:
+        self.stamps = table["stamp_ns"].to_numpy(dtype=np.int64)
+        self.values = {
+            "x": table["x"].to_numpy(float),
+            "y": table["y"].to_numpy(float),
+            "yaw": np.unwrap(table["yaw"].to_numpy(float)),
+            "speed": table["speed"].to_numpy(float),
+            "yaw_rate": table["yaw_rate"].to_numpy(float),
+        }
+        self.max_gap_ns = int(max_gap_s * 1e9)
+
+    def at(self, stamp_ns: int) -> EgoState | None:
+        """The interpolated ego state at ``stamp_ns``, or None outside the recorded span."""
+        if stamp_ns < self.stamps[0] - self.max_gap_ns or stamp_ns > self.stamps[-1] + self.max_gap_ns:
+            return None
+        rel = (self.stamps - self.stamps[0]).astype(float)
+        q = float(stamp_ns - self.stamps[0])
+        v = {k: float(np.interp(q, rel, arr)) for k, arr in self.values.items()}
+        yaw = float(np.arctan2(np.sin(v["yaw"]), np.cos(v["yaw"])))
+        return EgoState(x=v["x"], y=v["y"], yaw=yaw, speed=v["speed"], yaw_rate=v["yaw_rate"])

@@ -1,0 +1,147 @@
+"""The sensors file: which topic plays which role, the base frame, fallback extrinsics.
+
+A YAML file (see ``prlp/bags/sensors.example.yaml``) validated by pydantic; unknown keys are
+errors. Every role is optional; perception needs at least a LiDAR or a camera, ego motion needs
+odometry or GPS (+ IMU). With no sensors file, :func:`autodetect` picks topics by message type.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from prlp.errors import ConfigError, located
+
+ROLES = ("camera_image", "camera_info", "lidar", "odometry", "gps", "imu", "detections")
+
+
+class Extrinsic(BaseModel):
+    """Pose of a sensor frame in the base frame: translation plus roll/pitch/yaw or quaternion."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] | None = None
+    quaternion: tuple[float, float, float, float] | None = None
+
+    @model_validator(mode="after")
+    def _one_rotation(self) -> Extrinsic:
+        if self.rpy is not None and self.quaternion is not None:
+            raise ValueError("give either rpy or quaternion, not both")
+        return self
+
+    def matrix(self):  # -> np.ndarray (numpy imported lazily)
+        """4×4 transform sensor frame → base frame."""
+        from prlp.bags.decode import homogeneous, quaternion_matrix, rpy_matrix
+
+        if self.quaternion is not None:
+            rot = quaternion_matrix(*self.quaternion)
+        else:
+            rot = rpy_matrix(*(self.rpy or (0.0, 0.0, 0.0)))
+        return homogeneous(rot, self.xyz)
+
+
+class Sensors(BaseModel):
+    """Role → topic map of a drive recording.
+
+    Attributes:
+        camera_image: ``sensor_msgs/Image`` or ``CompressedImage`` topic.
+        camera_info: ``sensor_msgs/CameraInfo`` topic (needed with a camera image).
+        lidar: ``sensor_msgs/PointCloud2`` topic.
+        odometry: ``nav_msgs/Odometry`` topic (ego motion).
+        gps: ``sensor_msgs/NavSatFix`` topic (ego motion when there is no odometry).
+        imu: ``sensor_msgs/Imu`` topic (heading and yaw rate with GPS).
+        detections: ``vision_msgs/Detection2DArray`` topic (recorded 2D detections).
+        tf_static: Static transforms topic.
+        base_frame: Vehicle frame (origin rear-axle midpoint, x forward, y left, z up).
+        extrinsics: Sensor frame → pose in the base frame, used when ``/tf_static`` lacks it.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    camera_image: str | None = None
+    camera_info: str | None = None
+    lidar: str | None = None
+    odometry: str | None = None
+    gps: str | None = None
+    imu: str | None = None
+    detections: str | None = None
+    tf_static: str = "/tf_static"
+    base_frame: str = "base_link"
+    extrinsics: dict[str, Extrinsic] = Field(default_factory=dict)
+
+    def topics(self) -> dict[str, str]:
+        """The configured roles and their topics (roles without a topic are left out)."""
+        return {role: topic for role in ROLES if (topic := getattr(self, role)) is not None}
+
+
+def load_sensors(path: str | Path) -> Sensors:
+    """Read and validate a sensors file.
+
+    Raises:
+        ConfigError: Missing file, invalid YAML, unknown key or wrong type (the message names
+            the file and the key).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(located(path, "no such sensors file"))
+    try:
+        raw = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise ConfigError(located(path, f"not valid YAML ({exc})")) from exc
+    if not isinstance(raw, dict):
+        raise ConfigError(located(path, "expected a mapping of roles to topics"))
+    try:
+        return Sensors.model_validate(raw)
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            key = ".".join(str(p) for p in err["loc"])
+            if err["type"] == "extra_forbidden":
+                problems.append(f"unknown key '{key}'")
+            else:
+                problems.append(f"key '{key}': {err['msg']}")
+        raise ConfigError(located(path, "; ".join(problems))) from exc
+
+
+def autodetect(topic_types: Mapping[str, str], base_frame: str = "base_link") -> Sensors:
+    """Pick one topic per role by message type (the first in name order).
+
+    Args:
+        topic_types: Topic → message type, as found in a bag.
+        base_frame: Vehicle frame name.
+
+    Returns:
+        A sensors map (roles with no matching topic are None).
+    """
+    from prlp.bags.msgs import ROLE_TYPES
+
+    chosen: dict[str, str] = {}
+    for role in ROLES:
+        for topic in sorted(topic_types):
+            if topic_types[topic] in ROLE_TYPES[role]:
+                chosen[role] = topic
+                break
+    return Sensors(**chosen, base_frame=base_frame)
+
+
+def dump_sensors(sensors: Sensors, path: str | Path, header: str = "") -> Path:
+    """Write a sensors file (YAML) atomically, optionally preceded by a comment header."""
+    from prlp.io import atomic_path
+
+    data = sensors.model_dump(exclude_none=True)
+    data["extrinsics"] = {
+        k: {kk: list(vv) for kk, vv in v.items() if vv is not None}
+        for k, v in data.get("extrinsics", {}).items()
+    }
+    if not data["extrinsics"]:
+        del data["extrinsics"]
+    text = "".join(f"# {line}\n" for line in header.splitlines() if header)
+    text += yaml.safe_dump(data, sort_keys=False)
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return path

@@ -1,0 +1,201 @@
+"""Camera–LiDAR fusion: projection, box–cluster association and camera-only ground-plane depth.
+
+Geometry conventions: the camera optical frame has z forward, x right, y down; the base frame
+x forward, y left, z up (origin rear-axle midpoint). ``CameraModel.camera_to_base`` maps the
+first to the second.
+
+Association of a 2D box with the LiDAR: the obstacle points of the scan are projected into the
+image; the points inside a box vote for their cluster. A box takes the pedestrian candidate
+with most votes (each candidate at most once, greedy by votes) → source ``"fusion"`` at the
+candidate's bias-corrected position. A box whose points belong to no candidate (e.g. a person
+merged with a wall) is placed at the points of the median-depth layer inside the box, also
+``"fusion"``. Without LiDAR a box is placed where the ray through its bottom centre meets the
+ground plane (source ``"camera"``): the bottom centre is between the feet, i.e. the body centre
+on the ground.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from prlp.bags.frames import CameraModel
+from prlp.perception.lidar import LidarScan
+
+#: Depth band around the median depth of a box's points that is taken as the person (m).
+DEPTH_BAND_M = 0.6
+
+
+@dataclass(frozen=True)
+class Detections:
+    """Pedestrian detections of one frame in the base frame.
+
+    Attributes:
+        xy: ``(K, 2)`` positions (m, base frame).
+        score: ``(K,)`` confidences.
+        source: ``(K,)`` ``"fusion"``, ``"lidar"`` or ``"camera"`` per detection.
+    """
+
+    xy: np.ndarray
+    score: np.ndarray
+    source: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+    @staticmethod
+    def empty() -> Detections:
+        """No detections."""
+        return Detections(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=object))
+
+    @staticmethod
+    def concat(parts: list[Detections]) -> Detections:
+        """Stack several detection sets."""
+        parts = [p for p in parts if len(p)]
+        if not parts:
+            return Detections.empty()
+        return Detections(
+            np.concatenate([p.xy for p in parts]),
+            np.concatenate([p.score for p in parts]),
+            np.concatenate([p.source for p in parts]),
+        )
+
+
+def project(points_base: np.ndarray, camera: CameraModel) -> tuple[np.ndarray, np.ndarray]:
+    """Project base-frame points into the image.
+
+    Args:
+        points_base: ``(N, 3)`` points in the base frame.
+        camera: The camera.
+
+    Returns:
+        ``(uv, depth)``: ``(N, 2)`` pixel coordinates and ``(N,)`` depth along the optical axis
+        (m; ≤ 0 behind the camera, where ``uv`` is meaningless).
+    """
+    base_to_cam = np.linalg.inv(np.asarray(camera.camera_to_base, dtype=np.float64))
+    p = np.asarray(points_base, dtype=np.float64)
+    cam = p @ base_to_cam[:3, :3].T + base_to_cam[:3, 3]
+    depth = cam[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pix = cam @ np.asarray(camera.k, dtype=np.float64).T
+        uv = pix[:, :2] / pix[:, 2:3]
+    return uv, depth
+
+
+def ground_point(
+    u: np.ndarray, v: np.ndarray, camera: CameraModel, ground_z: float = 0.0
+) -> np.ndarray:
+    """Intersect the rays through pixels ``(u, v)`` with the ground plane ``z = ground_z``.
+
+    Args:
+        u: Pixel columns.
+        v: Pixel rows.
+        camera: The camera.
+        ground_z: Height of the ground plane in the base frame (m).
+
+    Returns:
+        ``(N, 2)`` base-frame positions; NaN where the ray does not hit the ground ahead.
+    """
+    u = np.atleast_1d(np.asarray(u, dtype=np.float64))
+    v = np.atleast_1d(np.asarray(v, dtype=np.float64))
+    rays = np.linalg.solve(np.asarray(camera.k, np.float64), np.vstack([u, v, np.ones_like(u)]))
+    tf = np.asarray(camera.camera_to_base, dtype=np.float64)
+    d = (tf[:3, :3] @ rays).T
+    origin = tf[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (ground_z - origin[2]) / d[:, 2]
+    out = origin[:2] + s[:, None] * d[:, :2]
+    out[~(s > 0)] = np.nan
+    return out
+
+
+def camera_only(
+    boxes: np.ndarray, camera: CameraModel, ground_z: float, max_range: float
+) -> Detections:
+    """Place 2D boxes on the ground plane (no LiDAR): source ``"camera"``."""
+    if len(boxes) == 0:
+        return Detections.empty()
+    u = 0.5 * (boxes[:, 0] + boxes[:, 2])
+    xy = ground_point(u, boxes[:, 3], camera, ground_z)
+    ok = np.isfinite(xy).all(axis=1) & (np.hypot(xy[:, 0], xy[:, 1]) <= max_range)
+    return Detections(xy[ok], boxes[ok, 4], np.full(int(ok.sum()), "camera", dtype=object))
+
+
+def fuse(
+    boxes: np.ndarray,
+    scan: LidarScan,
+    camera: CameraModel,
+    *,
+    min_box_points: int,
+    max_range: float,
+) -> tuple[Detections, np.ndarray]:
+    """Associate 2D boxes with the LiDAR scan.
+
+    Args:
+        boxes: ``(M, 5)`` ``x1, y1, x2, y2, score`` (pixels).
+        scan: The segmented LiDAR scan of the same instant.
+        camera: The camera of the boxes.
+        min_box_points: Fewest projected LiDAR points inside a box to use LiDAR depth.
+        max_range: Detections farther than this are dropped (m).
+
+    Returns:
+        ``(detections, used)``: the fused detections (source ``"fusion"``) and a boolean mask
+        over ``scan.candidates`` of the candidates taken by a box.
+    """
+    cands = scan.candidates
+    used = np.zeros(len(cands), dtype=bool)
+    if len(boxes) == 0 or len(scan.obstacles) == 0:
+        return Detections.empty(), used
+    uv, depth = project(scan.obstacles, camera)
+    front = depth > 0.5
+    in_image = (
+        front & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0)
+        & (uv[:, 1] < camera.height)
+    )
+    idx = np.flatnonzero(in_image)
+    uv, depth, labels = uv[idx], depth[idx], scan.labels[idx]
+    cand_of_label = {int(lab): k for k, lab in enumerate(cands.cluster)}
+    # Votes: rows = boxes, columns = candidates; plus the points of each box.
+    votes = np.zeros((len(boxes), len(cands)))
+    inside_sets = []
+    for b, (x1, y1, x2, y2, _score) in enumerate(boxes):
+        inset = 0.15 * (x2 - x1)  # boxes are wider than the body: use the central part
+        inside = np.flatnonzero(
+            (uv[:, 0] >= x1 + inset) & (uv[:, 0] <= x2 - inset) & (uv[:, 1] >= y1)
+            & (uv[:, 1] <= y2)
+        )
+        inside_sets.append(inside)
+        for lab, n in zip(*np.unique(labels[inside], return_counts=True), strict=True):
+            k = cand_of_label.get(int(lab))
+            if k is not None:
+                votes[b, k] = n
+    xy, score = [], []
+    order = np.argsort(-votes.max(axis=1)) if len(cands) else np.arange(len(boxes))
+    for b in order:
+        row = votes[b] if len(cands) else np.zeros(0)
+        row = np.where(used, 0, row)
+        if len(row) and row.max() >= min_box_points:
+            k = int(np.argmax(row))
+            used[k] = True
+            xy.append(cands.xy[k])
+            score.append(max(float(boxes[b, 4]), float(cands.score[k])))
+            continue
+        inside = inside_sets[b]
+        if len(inside) < min_box_points:
+            continue
+        d = depth[inside]
+        layer = idx[inside][np.abs(d - np.median(d)) <= DEPTH_BAND_M / 2]
+        if len(layer) < min_box_points:
+            continue
+        pos = scan.obstacles[layer, :2].mean(axis=0).astype(np.float64)
+        ray = pos - scan.sensor_xy
+        pos = pos + ray / max(np.linalg.norm(ray), 1e-6) * (np.pi / 4 * 0.2)
+        xy.append(pos)
+        score.append(float(boxes[b, 4]))
+    if not xy:
+        return Detections.empty(), used
+    xy_arr = np.asarray(xy, dtype=np.float64)
+    ok = np.hypot(xy_arr[:, 0], xy_arr[:, 1]) <= max_range
+    det = Detections(xy_arr[ok], np.asarray(score)[ok], np.full(int(ok.sum()), "fusion", object))
+    return det, used

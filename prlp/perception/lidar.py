@@ -1,0 +1,255 @@
+"""LiDAR pedestrian detection: ground removal, BEV clustering and a pedestrian shape test.
+
+The whole pipeline is grid-based numpy (no per-point Python), so a 60k-point scan takes a few
+milliseconds:
+
+1. transform the scan to the base frame and keep points between ``min_range_m`` of the sensor
+   and ``max_range_m`` (+ a margin) of the vehicle;
+2. **ground**: the lowest point of each ``ground_cell_m`` cell is the ground there, unless it
+   departs by more than ``ground_max_step_m`` from the median of the lowest points of the
+   occupied cells of its 5×5 neighbourhood (a cell hit only on a body or a car side, or a
+   spurious return below the road), where that median is used instead. This follows sloped and curved roads (the test is
+   local, not a global plane);
+3. **obstacles** are the points ``min_height_m``–``max_height_m`` above the local ground;
+4. **clusters** are 8-connected components of the obstacle occupancy grid (``cluster_cell_m``);
+5. a cluster is a **pedestrian** when its top is ``ped_min_height_m``–``ped_max_height_m`` above
+   ground, its bottom at most ``ped_max_bottom_m``, its vertical extent at least
+   ``ped_min_vertical_extent_m`` (not a slice of a car roof or a single ring), its footprint
+   at most ``ped_max_footprint_m``, its width across the viewing ray (√12·σ of the points
+   across the ray) at least ``ped_min_width_m`` (not a pole, nor a sliver of a wall or car
+   side seen at a grazing angle) and it has enough points for its range
+   (``min_points_at_10m`` × (10 m / r)², floor 3).
+
+The LiDAR sees only the near surface of a body, so the centroid of its points lies in front of
+the body's centre: for a round cross-section of radius R sampled uniformly across the viewing
+ray, the mean is π/4·R closer to the sensor. R is estimated from the spread of the points
+across the ray (uniform spread: R = √3·σ) and the position is shifted back along the ray.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from prlp.config import LidarParams
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Pedestrian candidates of one scan (base frame).
+
+    Attributes:
+        xy: ``(K, 2)`` estimated body centres on the ground (m).
+        score: ``(K,)`` confidence in [0, 1].
+        cluster: ``(K,)`` cluster label of each candidate (index into :class:`LidarScan` labels).
+    """
+
+    xy: np.ndarray
+    score: np.ndarray
+    cluster: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.xy)
+
+
+@dataclass(frozen=True)
+class LidarScan:
+    """The segmented scan: obstacle points with their cluster labels, and the candidates.
+
+    Attributes:
+        obstacles: ``(M, 3)`` non-ground points in range (base frame, float32).
+        height: ``(M,)`` height of each obstacle point above the local ground (m).
+        labels: ``(M,)`` cluster label of each obstacle point (1..n; 0 = unclustered).
+        sensor_xy: LiDAR position in the base frame (m), origin of the viewing rays.
+        ground_z: ``(M,)`` local ground height under each obstacle point (base frame z, m).
+        candidates: The clusters that passed the pedestrian test.
+    """
+
+    obstacles: np.ndarray
+    height: np.ndarray
+    labels: np.ndarray
+    sensor_xy: np.ndarray
+    ground_z: np.ndarray
+    candidates: Candidates
+
+
+def to_base(points: np.ndarray, lidar_to_base: np.ndarray | None) -> np.ndarray:
+    """Transform LiDAR points ``(N, >=3)`` to the base frame; returns ``(N, 3)`` float32."""
+    pts = np.asarray(points, dtype=np.float32)
+    if lidar_to_base is None:
+        return np.ascontiguousarray(pts[:, :3])
+    tf = np.asarray(lidar_to_base, dtype=np.float32)
+    out = np.empty((len(pts), 3), dtype=np.float32)
+    # Column by column: avoids a slow small-matrix BLAS path on strided (N, 4) input.
+    for i in range(3):
+        out[:, i] = pts[:, 0] * tf[i, 0] + pts[:, 1] * tf[i, 1] + pts[:, 2] * tf[i, 2] + tf[i, 3]
+    return out
+
+
+def ground_height(xyz: np.ndarray, extent: float, cell: float, max_step: float) -> np.ndarray:
+    """Local ground height under each point (base-frame z, m).
+
+    Args:
+        xyz: ``(N, 3)`` points, all with ``|x|, |y| < extent``.
+        extent: Half-size of the square grid around the origin (m).
+        cell: Grid cell size (m).
+        max_step: A cell whose lowest point is more than this above or below the median of the
+            lowest points of the occupied cells of its 5×5 neighbourhood is taken to have no
+            (valid) ground return, and gets that median (m).
+
+    Returns:
+        ``(N,)`` ground z under each point.
+    """
+    n = int(np.ceil(2 * extent / cell))
+    ix = np.clip(((xyz[:, 0] + extent) / cell).astype(np.int32), 0, n - 1)
+    iy = np.clip(((xyz[:, 1] + extent) / cell).astype(np.int32), 0, n - 1)
+    flat = ix * n + iy
+    lowest = np.full(n * n, np.inf, dtype=np.float32)
+    np.minimum.at(lowest, flat, xyz[:, 2])
+    grid = lowest.reshape(n, n)
+    reference = _finite_median(grid, radius=2)
+    with np.errstate(invalid="ignore"):  # inf - inf in empty areas
+        off = np.abs(grid - reference) > max_step
+    ground = np.where(off & np.isfinite(reference), reference, grid)
+    return ground.reshape(-1)[flat]
+
+
+def _finite_median(grid: np.ndarray, radius: int) -> np.ndarray:
+    """Lower median of the finite cells in each ``(2r+1)²`` window (inf where none is finite)."""
+    padded = np.pad(grid, radius, constant_values=np.inf)
+    size = 2 * radius + 1
+    windows = np.lib.stride_tricks.sliding_window_view(padded, (size, size))
+    flat = np.sort(windows.reshape(grid.size, size * size), axis=1)
+    finite = np.isfinite(flat).sum(axis=1)
+    pick = np.maximum(finite - 1, 0) // 2
+    return flat[np.arange(grid.size), pick].reshape(grid.shape)
+
+
+def min_points(range_m: np.ndarray, at_10m: float) -> np.ndarray:
+    """Minimum point count of a pedestrian cluster at ``range_m`` (falls with range², floor 3)."""
+    return np.maximum(3.0, at_10m * (10.0 / np.maximum(range_m, 1.0)) ** 2)
+
+
+def segment(
+    points: np.ndarray,
+    lidar_to_base: np.ndarray | None,
+    params: LidarParams,
+    max_range: float,
+) -> LidarScan:
+    """Segment one scan and detect pedestrian candidates.
+
+    Args:
+        points: ``(N, >=3)`` LiDAR points in the LiDAR frame.
+        lidar_to_base: 4×4 LiDAR → base transform (None = points already in the base frame).
+        params: LiDAR detection parameters.
+        max_range: Candidates farther than this from the base origin are dropped (m).
+
+    Returns:
+        The segmented scan with its candidates.
+    """
+    sensor = (
+        np.zeros(3, np.float32)
+        if lidar_to_base is None
+        else np.asarray(lidar_to_base, np.float32)[:3, 3]
+    )
+    xyz = to_base(points, lidar_to_base)
+    extent = max_range + 2.0
+    x, y = xyz[:, 0], xyz[:, 1]
+    d_sensor2 = (x - sensor[0]) ** 2 + (y - sensor[1]) ** 2
+    # Comparisons are False for NaN, so non-finite points drop out here too.
+    keep = (np.abs(x) < extent) & (np.abs(y) < extent) & (d_sensor2 > params.min_range_m**2)
+    keep &= np.abs(xyz[:, 2]) < 1e3
+    xyz = xyz[keep]
+    if len(xyz) == 0:
+        return _empty_scan(sensor)
+    ground = ground_height(xyz, extent, params.ground_cell_m, params.ground_max_step_m)
+    height = xyz[:, 2] - ground
+    obstacle = (height > params.min_height_m) & (height < params.max_height_m)
+    obs, height, ground = xyz[obstacle], height[obstacle], ground[obstacle]
+    if len(obs) == 0:
+        return _empty_scan(sensor)
+
+    cell = params.cluster_cell_m
+    n = int(np.ceil(2 * extent / cell))
+    ix = np.clip(((obs[:, 0] + extent) / cell).astype(np.int32), 0, n - 1)
+    iy = np.clip(((obs[:, 1] + extent) / cell).astype(np.int32), 0, n - 1)
+    occupied = np.zeros((n, n), dtype=bool)
+    occupied[ix, iy] = True
+    grid_labels, n_clusters = ndimage.label(occupied, structure=_EIGHT)
+    labels = grid_labels[ix, iy].astype(np.int32)
+    candidates = _pedestrians(obs, height, labels, n_clusters, sensor[:2], params, max_range)
+    return LidarScan(obs, height, labels, sensor[:2].copy(), ground, candidates)
+
+
+def _pedestrians(
+    obs: np.ndarray,
+    height: np.ndarray,
+    labels: np.ndarray,
+    n_clusters: int,
+    sensor_xy: np.ndarray,
+    params: LidarParams,
+    max_range: float,
+) -> Candidates:
+    """Apply the pedestrian size/shape test to every cluster and place the survivors."""
+    del n_clusters  # clusters are reduced in label order below
+    order = np.argsort(labels, kind="stable")
+    lab = labels[order]
+    starts = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+    ids = lab[starts]
+    count = np.diff(np.r_[starts, len(lab)]).astype(np.float64)
+    x = obs[order, 0].astype(np.float64)
+    y = obs[order, 1].astype(np.float64)
+    h = height[order]
+    top = np.maximum.reduceat(h, starts)
+    bottom = np.minimum.reduceat(h, starts)
+    footprint = np.maximum(
+        np.maximum.reduceat(x, starts) - np.minimum.reduceat(x, starts),
+        np.maximum.reduceat(y, starts) - np.minimum.reduceat(y, starts),
+    )
+    mx = np.add.reduceat(x, starts) / count
+    my = np.add.reduceat(y, starts) / count
+    rng = np.hypot(mx - sensor_xy[0], my - sensor_xy[1])
+    ok = (
+        (count >= min_points(rng, params.min_points_at_10m))
+        & (top >= params.ped_min_height_m)
+        & (top <= params.ped_max_height_m)
+        & (bottom <= params.ped_max_bottom_m)
+        & (top - bottom >= params.ped_min_vertical_extent_m)
+        & (footprint <= params.ped_max_footprint_m)
+        & (np.hypot(mx, my) <= max_range + 1.0)
+    )
+    sel = np.flatnonzero(ok)
+    if len(sel) == 0:
+        return Candidates(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int32))
+    cnt = count[sel]
+    sxx = np.add.reduceat(x * x, starts)[sel] / cnt - mx[sel] ** 2
+    syy = np.add.reduceat(y * y, starts)[sel] / cnt - my[sel] ** 2
+    sxy = np.add.reduceat(x * y, starts)[sel] / cnt - mx[sel] * my[sel]
+    centre = np.column_stack([mx[sel], my[sel]])
+    ray = centre - sensor_xy
+    u = ray / np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-6)
+    # Spread across the viewing ray, along u_perp = (-uy, ux). A body is as wide as it is
+    # deep, so it is wide across every ray; a slice of a wall or a car side seen at a
+    # grazing angle is thin across the ray (its extent runs along it).
+    var_lat = np.maximum(u[:, 1] ** 2 * sxx + u[:, 0] ** 2 * syy - 2 * u[:, 0] * u[:, 1] * sxy, 0)
+    wide = np.sqrt(12.0 * var_lat) >= params.ped_min_width_m
+    sel, centre, u, var_lat = sel[wide], centre[wide], u[wide], var_lat[wide]
+    if params.surface_correction:
+        radius = np.clip(np.sqrt(3.0 * var_lat), *params.body_radius_m)
+        centre = centre + u * (np.pi / 4.0 * radius)[:, None]
+    keep = np.hypot(centre[:, 0], centre[:, 1]) <= max_range
+    expected = min_points(rng[sel], params.min_points_at_10m)
+    shape = 1.0 - np.clip(np.abs(top[sel] - 1.7) / 1.0, 0.0, 0.8)
+    score = np.clip(shape * np.sqrt(np.minimum(1.0, count[sel] / (3.0 * expected))), 0.05, 1.0)
+    return Candidates(centre[keep], score[keep], ids[sel][keep].astype(np.int32))
+
+
+def _empty_scan(sensor: np.ndarray) -> LidarScan:
+    empty3 = np.zeros((0, 3), np.float32)
+    empty = np.zeros(0, np.float32)
+    candidates = Candidates(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int32))
+    return LidarScan(empty3, empty, np.zeros(0, np.int32), sensor[:2].copy(), empty, candidates)

@@ -1,0 +1,243 @@
+"""The composed risk predictor (paper eq. 20): trajectory model → features of predicted states →
+risk-level classifier → future risk-level sequence.
+
+:class:`RiskPredictor` is the one object shared by evaluation (``prlp risk evaluate``), the MLflow
+pyfunc model and ``prlp predict``. For every observed state with at least ``min_obs`` frames of
+history it predicts the next ``t_pred`` positions, derives their relative velocity (eqs. 2–3,
+the first predicted step differenced against the last observed position) and TTC (eq. 4), and
+classifies each predicted state with Φ_all (and Φ_ttc when present).
+
+Output rows (``prlp.schema.RISK``): ``dataset, scene, track_id, frame, t`` of the *observed*
+state, the horizon ``k`` (the predicted state is ``k`` frames, ``k / fps`` seconds, later), the
+predicted ``x, y, vx, vy, ttc``, ``level`` (the SVM's one-vs-one vote) and ``p_<level>`` for the
+four levels (Platt-coupled SVM probabilities; one-hot when the classifier has none). With Φ_ttc an
+extra column ``level_ttc`` is added.
+
+Saved as a directory of safe formats: ``predictor.json`` (config), ``trajectory.pt`` (torch
+weights, ``weights_only`` loading, via :func:`prlp.trajectory.save_model`; absent for the
+constant-velocity model), ``phi_all.skops``/``.json`` and optionally ``phi_ttc.skops``/``.json``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from prlp import LEVELS
+from prlp.errors import InputError, SchemaError, located
+from prlp.features.kinematics import relative_velocity, time_to_collision
+from prlp.io import read_json, write_json
+from prlp.risk.classifier import LevelClassifier
+from prlp.schema import probability_column, validate
+
+FORMAT = "prlp.predictor/1"
+STATE = ("x", "y", "vx", "vy", "ttc")
+
+
+@dataclass
+class StatePredictions:
+    """Array form of a prediction over a sorted features table.
+
+    Attributes:
+        table: The features table sorted by track and time (the row positions below refer to it).
+        origin: Row of each observed state that got a prediction (n,).
+        target: Row of the true state ``k`` frames later, or -1 past the segment end (n, T).
+        states: Predicted ``x, y, vx, vy, ttc`` (n, T, 5).
+        levels: Predicted level names (n, T).
+        proba: Level probabilities in :data:`prlp.LEVELS` order (n, T, 4).
+        levels_ttc: Φ_ttc level names (n, T) or None.
+    """
+
+    table: pd.DataFrame
+    origin: np.ndarray
+    target: np.ndarray
+    states: np.ndarray
+    levels: np.ndarray
+    proba: np.ndarray
+    levels_ttc: np.ndarray | None
+
+
+def segments(features: pd.DataFrame, fps: float) -> tuple[pd.DataFrame, np.ndarray]:
+    """Sort by track and time; number evenly sampled segments (cut at gaps > 1.5 frames)."""
+    df = features.sort_values(["track_id", "t"], kind="stable").reset_index(drop=True)
+    ids = df["track_id"].to_numpy()
+    t = df["t"].to_numpy(dtype=float)
+    new = np.r_[True, (ids[1:] != ids[:-1]) | (np.diff(t) > 1.5 / fps)]
+    return df, np.cumsum(new) - 1
+
+
+class RiskPredictor:
+    """Trajectory predictor + risk-level classifiers → future risk-level sequences.
+
+    Args:
+        trajectory: Object with ``t_pred``, ``input_columns``, ``fps`` and
+            ``predict(histories) -> (n, t_pred, 2)`` (LSTM or constant velocity).
+        phi_all: Classifier of ``x, y, vx, vy, ttc`` states.
+        phi_ttc: Optional classifier of TTC alone.
+        min_obs: Observed frames before the first prediction (paper: 4).
+        max_obs: Most recent frames passed as history.
+        ttc_cap_s: TTC cap of predicted states (s).
+    """
+
+    def __init__(
+        self,
+        trajectory: Any,
+        phi_all: LevelClassifier,
+        phi_ttc: LevelClassifier | None = None,
+        *,
+        min_obs: int = 4,
+        max_obs: int = 12,
+        ttc_cap_s: float = 10.0,
+    ) -> None:
+        self.trajectory = trajectory
+        self.phi_all = phi_all
+        self.phi_ttc = phi_ttc
+        self.min_obs = int(min_obs)
+        self.max_obs = int(max_obs)
+        self.ttc_cap_s = float(ttc_cap_s)
+
+    @property
+    def t_pred(self) -> int:
+        """Prediction horizon (frames)."""
+        return int(self.trajectory.t_pred)
+
+    @property
+    def fps(self) -> float:
+        """Frame rate (Hz) of the trajectory model."""
+        return float(self.trajectory.fps)
+
+    def predict_states(self, features: pd.DataFrame) -> StatePredictions:
+        """Predicted states, levels and probabilities as arrays (see :class:`StatePredictions`)."""
+        columns = tuple(self.trajectory.input_columns)
+        missing = [c for c in ("track_id", "t", *columns) if c not in features.columns]
+        if missing:
+            raise SchemaError(f"features table lacks column(s) {', '.join(missing)}")
+        df, seg = segments(features, self.fps)
+        values = df[list(columns)].to_numpy(dtype=float, na_value=0.0)
+        seg_start = np.r_[0, np.flatnonzero(np.diff(seg)) + 1]
+        pos_in_seg = np.arange(len(df)) - seg_start[seg]
+        origin = np.flatnonzero(pos_in_seg >= self.min_obs - 1)
+        t_pred = self.t_pred
+        seg_end = np.r_[seg_start[1:], len(df)]
+        target = origin[:, None] + np.arange(1, t_pred + 1)[None, :]
+        target = np.where(target < seg_end[seg[origin]][:, None], target, -1)
+        if len(origin) == 0:
+            empty = np.zeros((0, t_pred))
+            return StatePredictions(
+                df, origin, target, np.zeros((0, t_pred, 5)), empty.astype(object),
+                np.zeros((0, t_pred, len(LEVELS))), None,
+            )  # fmt: skip
+        first = np.maximum(origin - self.max_obs + 1, seg_start[seg[origin]])
+        histories = [values[a : b + 1] for a, b in zip(first, origin, strict=True)]
+        xy = np.asarray(self.trajectory.predict(histories), dtype=float)
+        last = df[["x", "y"]].to_numpy(dtype=float)[origin]
+        path = np.concatenate([last[:, None, :], xy], axis=1)
+        v = relative_velocity(path, 1.0 / self.fps)[:, 1:]
+        ttc = time_to_collision(xy[..., 0], xy[..., 1], v[..., 0], v[..., 1], self.ttc_cap_s)
+        states = np.concatenate([xy, v, ttc[..., None]], axis=2)
+        flat = states.reshape(-1, 5)
+        levels = self.phi_all.predict(flat).reshape(len(origin), t_pred)
+        proba = self.phi_all.predict_proba(flat).reshape(len(origin), t_pred, len(LEVELS))
+        levels_ttc = None
+        if self.phi_ttc is not None:
+            levels_ttc = self.phi_ttc.predict(flat[:, 4:5]).reshape(len(origin), t_pred)
+        return StatePredictions(df, origin, target, states, levels, proba, levels_ttc)
+
+    def predict(self, features: pd.DataFrame) -> pd.DataFrame:
+        """Future risk-level sequences of every observed state (``prlp.schema.RISK`` table).
+
+        Args:
+            features: Features table (``prlp.schema.FEATURES``; only ``track_id, t``, the
+                trajectory model's input columns and ``x, y`` are required, plus
+                ``dataset, scene, frame`` for the output keys).
+
+        Returns:
+            One row per observed state with ≥ ``min_obs`` history and horizon ``k = 1..t_pred``.
+        """
+        sp = self.predict_states(features)
+        n, t_pred = len(sp.origin), self.t_pred
+        rows = np.repeat(sp.origin, t_pred)
+        out = pd.DataFrame(
+            {
+                name: sp.table[name].to_numpy()[rows]
+                for name in ("dataset", "scene", "track_id", "frame", "t")
+                if name in sp.table.columns
+            }
+        )
+        out["k"] = np.tile(np.arange(1, t_pred + 1), n)
+        flat = sp.states.reshape(-1, 5)
+        for j, name in enumerate(STATE):
+            out[name] = flat[:, j]
+        out["level"] = sp.levels.reshape(-1).astype(str)
+        proba = sp.proba.reshape(-1, len(LEVELS))
+        for j, level in enumerate(LEVELS):
+            out[probability_column(level)] = proba[:, j]
+        if sp.levels_ttc is not None:
+            out["level_ttc"] = sp.levels_ttc.reshape(-1).astype(str)
+        if n == 0:
+            return out
+        return validate(out, "risk", source="risk predictor")
+
+    def save(self, directory: str | Path) -> Path:
+        """Write the predictor to ``directory`` (safe formats only; see module docstring)."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        kind = "cv" if type(self.trajectory).__name__ == "ConstantVelocityPredictor" else "lstm"
+        if kind == "lstm":
+            from prlp.trajectory import save_model
+
+            save_model(self.trajectory, directory / "trajectory.pt")
+        self.phi_all.save(directory, "phi_all")
+        if self.phi_ttc is not None:
+            self.phi_ttc.save(directory, "phi_ttc")
+        config = {
+            "format": FORMAT,
+            "trajectory": kind,
+            "t_pred": self.t_pred,
+            "fps": self.fps,
+            "input_columns": list(self.trajectory.input_columns),
+            "min_obs": self.min_obs,
+            "max_obs": self.max_obs,
+            "ttc_cap_s": self.ttc_cap_s,
+            "phi_ttc": self.phi_ttc is not None,
+            "levels": list(LEVELS),
+        }
+        write_json(config, directory / "predictor.json")
+        return directory
+
+    @classmethod
+    def load(cls, directory: str | Path) -> RiskPredictor:
+        """Load a predictor written by :meth:`save`.
+
+        Raises:
+            InputError: Missing files, an unknown format or an untrusted classifier type.
+        """
+        directory = Path(directory)
+        config = read_json(directory / "predictor.json")
+        if config.get("format") != FORMAT:
+            raise InputError(located(directory / "predictor.json", "not a PRLP risk predictor"))
+        if config["trajectory"] == "lstm":
+            from prlp.trajectory import load_model
+
+            trajectory = load_model(directory / "trajectory.pt")
+        else:
+            from prlp.trajectory import ConstantVelocityPredictor
+
+            trajectory = ConstantVelocityPredictor(
+                t_pred=config["t_pred"],
+                fps=config["fps"],
+                input_columns=tuple(config["input_columns"]),
+            )
+        phi_ttc = LevelClassifier.load(directory, "phi_ttc") if config["phi_ttc"] else None
+        return cls(
+            trajectory,
+            LevelClassifier.load(directory, "phi_all"),
+            phi_ttc,
+            min_obs=config["min_obs"],
+            max_obs=config["max_obs"],
+            ttc_cap_s=config["ttc_cap_s"],
+        )

@@ -1,0 +1,353 @@
+"""Log and register the three models of a retrain: ``prlp-trajectory``, ``prlp-risk-classifier``,
+``prlp-risk``.
+
+Order (so that no half-registered bundle exists):
+
+1. every model is saved locally, uploaded as an MLflow *logged model* of the retrain run and
+   finalized ``READY``; a failure here marks it ``FAILED`` and registers nothing;
+2. only then are registry versions created, tagged ``prlp.status=pending`` and linked by a common
+   ``prlp.bundle`` id; if any creation fails, the versions already created in this bundle are
+   deleted (best effort: when the server itself is gone, a leftover stays ``pending``);
+3. finally every version is tagged ``prlp.status=registered``. The gate refuses versions that are
+   not ``registered``, so a leftover is never aliased champion.
+
+Formats: the trajectory model is a pyfunc around the torch ``state_dict`` file (loaded with
+``weights_only=True``); the classifier uses the sklearn flavor with ``skops`` serialization; the
+risk model is a pyfunc (models from code) around the ``RiskPredictor`` directory, with an explicit
+signature built from the ``features``/``risk`` Arrow schemas and an input example. Requirements
+are passed explicitly (inference would cost ~15 s a model) and the prlp package is bundled with
+each pyfunc (``code_paths``), so serving needs no prlp install.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import tempfile
+import uuid
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
+
+from prlp.config import MlflowParams
+from prlp.errors import InputError, PRLPError, located
+from prlp.registry.client import with_retries
+
+if TYPE_CHECKING:
+    from mlflow import MlflowClient
+    from mlflow.entities import LoggedModel
+    from mlflow.entities.model_registry import ModelVersion
+    from mlflow.models import ModelSignature
+
+TRAJECTORY = "prlp-trajectory"
+CLASSIFIER = "prlp-risk-classifier"
+RISK = "prlp-risk"
+MODEL_NAMES = (TRAJECTORY, CLASSIFIER, RISK)
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
+"""The prlp package directory, bundled with the pyfunc models."""
+
+_REQUIREMENTS = ("mlflow", "pandas", "numpy", "pyarrow", "scikit-learn", "skops", "scipy", "torch")
+
+
+@dataclass(frozen=True)
+class ModelParts:
+    """What a retrain produced, on disk.
+
+    Attributes:
+        predictor: Directory written by ``RiskPredictor.save`` (the served model).
+        classifier: A fitted scikit-learn estimator or a ``LevelClassifier`` (None = skip).
+        trajectory: The trajectory model file (torch ``state_dict`` format; None = skip, e.g.
+            the constant-velocity baseline has no weights).
+        predictor_class: ``"module:Class"`` of the predictor (default: ``prlp.predictor``).
+    """
+
+    predictor: Path
+    classifier: Any = None
+    trajectory: Path | None = None
+    predictor_class: str = "prlp.predictor:RiskPredictor"
+
+    @classmethod
+    def from_predictor_dir(cls, directory: str | Path) -> ModelParts:
+        """The parts of a directory written by ``RiskPredictor.save``.
+
+        The classifier is Φ_all (``phi_all.skops``, loaded through ``LevelClassifier.load`` and
+        its type allow-list); the trajectory model is ``trajectory.pt`` when the predictor uses
+        the LSTM (the constant-velocity baseline has no weights to register).
+
+        Raises:
+            InputError: ``predictor.json`` is missing.
+        """
+        directory = Path(directory)
+        if not (directory / "predictor.json").exists():
+            raise InputError(located(directory, "no predictor.json: not a saved RiskPredictor"))
+        from prlp.risk.classifier import LevelClassifier
+
+        trajectory = directory / "trajectory.pt"
+        return cls(
+            predictor=directory,
+            classifier=LevelClassifier.load(directory, "phi_all"),
+            trajectory=trajectory if trajectory.exists() else None,
+        )
+
+
+def pip_requirements() -> list[str]:
+    """Pinned requirements of the pyfunc models (the versions installed here)."""
+    out = []
+    for dist in _REQUIREMENTS:
+        try:
+            version = importlib.metadata.version(dist)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+        out.append(f"{dist}=={version.split('+')[0]}")
+    return out
+
+
+def features_signature() -> ModelSignature:
+    """Signature of ``prlp-risk``: ``features`` columns in, ``risk`` columns out.
+
+    Built from the Arrow schemas (nullable columns are optional inputs), not inferred from an
+    example, so it does not depend on which values the example happens to hold.
+    """
+    from mlflow.models import ModelSignature
+    from mlflow.types import ColSpec, Schema
+
+    from prlp.schema import FEATURES, RISK
+
+    def spec(schema: Any) -> Any:
+        return Schema([ColSpec(_mlflow_type(f.type), f.name, required=not f.nullable)
+                       for f in schema])  # fmt: skip
+
+    return ModelSignature(inputs=spec(FEATURES), outputs=spec(RISK))
+
+
+def example_features(rows: int = 6) -> pd.DataFrame:
+    """A small features table (one pedestrian crossing ahead) used as the input example."""
+    import numpy as np
+
+    from prlp.schema import validate
+
+    t = np.arange(rows) / 6.5
+    x = 12.0 - 1.0 * t
+    y = -3.0 + 1.3 * t
+    vx = np.r_[0.0, np.diff(x) * 6.5]
+    vy = np.r_[0.0, np.diff(y) * 6.5]
+    dist = np.hypot(x, y)
+    closing = -(vx * x + vy * y) / dist
+    ttc = np.where(closing > 0, np.minimum(dist / np.where(closing > 0, closing, 1.0), 10.0), 10.0)
+    df = pd.DataFrame(
+        {
+            "dataset": "example", "scene": "example", "track_id": "example-1",
+            "frame": np.arange(rows), "t": t, "x": x, "y": y, "ego_speed": 5.0,
+            "ego_yaw_rate": 0.0, "source": "example", "vx": vx, "vy": vy, "ttc": ttc,
+        }
+    )  # fmt: skip
+    return validate(df, "features", "example features")
+
+
+def save_risk_model(parts: ModelParts, path: Path, example: pd.DataFrame | None = None) -> None:
+    """Write the ``prlp-risk`` pyfunc model to ``path`` (a new directory)."""
+    import mlflow.pyfunc
+
+    example = example_features() if example is None else example
+    mlflow.pyfunc.save_model(
+        str(path),
+        python_model=str(Path(__file__).with_name("risk_model_code.py")),
+        artifacts={"predictor": str(parts.predictor)},
+        model_config={"predictor_class": parts.predictor_class},
+        signature=features_signature(),
+        input_example=example.head(20),
+        pip_requirements=pip_requirements(),
+        code_paths=[str(PACKAGE_DIR)],
+    )
+
+
+def save_trajectory_model(model_file: Path, path: Path, max_obs: int | None = None) -> None:
+    """Write the ``prlp-trajectory`` pyfunc model (around the state-dict file) to ``path``."""
+    import mlflow.pyfunc
+
+    files = {"model": str(model_file)}
+    sidecar = model_file.with_name(model_file.name + ".json")
+    if sidecar.exists():
+        files["config"] = str(sidecar)
+    mlflow.pyfunc.save_model(
+        str(path),
+        python_model=str(Path(__file__).with_name("trajectory_model_code.py")),
+        artifacts=files,
+        model_config={"max_obs": max_obs} if max_obs else None,
+        pip_requirements=pip_requirements(),
+        code_paths=[str(PACKAGE_DIR)],
+    )
+
+
+def save_classifier_model(classifier: Any, path: Path) -> None:
+    """Write the ``prlp-risk-classifier`` sklearn model (skops serialization) to ``path``."""
+    import mlflow.sklearn
+    import skops.io
+
+    metadata = None
+    if hasattr(classifier, "pipeline"):  # prlp.risk.classifier.LevelClassifier
+        metadata = {
+            "kernel": classifier.kernel,
+            "features": list(classifier.features),
+            "classes": [str(c) for c in classifier.classes_],
+        }
+        classifier = classifier.pipeline
+    trusted = skops.io.get_untrusted_types(data=skops.io.dumps(classifier))
+    mlflow.sklearn.save_model(
+        classifier,
+        str(path),
+        serialization_format="skops",
+        skops_trusted_types=trusted,
+        pip_requirements=pip_requirements(),
+        metadata=metadata,
+    )
+
+
+def log_models(
+    client: MlflowClient,
+    run_id: str,
+    parts: ModelParts,
+    params: MlflowParams,
+    example: pd.DataFrame | None = None,
+) -> dict[str, str]:
+    """Save and upload the models as logged models of ``run_id``; nothing is registered yet.
+
+    Returns:
+        ``{registered model name: LoggedModel}`` (all finalized ``READY``).
+    """
+    experiment_id = client.get_run(run_id).info.experiment_id
+    savers: list[tuple[str, Any]] = [(RISK, lambda p: save_risk_model(parts, p, example))]
+    if parts.classifier is not None:
+        savers.insert(0, (CLASSIFIER, lambda p: save_classifier_model(parts.classifier, p)))
+    if parts.trajectory is not None:
+        savers.insert(0, (TRAJECTORY, lambda p: save_trajectory_model(Path(parts.trajectory), p)))
+    logged: dict[str, LoggedModel] = {}
+    with tempfile.TemporaryDirectory(prefix="prlp-models-") as tmp:
+        for name, save in savers:
+            local = Path(tmp) / name
+            save(local)
+            model = with_retries(
+                lambda n=name: client.create_logged_model(
+                    experiment_id, name=n, source_run_id=run_id, tags={"prlp.model": n}
+                ),
+                f"create logged model {name}",
+                params,
+                client.tracking_uri,
+            )
+            try:
+                with_retries(
+                    lambda m=model.model_id, d=local: client.log_model_artifacts(m, str(d)),
+                    f"upload model {name}",
+                    params,
+                    client.tracking_uri,
+                )
+                model = client.finalize_logged_model(model.model_id, "READY")
+            except BaseException:
+                _quietly(lambda m=model.model_id: client.finalize_logged_model(m, "FAILED"))
+                raise
+            logged[name] = model
+    return logged
+
+
+def register_bundle(
+    client: MlflowClient,
+    run_id: str,
+    logged: Mapping[str, LoggedModel],
+    tags: Mapping[str, str],
+    params: MlflowParams,
+) -> dict[str, ModelVersion]:
+    """Create one registry version per logged model, all or none (see the module docstring).
+
+    Args:
+        client: MLflow client.
+        run_id: The retrain run.
+        logged: ``{registered model name: LoggedModel}`` from :func:`log_models`.
+        tags: Tags for every version (gate metrics, lineage).
+        params: Retry policy.
+
+    Returns:
+        ``{name: ModelVersion}``, every version tagged ``prlp.status=registered``.
+
+    Raises:
+        PRLPError: Registration failed; the versions created so far were deleted.
+    """
+    bundle = uuid.uuid4().hex[:12]
+    created: dict[str, ModelVersion] = {}
+    base = {**tags, "prlp.bundle": bundle, "prlp.status": "pending", "prlp.run_id": run_id}
+    try:
+        for name in MODEL_NAMES:
+            if name not in logged:
+                continue
+            ensure_registered_model(client, name, params)
+            # The artifact location, not "models:/<id>": a direct-database store resolves the
+            # latter through the *global* tracking URI, not this client's.
+            created[name] = with_retries(
+                lambda n=name: client.create_model_version(
+                    n, source=logged[n].artifact_location, run_id=run_id, tags=base,
+                    model_id=logged[n].model_id,
+                ),  # fmt: skip
+                f"register a version of {name}",
+                params,
+                client.tracking_uri,
+            )
+        links = {f"prlp.version.{n}": v.version for n, v in created.items()}
+        for name, mv in created.items():
+            for key, value in {**links, "prlp.status": "registered"}.items():
+                with_retries(
+                    lambda n=name, v=mv.version, k=key, val=value: client.set_model_version_tag(
+                        n, v, k, val
+                    ),
+                    f"tag {name} version {mv.version}",
+                    params,
+                    client.tracking_uri,
+                )
+    except Exception as exc:
+        for name, mv in created.items():
+            _quietly(lambda n=name, v=mv.version: client.delete_model_version(n, v))
+        if isinstance(exc, PRLPError):
+            raise
+        raise PRLPError(f"registering the models of run {run_id} failed: {exc}") from exc
+    return created
+
+
+def ensure_registered_model(client: MlflowClient, name: str, params: MlflowParams) -> None:
+    """Create the registered model ``name`` unless it exists (safe when racing another run)."""
+    from mlflow.exceptions import MlflowException
+
+    def create() -> None:
+        try:
+            client.create_registered_model(name, description=_DESCRIPTIONS.get(name))
+        except MlflowException as exc:
+            if exc.error_code != "RESOURCE_ALREADY_EXISTS":
+                raise
+
+    with_retries(create, f"create registered model {name}", params, client.tracking_uri)
+
+
+_DESCRIPTIONS = {
+    TRAJECTORY: "Pedestrian trajectory predictor (LSTM state_dict, pyfunc).",
+    CLASSIFIER: "Risk-level classifier (scikit-learn SVM, skops).",
+    RISK: "Composed risk predictor: observed tracks -> future risk-level sequence (pyfunc).",
+}
+
+
+def _mlflow_type(arrow_type: Any) -> str:
+    import pyarrow as pa
+
+    if pa.types.is_string(arrow_type):
+        return "string"
+    if pa.types.is_integer(arrow_type):
+        return "long"
+    if pa.types.is_boolean(arrow_type):
+        return "boolean"
+    return "double"
+
+
+def _quietly(call: Any) -> None:
+    try:
+        call()
+    except Exception:  # noqa: S110 - cleanup after a failure must not hide the failure
+        pass

@@ -1,0 +1,403 @@
+"""Apply the promotion gate in the registry: aliases ``challenger`` and ``champion``.
+
+A newly registered ``prlp-risk`` version (with its trajectory and classifier versions) becomes
+``challenger``. The gate (:func:`prlp.registry.gate.decide`) compares it with the current
+``champion``; if it passes, ``champion`` moves to it (components first, ``prlp-risk`` last: the
+``prlp-risk`` alias is the one serving reads) and ``challenger`` is removed from it. A rejected
+version stays registered and keeps ``challenger`` until a newer candidate arrives; it is never
+aliased ``champion``. Decision, reason and numbers are tags on the version and on the run, plus a
+markdown artifact ``gate/decision-v<version>.md`` on the run.
+
+**Concurrency.** An MLflow alias points at exactly one version, so there is always at most one
+champion; the danger of two retrains finishing together is a lost update (both compare with the
+old champion, the worse one writes last). The read-decide-write section therefore runs under
+:class:`RegistryLock`, a mutex *in the registry itself*: acquiring it creates the registered model
+``prlp-gate-lock``, which the store's unique name constraint lets exactly one client do, whether
+the clients are threads, processes or machines sharing the tracking server (sqlite or PostgreSQL
+behind it, or direct database URIs). A file lock would only serialize one machine, and a
+PostgreSQL advisory lock is out of reach of clients that talk HTTP to the server. The lock
+carries its owner and an expiry; a holder that crashed is taken over after ``lock_ttl_s``. As a
+fence, every decision increments ``prlp.gate.sequence`` on ``prlp-risk`` and the champion alias is
+read back after it is set: a mismatch (possible only after a stale-lock takeover race) raises.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import socket
+import tempfile
+import time
+import uuid
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
+
+from prlp.config import GateParams, MlflowParams, Params
+from prlp.errors import InputError, PRLPError, located
+from prlp.registry.client import check_reachable, make_client, with_retries
+from prlp.registry.gate import GateDecision, GateMetrics, decide
+from prlp.registry.models import (
+    CLASSIFIER,
+    MODEL_NAMES,
+    RISK,
+    TRAJECTORY,
+    ModelParts,
+    log_models,
+    register_bundle,
+)
+
+if TYPE_CHECKING:
+    from mlflow import MlflowClient
+    from mlflow.entities.model_registry import ModelVersion
+
+CHAMPION = "champion"
+CHALLENGER = "challenger"
+LOCK_MODEL = "prlp-gate-lock"
+METRICS_TAG = "prlp.gate.metrics"
+SEQUENCE_TAG = "prlp.gate.sequence"
+
+
+class GateLockTimeout(PRLPError):
+    """Another promotion held the gate lock for longer than the timeout."""
+
+
+class RegistryLock:
+    """Cross-process, cross-machine mutex stored in the MLflow registry (see module docstring).
+
+    Args:
+        client: MLflow client.
+        params: ``lock_timeout_s`` (how long to wait), ``lock_ttl_s`` (when a lock is stale).
+        name: Registered-model name used as the lock.
+    """
+
+    def __init__(self, client: MlflowClient, params: MlflowParams, name: str = LOCK_MODEL) -> None:
+        self.client = client
+        self.params = params
+        self.name = name
+        self.token = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+    def __enter__(self) -> RegistryLock:
+        self.acquire()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+    def acquire(self) -> None:
+        """Wait until this client holds the lock.
+
+        Raises:
+            GateLockTimeout: Still held by someone else after ``lock_timeout_s``.
+        """
+        from mlflow.exceptions import MlflowException
+
+        deadline = time.monotonic() + self.params.lock_timeout_s
+        while True:
+            expires = time.time() + self.params.lock_ttl_s
+            try:
+                with_retries(
+                    lambda e=expires: self.client.create_registered_model(
+                        self.name,
+                        tags={"owner": self.token, "expires_at": f"{e:.3f}"},
+                        description="Held while the PRLP promotion gate runs. Safe to delete "
+                        "when its expires_at (unix time) has passed.",
+                    ),
+                    "take the gate lock",
+                    self.params,
+                    self.client.tracking_uri,
+                )
+                return
+            except MlflowException as exc:
+                if exc.error_code != "RESOURCE_ALREADY_EXISTS":
+                    raise
+            holder = self._holder()
+            if holder is not None and float(holder.get("expires_at", "0")) < time.time():
+                self._delete()  # stale: its owner died or overran the TTL
+                continue
+            if time.monotonic() > deadline:
+                owner = holder.get("owner", "?") if holder else "?"
+                raise GateLockTimeout(
+                    f"promotion gate lock {self.name!r} on {self.client.tracking_uri} still held "
+                    f"by {owner} after {self.params.lock_timeout_s:g} s"
+                )
+            time.sleep(0.05 + random.random() * 0.2)
+
+    def release(self) -> None:
+        """Drop the lock if this client still owns it."""
+        holder = self._holder()
+        if holder is not None and holder.get("owner") == self.token:
+            self._delete()
+
+    def _holder(self) -> dict[str, str] | None:
+        from mlflow.exceptions import MlflowException
+
+        try:
+            return dict(self.client.get_registered_model(self.name).tags)
+        except MlflowException as exc:
+            if exc.error_code == "RESOURCE_DOES_NOT_EXIST":
+                return None
+            raise
+
+    def _delete(self) -> None:
+        from mlflow.exceptions import MlflowException
+
+        try:
+            self.client.delete_registered_model(self.name)
+        except MlflowException as exc:
+            if exc.error_code != "RESOURCE_DOES_NOT_EXIST":
+                raise
+
+
+def version_by_alias(client: MlflowClient, name: str, alias: str) -> ModelVersion | None:
+    """The version of ``name`` behind ``alias``, or None (no such alias or model)."""
+    from mlflow.exceptions import MlflowException
+
+    try:
+        return client.get_model_version_by_alias(name, alias)
+    except MlflowException as exc:
+        if exc.error_code in ("RESOURCE_DOES_NOT_EXIST", "INVALID_PARAMETER_VALUE", "NOT_FOUND"):
+            return None
+        raise
+
+
+def stored_metrics(version: ModelVersion) -> GateMetrics | None:
+    """The gate metrics recorded on a version at registration (None if absent or unreadable)."""
+    text = (version.tags or {}).get(METRICS_TAG)
+    if not text:
+        return None
+    try:
+        return GateMetrics.from_json(text)
+    except (ValueError, TypeError):
+        return None
+
+
+def gate_version(
+    client: MlflowClient,
+    version: str,
+    gate: GateParams,
+    mlflow_params: MlflowParams,
+    *,
+    champion_metrics: Mapping[str, GateMetrics] | None = None,
+    critical_hook: Callable[[], None] | None = None,
+) -> GateDecision:
+    """Run the gate on ``prlp-risk`` version ``version`` and move the aliases accordingly.
+
+    Args:
+        client: MLflow client.
+        version: The candidate version of ``prlp-risk``.
+        gate: Thresholds and tolerances.
+        mlflow_params: Retry and lock settings.
+        champion_metrics: Champion metrics re-evaluated on the candidate's audit set, keyed by
+            the champion version they belong to (used only if that version is still champion).
+        critical_hook: Called inside the locked section (tests widen the race window with it).
+
+    Returns:
+        The decision (already applied).
+
+    Raises:
+        PRLPError: The version does not exist, is not fully registered, or the fence check
+            failed; RegistryUnavailable when the server is gone.
+    """
+
+    def retry(call: Callable[[], Any], what: str) -> Any:
+        return with_retries(call, what, mlflow_params, client.tracking_uri)
+
+    candidate = retry(lambda: client.get_model_version(RISK, str(version)), "read the candidate")
+    if (candidate.tags or {}).get("prlp.status") != "registered":
+        raise PRLPError(
+            f"{RISK} version {version} is not fully registered "
+            f"(prlp.status={candidate.tags.get('prlp.status')!r}); refusing to gate it"
+        )
+    with RegistryLock(client, mlflow_params):
+        if critical_hook is not None:
+            critical_hook()
+        components = _components(candidate)
+        for name, ver in components.items():
+            retry(lambda n=name, v=ver: client.set_registered_model_alias(n, CHALLENGER, v),
+                  "set challenger")  # fmt: skip
+        champ = version_by_alias(client, RISK, CHAMPION)
+        cand_metrics = stored_metrics(candidate) or GateMetrics(datasets={})
+        champ_metrics = None
+        if champ is not None and champ.version != candidate.version:
+            override = (champion_metrics or {}).get(champ.version)
+            champ_metrics = override if override is not None else stored_metrics(champ)
+            if champ_metrics is None:
+                champ_metrics = GateMetrics(datasets={})
+        if champ is not None and champ.version == candidate.version:
+            decision = GateDecision(
+                True, f"version {version} is already champion", cand_metrics, None, [],
+                candidate.version, champ.version,
+            )  # fmt: skip
+        else:
+            decision = decide(
+                cand_metrics,
+                champ_metrics,
+                gate,
+                version=candidate.version,
+                champion_version=champ.version if champ else None,
+            )
+        registered = retry(lambda: client.get_registered_model(RISK), "read the registry")
+        sequence = int((registered.tags or {}).get(SEQUENCE_TAG, "0")) + 1
+        tags = {**decision.tags(), SEQUENCE_TAG: str(sequence), "prlp.gate.time": _now()}
+        for key, value in tags.items():
+            retry(lambda k=key, v=value: client.set_model_version_tag(RISK, candidate.version,
+                  k, v), "tag the version")  # fmt: skip
+        if decision.promote:
+            for name, ver in components.items():  # RISK last: serving reads prlp-risk@champion
+                retry(lambda n=name, v=ver: client.set_registered_model_alias(n, CHAMPION, v),
+                      "set champion")  # fmt: skip
+                retry(lambda n=name: client.delete_registered_model_alias(n, CHALLENGER),
+                      "clear challenger")  # fmt: skip
+            now = version_by_alias(client, RISK, CHAMPION)
+            if now is None or now.version != candidate.version:
+                raise PRLPError(
+                    f"concurrent promotion detected: {RISK}@champion is "
+                    f"{now.version if now else 'unset'} right after setting it to {version}"
+                )
+        retry(lambda: client.set_registered_model_tag(RISK, SEQUENCE_TAG, str(sequence)),
+              "record the gate sequence")  # fmt: skip
+        retry(lambda: client.set_registered_model_tag(RISK, "prlp.gate.last",
+              f"v{candidate.version} {decision.verdict} (#{sequence})"), "tag registry")  # fmt: skip
+    _record_on_run(client, candidate, decision, tags, mlflow_params)
+    return decision
+
+
+def register_and_gate(
+    run_id: str,
+    parts: ModelParts,
+    metrics: Mapping[str, Any] | Path,
+    params: Params,
+    *,
+    example: pd.DataFrame | None = None,
+    audit_id: str | None = None,
+    evaluate_champion: Callable[[Path], Mapping[str, Any]] | None = None,
+    client: MlflowClient | None = None,
+) -> GateDecision:
+    """Log the models of a retrain run, register them as one bundle, and gate the risk model.
+
+    Args:
+        run_id: The retrain (parent) run from :func:`prlp.registry.tracking.log_retrain`.
+        parts: The models on disk.
+        metrics: Content of ``metrics/risk.json`` (or its path, or the metrics directory).
+        params: The validated params (``gate`` and ``mlflow`` sections are read).
+        example: Input example for ``prlp-risk`` (default: a small synthetic track).
+        audit_id: Id of the audit set behind ``metrics`` (default: the run's ``prlp.audit_id``).
+        evaluate_champion: Called with the downloaded champion predictor directory when the
+            champion's stored metrics come from a different audit set; returns its risk metrics
+            on the candidate's audit set. Without it such a candidate is rejected.
+        client: MLflow client (default: :func:`prlp.registry.client.make_client`).
+
+    Returns:
+        The gate decision (``decision.version`` is the new ``prlp-risk`` version).
+
+    Raises:
+        RegistryUnavailable: The server did not answer after the retries (nothing registered).
+        PRLPError: Registration failed (partial versions deleted).
+    """
+    mp = params.mlflow
+    client = client or make_client(mp)
+    risk = _risk_metrics(metrics)
+    check_reachable(client, mp)
+    run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
+    audit_id = audit_id or run.data.tags.get("prlp.audit_id")
+    cand = GateMetrics.from_risk_metrics(risk, audit_id=audit_id)
+    logged = log_models(client, run_id, parts, mp, example)
+    tags = {METRICS_TAG: cand.to_json(), "prlp.datasets": ",".join(sorted(cand.datasets))}
+    for ds, m in sorted(cand.datasets.items()):
+        tags[f"prlp.metric.{ds}.accuracy"] = f"{m.accuracy:.6g}"
+        tags[f"prlp.metric.{ds}.dangerous_error"] = f"{m.dangerous_error:.6g}"
+        tags[f"prlp.metric.{ds}.alert_error"] = f"{m.alert_error:.6g}"
+    if audit_id:
+        tags["prlp.audit_id"] = audit_id
+    versions = register_bundle(client, run_id, logged, tags, mp)
+    overrides = _reevaluate_champion(client, cand, evaluate_champion, mp)
+    return gate_version(client, versions[RISK].version, params.gate, mp, champion_metrics=overrides)
+
+
+def _reevaluate_champion(
+    client: MlflowClient,
+    cand: GateMetrics,
+    evaluate: Callable[[Path], Mapping[str, Any]] | None,
+    mp: MlflowParams,
+) -> dict[str, GateMetrics]:
+    """Champion metrics on the candidate's audit set, when they differ and an evaluator exists."""
+    champ = version_by_alias(client, RISK, CHAMPION)
+    if champ is None or evaluate is None:
+        return {}
+    stored = stored_metrics(champ)
+    if stored is not None and (stored.audit_id == cand.audit_id or not cand.audit_id):
+        return {}
+    import mlflow.artifacts
+
+    with tempfile.TemporaryDirectory(prefix="prlp-champion-") as tmp:
+        local = with_retries(
+            lambda: mlflow.artifacts.download_artifacts(
+                artifact_uri=f"models:/{RISK}/{champ.version}", dst_path=tmp,
+                tracking_uri=client.tracking_uri,
+            ),  # fmt: skip
+            "download the champion",
+            mp,
+            client.tracking_uri,
+        )
+        risk = evaluate(Path(local) / "artifacts" / "predictor")
+    return {champ.version: GateMetrics.from_risk_metrics(risk, audit_id=cand.audit_id)}
+
+
+def _components(candidate: ModelVersion) -> dict[str, str]:
+    """``{name: version}`` of the candidate's bundle, ``prlp-risk`` last."""
+    tags = candidate.tags or {}
+    out = {
+        name: tags[f"prlp.version.{name}"]
+        for name in (TRAJECTORY, CLASSIFIER)
+        if f"prlp.version.{name}" in tags
+    }
+    out[RISK] = candidate.version
+    assert list(out)[-1] == RISK and set(out) <= set(MODEL_NAMES)
+    return out
+
+
+def _record_on_run(
+    client: MlflowClient,
+    candidate: ModelVersion,
+    decision: GateDecision,
+    tags: Mapping[str, str],
+    mp: MlflowParams,
+) -> None:
+    """Decision tags and the markdown summary on the candidate's run."""
+    if not candidate.run_id:
+        return
+    run_id = candidate.run_id
+    for key, value in {**tags, "prlp.gate.version": candidate.version}.items():
+        with_retries(lambda k=key, v=value: client.set_tag(run_id, k, v), "tag the run", mp,
+                     client.tracking_uri)  # fmt: skip
+    with_retries(
+        lambda: client.log_text(
+            run_id, decision.to_markdown(), f"gate/decision-v{candidate.version}.md"
+        ),
+        "log the gate summary",
+        mp,
+        client.tracking_uri,
+    )
+
+
+def _risk_metrics(metrics: Mapping[str, Any] | Path) -> Mapping[str, Any]:
+    if isinstance(metrics, Mapping):
+        return metrics
+    path = Path(metrics)
+    if path.is_dir():
+        path = path / "risk.json"
+    try:
+        content = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(located(path, f"cannot read the risk metrics ({exc})")) from exc
+    if not isinstance(content, dict):
+        raise InputError(located(path, "expected one top-level key per dataset"))
+    return content
+
+
+def _now() -> str:
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())

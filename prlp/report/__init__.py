@@ -1,0 +1,1 @@
+"""Reports: data summaries and plots (matplotlib, Agg backend, imported lazily)."""

@@ -1,0 +1,281 @@
+"""A self-contained HTML run report (no CDN, figures inlined as base64 PNG).
+
+The report reads what the pipeline already wrote — the DVC metrics JSON files and the PNG figures
+in the plots folder — so it can be rebuilt for any run, and is logged to MLflow as one artifact.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from prlp.io import atomic_path
+
+
+@dataclass(frozen=True)
+class ReportSection:
+    """One section of the report: a title, the metrics file it tabulates, the figures it shows.
+
+    Attributes:
+        key: Anchor id.
+        title: Heading shown in the report.
+        metrics_file: Name of the metrics JSON in the metrics folder, or None.
+        figure_words: A figure belongs to the section if its file name contains one of these.
+        caption: One-line explanation under the heading (the paper's counterpart).
+    """
+
+    key: str
+    title: str
+    metrics_file: str | None
+    figure_words: tuple[str, ...]
+    caption: str
+
+
+SECTIONS: tuple[ReportSection, ...] = (
+    ReportSection(
+        "data",
+        "Data summary",
+        "stats.json",
+        ("stats", "feature", "distribution"),
+        "Tracks, points and rate per dataset (paper Table I) and feature distributions "
+        "(paper Fig. 6).",
+    ),
+    ReportSection(
+        "trajectory",
+        "Trajectory prediction",
+        "trajectory.json",
+        ("trajectory", "ade", "fde"),
+        "ADE/FDE of the LSTM against the constant-velocity baseline on the same "
+        "track-grouped folds (paper Fig. 7).",
+    ),
+    ReportSection(
+        "clustering",
+        "Risk-level discovery",
+        "clustering.json",
+        ("cluster", "aic", "bic", "silhouette", "kpca", "spectral"),
+        "Choice of K and method by AIC/BIC and silhouette (paper Figs. 8, 9) and the "
+        "discovered levels in position, velocity and TTC (paper Figs. 11, 12).",
+    ),
+    ReportSection(
+        "classifier",
+        "Risk-level classifiers",
+        "classifier.json",
+        ("classifier", "svm"),
+        "Cross-validated accuracy and prediction speed of kernel SVMs on S_all and on "
+        "TTC (paper Tables II, III).",
+    ),
+    ReportSection(
+        "risk",
+        "Future risk-level sequences",
+        "risk.json",
+        ("confusion", "timeline", "risk"),
+        "End-to-end accuracy of predicted risk sequences against the levels of the true "
+        "future states, with baselines (paper Figs. 13, 14).",
+    ),
+    ReportSection(
+        "gate",
+        "Promotion gate",
+        "gate.json",
+        ("gate",),
+        "Whether this run's model became champion, and why.",
+    ),
+)
+
+_STYLE = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2rem auto;
+max-width:1100px;color:#1d1d1f;line-height:1.45;padding:0 1rem}
+h1{font-size:1.7rem;margin-bottom:.2rem}
+h2{border-bottom:2px solid #e5e5ea;padding-bottom:.2rem;margin-top:2.2rem}
+.caption{color:#555}.meta{color:#666;font-size:.9rem}
+table{border-collapse:collapse;margin:.8rem 0;font-size:.88rem}
+th,td{border:1px solid #d2d2d7;padding:.25rem .55rem;text-align:right}
+th{background:#f5f5f7}td.k,th.k{text-align:left}
+figure{display:inline-block;margin:.6rem .6rem .6rem 0;max-width:100%}
+figure img{max-width:100%;border:1px solid #e5e5ea}
+figcaption{font-size:.8rem;color:#666}
+nav a{margin-right:1rem}
+.decision-promote{color:#0a7d29;font-weight:600}.decision-reject{color:#b00020;font-weight:600}
+"""
+
+
+def build_report(
+    metrics_dir: str | Path,
+    plots_dir: str | Path,
+    out: str | Path,
+    *,
+    title: str = "PRLP run report",
+    meta: Mapping[str, str] | None = None,
+    sections: Iterable[ReportSection] = SECTIONS,
+) -> Path:
+    """Write the HTML report.
+
+    Args:
+        metrics_dir: Folder holding the metrics JSON files (``trajectory.json`` ...).
+        plots_dir: Folder searched recursively for PNG figures.
+        out: Destination HTML file (written atomically).
+        title: Page title.
+        meta: Key/value lines shown under the title (run id, commit, datasets ...).
+        sections: The sections to render, in order.
+
+    Returns:
+        The report path.
+    """
+    metrics_dir, plots_dir = Path(metrics_dir), Path(plots_dir)
+    figures = sorted(plots_dir.rglob("*.png")) if plots_dir.exists() else []
+    used: set[Path] = set()
+    body: list[str] = []
+    sections = list(sections)
+    for section in sections:
+        mine = [f for f in figures if f not in used and _matches(f, section.figure_words)]
+        used.update(mine)
+        body.append(_section_html(section, metrics_dir, mine))
+    rest = [f for f in figures if f not in used]
+    if rest:
+        body.append("<h2 id='other'>Other figures</h2>" + "".join(_figure(f) for f in rest))
+    nav = " ".join(f"<a href='#{s.key}'>{html.escape(s.title)}</a>" for s in sections)
+    meta_html = "".join(
+        f"<div class='meta'><b>{html.escape(k)}</b>: {html.escape(str(v))}</div>"
+        for k, v in (meta or {}).items()
+    )
+    page = (
+        "<!DOCTYPE html><html lang='en'><head><meta charset='utf-8'>"
+        f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>"
+        f"<h1>{html.escape(title)}</h1>{meta_html}<nav>{nav}</nav>{''.join(body)}</body></html>"
+    )
+    out = Path(out)
+    with atomic_path(out) as tmp:
+        tmp.write_text(page, encoding="utf-8")
+    return out
+
+
+def _matches(path: Path, words: tuple[str, ...]) -> bool:
+    name = path.stem.lower()
+    return any(w in name for w in words)
+
+
+def _section_html(section: ReportSection, metrics_dir: Path, figures: list[Path]) -> str:
+    parts = [
+        f"<h2 id='{section.key}'>{html.escape(section.title)}</h2>",
+        f"<p class='caption'>{html.escape(section.caption)}</p>",
+    ]
+    data = _load(metrics_dir / section.metrics_file) if section.metrics_file else None
+    if data is None and not figures:
+        parts.append("<p class='meta'>Not produced in this run.</p>")
+    if data is not None:
+        parts.append(_render_metrics(section.key, data))
+    parts.extend(_figure(f) for f in figures)
+    return "".join(parts)
+
+
+def _load(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def _figure(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode("ascii")
+    name = html.escape(path.stem.replace("_", " "))
+    return (
+        f"<figure><img alt='{name}' src='data:image/png;base64,{data}'>"
+        f"<figcaption>{name}</figcaption></figure>"
+    )
+
+
+def _render_metrics(key: str, data: Any) -> str:
+    """Tables for the known metrics layouts; a generic nested table otherwise."""
+    if key == "trajectory" and isinstance(data, dict):
+        return "".join(_trajectory_table(ds, entry) for ds, entry in sorted(data.items()))
+    if key == "classifier" and isinstance(data, dict):
+        return "".join(_classifier_table(ds, entry) for ds, entry in sorted(data.items()))
+    if key == "risk" and isinstance(data, dict):
+        return "".join(_risk_table(ds, entry) for ds, entry in sorted(data.items()))
+    if key == "gate" and isinstance(data, dict):
+        return _gate_html(data)
+    return _generic(data)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:,.4g}" if abs(value) >= 1000 else f"{value:.4g}"
+    return html.escape(str(value))
+
+
+def _table(header: list[str], rows: list[list[Any]]) -> str:
+    head = "".join(
+        f"<th{' class=k' if i == 0 else ''}>{html.escape(h)}</th>" for i, h in enumerate(header)
+    )
+    body = "".join(
+        "<tr>"
+        + "".join(f"<td{' class=k' if i == 0 else ''}>{_fmt(v)}</td>" for i, v in enumerate(row))
+        + "</tr>"
+        for row in rows
+    )
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _trajectory_table(ds: str, entry: Any) -> str:
+    try:
+        ade, fde = entry["ade"], entry.get("fde", {})
+        horizons = list(range(1, len(next(iter(ade.values()))) + 1))
+        rows = [[f"ADE {m}", *ade[m]] for m in ade] + [[f"FDE {m}", *fde[m]] for m in fde]
+        return f"<h3>{html.escape(ds)}</h3>" + _table(
+            ["metric (m)", *[f"T={h}" for h in horizons]], rows
+        )
+    except (KeyError, TypeError, StopIteration):
+        return f"<h3>{html.escape(ds)}</h3>" + _generic(entry)
+
+
+def _classifier_table(ds: str, entry: Any) -> str:
+    try:
+        rows = [
+            [f"{inputs} / {kernel}", vals["accuracy"], vals["obs_per_s"]]
+            for inputs, kernels in entry.items()
+            if isinstance(kernels, dict)
+            for kernel, vals in kernels.items()
+            if isinstance(vals, dict) and "accuracy" in vals
+        ]
+        return f"<h3>{html.escape(ds)}</h3>" + _table(
+            ["inputs / kernel", "CV accuracy", "observations/s"], rows
+        )
+    except (KeyError, TypeError, AttributeError):
+        return f"<h3>{html.escape(ds)}</h3>" + _generic(entry)
+
+
+def _risk_table(ds: str, entry: Any) -> str:
+    try:
+        labels, confusion = entry["labels"], entry["confusion"]
+        rows = [[f"true {lab}", *row] for lab, row in zip(labels, confusion, strict=True)]
+        errors = [[lab, entry["error"].get(lab, float("nan"))] for lab in labels]
+        return (
+            f"<h3>{html.escape(ds)}: accuracy {_fmt(entry['accuracy'])}</h3>"
+            + _table(["", *[f"pred {lab}" for lab in labels]], rows)
+            + _table(["level", "miss rate"], errors)
+        )
+    except (KeyError, TypeError, ValueError):
+        return f"<h3>{html.escape(ds)}</h3>" + _generic(entry)
+
+
+def _gate_html(data: dict[str, Any]) -> str:
+    promoted = bool(data.get("promote"))
+    cls = "decision-promote" if promoted else "decision-reject"
+    verdict = "promoted to champion" if promoted else "not promoted"
+    return (
+        f"<p class='{cls}'>Decision: {verdict}</p>"
+        f"<p>{html.escape(str(data.get('reason', '')))}</p>" + _generic(data)
+    )
+
+
+def _generic(data: Any) -> str:
+    if isinstance(data, dict):
+        rows = [
+            [k, json.dumps(v) if isinstance(v, dict | list) else v] for k, v in sorted(data.items())
+        ]
+        return _table(["key", "value"], rows)
+    return f"<pre>{html.escape(json.dumps(data, indent=2))}</pre>"

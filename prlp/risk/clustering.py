@@ -1,0 +1,341 @@
+"""Risk-level discovery by clustering pedestrian feature states (paper section 2.3, eqs. 12–19).
+
+:class:`RiskClusterer` standardises the states, embeds them (:mod:`prlp.risk.embedding`) and runs
+KMeans in the embedding:
+
+* ``kpca_kmc``: RBF kernel PCA + KMeans (KPCA-KMC).
+* ``sc``: spectral clustering, KMeans on the first K Laplacian eigenvectors of a Gaussian kNN graph.
+
+Above ``exact_max_states`` states the embeddings are approximated (and above 200,000 KMeans is
+MiniBatchKMeans), so a million states cluster in minutes.
+
+:func:`sweep` runs K = k_min..k_max for both methods with one embedding per method and reports
+the paper's AIC/BIC (eqs. 15–16), a likelihood form of them, and mean silhouettes; :func:`select`
+applies the documented K/method rule.
+
+**Why a second AIC/BIC.** Eqs. 15–16 add a penalty ``2KN`` or ``ln(M)KN`` to the raw
+within-cluster sum of squares (SSE). The SSE has the units of the data and grows with the number
+of states M, while the penalty is a few tens, so on standardised data the literal criteria fall
+with K over the whole sweep and their minimum is always ``k_max``: they cannot choose K. The SSE
+becomes commensurate with the penalty when read as a log-likelihood: for KMeans, the spherical
+Gaussian model with a shared ML variance ``σ² = SSE / (M N)`` has ``-2 ln L = M N ln(SSE / (M N))
++ const``, giving ``AIC = M N ln(SSE/(MN)) + 2KN`` and ``BIC = M N ln(SSE/(MN)) + ln(M) K N``
+(the X-means BIC). Both forms are reported; the selection rule uses the likelihood form.
+
+**Selection rule** (:func:`select`): K is the minimum of the KPCA-KMC likelihood BIC when that
+minimum lies strictly inside the sweep; otherwise (the BIC still falls at ``k_max``, usual on large
+real data that are not K Gaussian blobs) K is the elbow of the KPCA-KMC SSE curve (the K farthest
+below the chord joining its ends, on normalised axes). At that K the method with the higher mean
+silhouette in the standardised feature space wins: the common space makes the two methods'
+silhouettes comparable (each method's own embedding is a different space). ``risk.clustering.k``
+pins K (default 4, the paper's), ``risk.clustering.method`` pins the method.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+from sklearn.base import BaseEstimator, ClusterMixin
+from sklearn.cluster import KMeans, MiniBatchKMeans
+from sklearn.metrics import silhouette_samples, silhouette_score
+from sklearn.preprocessing import StandardScaler
+
+from prlp.risk.embedding import KpcaEmbedding, SpectralEmbedding, default_gamma
+
+Method = Literal["kpca_kmc", "sc"]
+METHODS: tuple[Method, ...] = ("kpca_kmc", "sc")
+
+
+MINIBATCH_ABOVE = 200_000
+"""Above this many states KMeans is MiniBatchKMeans (the embedding has only a few dimensions, so
+full Lloyd iterations stay cheap up to here)."""
+
+
+def _kmeans(
+    embedding: np.ndarray, k: int, approximate: bool, n_init: int, seed: int
+) -> KMeans | MiniBatchKMeans:
+    if approximate and len(embedding) > MINIBATCH_ABOVE:
+        return MiniBatchKMeans(
+            n_clusters=k, batch_size=8192, n_init=3, random_state=seed, max_no_improvement=20
+        ).fit(embedding)
+    return KMeans(n_clusters=k, n_init=n_init, random_state=seed).fit(embedding)
+
+
+class RiskClusterer(ClusterMixin, BaseEstimator):
+    """KPCA-KMC or spectral clustering of standardised feature states.
+
+    Args:
+        n_clusters: Number of clusters K.
+        method: ``"kpca_kmc"`` or ``"sc"``.
+        gamma: RBF width of KPCA on standardised inputs (None = 1 / n_features).
+        n_components: Kernel principal components kept by KPCA-KMC.
+        n_neighbors: kNN graph neighbours of spectral clustering.
+        exact_max_states: Above this many states use the approximations.
+        nystrom_components: Nyström landmarks of the approximate KPCA.
+        n_init: KMeans restarts (exact mode; MiniBatchKMeans uses 3).
+        random_state: Seed.
+
+    Attributes:
+        scaler_: The fitted standardisation.
+        embedding_: The clustering-space coordinates of the training states.
+        labels_: Cluster of every training state, 0..K-1.
+        cluster_centers_: KMeans centres in the embedding space.
+        centroids_: Cluster means in the input units, shape (K, n_features).
+        approximate_: Whether the approximation was used.
+    """
+
+    def __init__(
+        self,
+        n_clusters: int = 4,
+        method: Method = "kpca_kmc",
+        gamma: float | None = None,
+        n_components: int = 5,
+        n_neighbors: int = 10,
+        exact_max_states: int = 4000,
+        nystrom_components: int = 300,
+        n_init: int = 10,
+        random_state: int = 0,
+    ) -> None:
+        self.n_clusters = n_clusters
+        self.method = method
+        self.gamma = gamma
+        self.n_components = n_components
+        self.n_neighbors = n_neighbors
+        self.exact_max_states = exact_max_states
+        self.nystrom_components = nystrom_components
+        self.n_init = n_init
+        self.random_state = random_state
+
+    def _make_embedding(self, n_features: int, n_components: int) -> object:
+        if self.method == "kpca_kmc":
+            return KpcaEmbedding(
+                gamma=default_gamma(n_features, self.gamma),
+                n_components=self.n_components,
+                exact_max_states=self.exact_max_states,
+                nystrom_components=self.nystrom_components,
+                random_state=self.random_state,
+            )
+        if self.method == "sc":
+            return SpectralEmbedding(
+                n_components=n_components,
+                n_neighbors=self.n_neighbors,
+                exact_max_states=self.exact_max_states,
+                random_state=self.random_state,
+            )
+        raise ValueError(f"unknown clustering method {self.method!r}; expected one of {METHODS}")
+
+    def fit(self, X: np.ndarray, y: object = None) -> RiskClusterer:  # noqa: N803
+        """Cluster the states ``X`` (n, n_features) in input units."""
+        x = np.asarray(X, dtype=float)
+        if x.ndim != 2 or len(x) <= self.n_clusters:
+            raise ValueError(f"need a 2-D array with more than {self.n_clusters} rows")
+        self.scaler_ = StandardScaler().fit(x)
+        z = self.scaler_.transform(x)
+        self._embedder = self._make_embedding(x.shape[1], self.n_clusters)
+        self.embedding_ = self._embedder.fit_transform(z)
+        self.approximate_ = bool(self._embedder.approximate)
+        self._fit_kmeans(self.embedding_)
+        self.centroids_ = _member_means(x, self.labels_, self.n_clusters)
+        return self
+
+    def _fit_kmeans(self, embedding: np.ndarray) -> None:
+        km = _kmeans(embedding, self.n_clusters, self.approximate_, self.n_init, self.random_state)
+        self._kmeans = km
+        self.cluster_centers_ = km.cluster_centers_
+        self.labels_ = km.predict(embedding)
+
+    def transform(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
+        """Embed new states (input units) into the clustering space."""
+        return self._embedder.transform(self.scaler_.transform(np.asarray(X, dtype=float)))
+
+    def predict(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
+        """Cluster of new states (out-of-sample extension of the embedding, nearest centre)."""
+        return self._kmeans.predict(self.transform(X))
+
+
+def _member_means(x: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+    counts = np.bincount(labels, minlength=k).astype(float)
+    sums = np.zeros((k, x.shape[1]))
+    np.add.at(sums, labels, x)
+    return sums / np.maximum(counts, 1.0)[:, None]
+
+
+def sse(points: np.ndarray, labels: np.ndarray) -> float:
+    """Within-cluster sum of squared distances to the cluster means (eq. 12)."""
+    k = int(labels.max()) + 1
+    means = _member_means(points, labels, k)
+    return float(((points - means[labels]) ** 2).sum())
+
+
+def information_criteria(total_sse: float, m: int, n: int, k: int) -> dict[str, float]:
+    """AIC/BIC of a K-cluster partition of M points in N dimensions.
+
+    Returns:
+        ``aic_paper``/``bic_paper``: eqs. 15–16 literally (SSE + penalty); ``aic``/``bic``: the
+        spherical-Gaussian likelihood form ``M N ln(SSE / (M N)) + penalty`` (see module doc).
+    """
+    loglik_term = m * n * np.log(max(total_sse, 1e-300) / (m * n))
+    return {
+        "aic_paper": total_sse + 2 * k * n,
+        "bic_paper": total_sse + np.log(m) * k * n,
+        "aic": float(loglik_term + 2 * k * n),
+        "bic": float(loglik_term + np.log(m) * k * n),
+    }
+
+
+def silhouette(points: np.ndarray, labels: np.ndarray, sample: int, seed: int) -> float:
+    """Mean silhouette (eqs. 17–19), on a random sample of ``sample`` points when larger."""
+    if len(np.unique(labels)) < 2:
+        return float("nan")
+    size = sample if len(points) > sample else None
+    return float(silhouette_score(points, labels, sample_size=size, random_state=seed))
+
+
+def cluster_silhouettes(
+    points: np.ndarray, labels: np.ndarray, sample: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-point silhouettes on a sample (for Fig. 9). Returns (values, their labels)."""
+    rng = np.random.default_rng(seed)
+    take = (
+        rng.choice(len(points), size=sample, replace=False)
+        if len(points) > sample
+        else np.arange(len(points))
+    )
+    return silhouette_samples(points[take], labels[take]), labels[take]
+
+
+@dataclass
+class SweepResult:
+    """One row per (method, K): SSE, AIC/BIC both forms, mean silhouettes in two spaces."""
+
+    table: pd.DataFrame
+    n_states: int
+    approximate: bool
+
+
+def sweep(
+    x: np.ndarray,
+    ks: range | list[int],
+    *,
+    methods: tuple[Method, ...] = METHODS,
+    gamma: float | None = None,
+    n_components: int = 5,
+    n_neighbors: int = 10,
+    exact_max_states: int = 4000,
+    nystrom_components: int = 300,
+    silhouette_sample: int = 4000,
+    random_state: int = 0,
+) -> SweepResult:
+    """Cluster ``x`` for every K in ``ks`` with each method (one embedding per method).
+
+    Args:
+        x: States (n, n_features) in input units.
+        ks: Values of K.
+        methods: Methods to run.
+        gamma: KPCA RBF width (None = 1 / n_features).
+        n_components: KPCA components.
+        n_neighbors: SC kNN neighbours.
+        exact_max_states: Above this, approximations.
+        nystrom_components: Nyström landmarks.
+        silhouette_sample: States sampled for silhouettes.
+        random_state: Seed.
+
+    Returns:
+        The sweep table with columns ``method, k, sse, aic, bic, aic_paper, bic_paper,
+        silhouette`` (clustering space) and ``silhouette_std`` (standardised feature space).
+    """
+    x = np.asarray(x, dtype=float)
+    z = StandardScaler().fit_transform(x)
+    ks = list(ks)
+    rows = []
+    approximate = False
+    for method in methods:
+        clusterer = RiskClusterer(
+            n_clusters=max(ks),
+            method=method,
+            gamma=gamma,
+            n_components=n_components,
+            n_neighbors=n_neighbors,
+            exact_max_states=exact_max_states,
+            nystrom_components=nystrom_components,
+            random_state=random_state,
+        )
+        embedder = clusterer._make_embedding(x.shape[1], max(ks))
+        full = embedder.fit_transform(z)
+        approximate = approximate or embedder.approximate
+        for k in ks:
+            space = full if method == "kpca_kmc" else full[:, :k]
+            km = _kmeans(space, k, embedder.approximate, 10, random_state)
+            labels = km.predict(space)
+            total = sse(space, labels)
+            rows.append(
+                {
+                    "method": method,
+                    "k": k,
+                    "sse": total,
+                    **information_criteria(total, len(space), space.shape[1], k),
+                    "silhouette": silhouette(space, labels, silhouette_sample, random_state),
+                    "silhouette_std": silhouette(z, labels, silhouette_sample, random_state),
+                }
+            )
+    return SweepResult(pd.DataFrame(rows), n_states=len(x), approximate=approximate)
+
+
+def elbow(ks: list[int], values: list[float]) -> int:
+    """The K of a decreasing curve farthest below the chord joining its ends (normalised axes)."""
+    k = np.asarray(ks, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if len(k) < 3 or np.ptp(v) == 0:
+        return int(k[0])
+    kn = (k - k[0]) / (k[-1] - k[0])
+    vn = (v - v.min()) / np.ptp(v)
+    chord = vn[0] + (vn[-1] - vn[0]) * kn
+    return int(k[int(np.argmax(chord - vn))])
+
+
+@dataclass
+class Selection:
+    """The outcome of the K/method rule."""
+
+    k: int
+    method: Method
+    k_rule: int
+    k_reason: str
+    method_reason: str
+
+
+def select(result: SweepResult, k: int | None = None, method: str = "auto") -> Selection:
+    """Apply the documented rule (module docstring): BIC minimum or SSE elbow, then silhouette.
+
+    Args:
+        result: A sweep over both methods.
+        k: Pinned K (None = the rule's K).
+        method: ``"auto"`` or a pinned method.
+
+    Returns:
+        The chosen K and method, the K the rule alone gives and the reasons.
+    """
+    table = result.table
+    ref = table[table.method == "kpca_kmc"] if (table.method == "kpca_kmc").any() else table
+    ref = ref.sort_values("k")
+    ks = ref.k.tolist()
+    k_bic = int(ref.k.iloc[int(np.argmin(ref.bic.to_numpy()))])
+    if ks[0] < k_bic < ks[-1]:
+        k_rule, reason = k_bic, "interior minimum of the likelihood BIC"
+    else:
+        k_rule = elbow(ks, ref.sse.tolist())
+        reason = f"BIC minimum at the sweep edge (K={k_bic}): elbow of the SSE curve"
+    chosen_k = int(k) if k is not None else k_rule
+    if k is not None:
+        reason = f"pinned by risk.clustering.k (rule gives K={k_rule}: {reason})"
+    if method != "auto":
+        return Selection(chosen_k, method, k_rule, reason, "pinned by risk.clustering.method")  # type: ignore[arg-type]
+    at_k = table[table.k == chosen_k].set_index("method")["silhouette_std"]
+    if at_k.empty:
+        at_k = table.groupby("method")["silhouette_std"].mean()
+    best = str(at_k.fillna(-2.0).idxmax())
+    why = ", ".join(f"{m} {s:.3f}" for m, s in at_k.items())
+    return Selection(chosen_k, best, k_rule, reason, f"higher standardised-space silhouette ({why})")  # type: ignore[arg-type]

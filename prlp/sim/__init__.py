@@ -1,0 +1,1 @@
+"""Synthetic drives: simulated pedestrians, ego motion and sensors, recorded as bags."""

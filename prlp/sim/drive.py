@@ -1,0 +1,394 @@
+"""Synthetic drives: a simulated world recorded as a bag (ROS 1, ROS 2 sqlite3 or mcap).
+
+Sensor set-up (all in ``base_link``: origin rear-axle midpoint, x forward, y left, z up):
+
+====================  ==============================================  ========================
+topic                 message                                         rate
+====================  ==============================================  ========================
+``/velodyne_points``  PointCloud2, frame ``velodyne`` at (1.5, 0, 1.8)  10 Hz (32 beams, 0.2°)
+``/camera/image_raw``  Image bgr8, or ``/camera/image_raw/compressed``  10 Hz, +12 ms after the
+                      (JPEG) — frame ``camera_optical``                 sweep
+``/camera/camera_info``  CameraInfo 640×480, f = 500 px                  with every image
+``/odom``             Odometry ``odom`` → ``base_link``                  50 Hz
+``/detections``       vision_msgs/Detection2DArray (ground-truth boxes   with every image
+                      of visible pedestrians, jittered, 10 % missed)
+``/tf_static``        base_link → velodyne, base_link → camera_link      once
+                      (1.7, 0, 1.5) → camera_optical (rpy −90°, 0, −90°)
+====================  ==============================================  ========================
+
+Ground truth is written beside the bag as ``<bag>.truth.parquet`` in the TRACKS schema: one row
+per pedestrian and LiDAR sweep (``frame`` = sweep index = :attr:`SensorFrame.index`), ``x, y`` in
+``base_link``, plus ``range_m``, ``n_points`` (LiDAR returns on the pedestrian), ``in_camera``,
+the image box ``box_x1..box_y2`` (NaN when out of view) and ``visible`` = within
+``truth_range_m``, inside the camera's field of view and hit by at least one LiDAR ray (not fully
+occluded).
+
+Everything is deterministic for a seed (the bag's content; ROS 2 metadata has no wall-clock).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import pandas as pd
+
+from prlp.bags import msgs
+from prlp.bags.sensors import Extrinsic, Sensors
+from prlp.bags.write import FORMATS, BagWriter, Format
+from prlp.errors import InputError, located
+from prlp.sim import lidar as lidar_sim
+from prlp.sim.camera import CameraSpec, pedestrian_box, render
+from prlp.sim.world import World, scenario_world, tracks_world
+
+START_NS = 1_700_000_000 * 1_000_000_000  # stamp of the first sweep
+LIDAR_XYZ = (1.5, 0.0, 1.8)
+OPTICAL_RPY = (-np.pi / 2, 0.0, -np.pi / 2)  # camera_link (x forward) → optical (z forward)
+TOPICS = {
+    "lidar": "/velodyne_points",
+    "image_raw": "/camera/image_raw",
+    "image_jpeg": "/camera/image_raw/compressed",
+    "camera_info": "/camera/camera_info",
+    "odometry": "/odom",
+    "detections": "/detections",
+    "tf_static": "/tf_static",
+}
+_INTENSITY = {"ped": 0.35, "pole": 0.5, "car": 0.7, "building": 0.25}
+
+
+@dataclass(frozen=True)
+class DriveOptions:
+    """What a synthetic drive records.
+
+    Attributes:
+        lidar_hz: Sweep rate (Hz).
+        camera_hz: Image rate (Hz); 0 = no camera.
+        odom_hz: Odometry rate (Hz).
+        image: ``jpeg`` (CompressedImage), ``raw`` (Image bgr8) or ``none``.
+        detections: Record a ``Detection2DArray`` topic.
+        tf_static: Record ``/tf_static`` (off: extrinsics come from the sensors file).
+        truth_range_m: Farthest pedestrian counted as visible in the truth (m).
+        lidar: The LiDAR model.
+        camera: The camera.
+    """
+
+    lidar_hz: float = 10.0
+    camera_hz: float = 10.0
+    odom_hz: float = 50.0
+    image: Literal["jpeg", "raw", "none"] = "jpeg"
+    detections: bool = True
+    tf_static: bool = True
+    truth_range_m: float = 40.0
+    lidar: lidar_sim.LidarModel = field(default_factory=lidar_sim.LidarModel)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+
+
+def synthetic_sensors(options: DriveOptions | None = None) -> Sensors:
+    """The sensors map of a synthetic drive (with its extrinsics as the fallback)."""
+    options = options or DriveOptions()
+    image = {"jpeg": TOPICS["image_jpeg"], "raw": TOPICS["image_raw"]}.get(options.image)
+    has_camera = image is not None and options.camera_hz > 0
+    return Sensors(
+        lidar=TOPICS["lidar"],
+        camera_image=image if has_camera else None,
+        camera_info=TOPICS["camera_info"] if has_camera else None,
+        odometry=TOPICS["odometry"],
+        detections=TOPICS["detections"] if has_camera and options.detections else None,
+        base_frame="base_link",
+        extrinsics={
+            "velodyne": Extrinsic(xyz=LIDAR_XYZ, rpy=(0.0, 0.0, 0.0)),
+            "camera_optical": Extrinsic(xyz=options.camera.position, rpy=OPTICAL_RPY),
+        },
+    )
+
+
+def truth_path(bag: str | Path) -> Path:
+    """Where the ground truth of a bag is written: ``<bag>.truth.parquet`` beside it."""
+    bag = Path(bag)
+    return bag.with_name(bag.name + ".truth.parquet")
+
+
+def _to_base(ego: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    c, s = np.cos(ego[2]), np.sin(ego[2])
+    d = xy - ego[:2]
+    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+
+
+def _objects(world: World, ego: np.ndarray, peds_xy: np.ndarray) -> dict[str, np.ndarray]:
+    """Pedestrians, poles and boxes in the base frame at one instant."""
+    present = np.isfinite(peds_xy).all(axis=1)
+    ped_idx = np.flatnonzero(present)
+    ped_base = _to_base(ego, peds_xy[present]) if present.any() else np.zeros((0, 2))
+    poles = np.array([[p.x, p.y, p.radius, p.height] for p in world.poles]).reshape(-1, 4)
+    pole_base = _to_base(ego, poles[:, :2]) if len(poles) else np.zeros((0, 2))
+    boxes = np.array(
+        [[b.x, b.y, b.yaw, b.length, b.width, b.height] for b in world.boxes]
+    ).reshape(-1, 6)
+    box_base = _to_base(ego, boxes[:, :2]) if len(boxes) else np.zeros((0, 2))
+    return {
+        "ped_idx": ped_idx,
+        "peds": np.column_stack(
+            [ped_base, world.radii[ped_idx], np.zeros(len(ped_idx)), world.heights[ped_idx]]
+        ),
+        "poles": np.column_stack([pole_base, poles[:, 2], np.zeros(len(poles)), poles[:, 3]]),
+        "boxes": np.column_stack(
+            [box_base, boxes[:, 2] - ego[2], boxes[:, 3], boxes[:, 4], np.zeros(len(boxes)), boxes[:, 5]]
+        ),
+        "box_kind": np.array([b.kind for b in world.boxes]),
+    }
+
+
+def _sweep(
+    world: World,
+    ego: np.ndarray,
+    peds_xy: np.ndarray,
+    opt: DriveOptions,
+    dirs: np.ndarray,
+    ring: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    obj = _objects(world, ego, peds_xy)
+    lx, ly, lz = LIDAR_XYZ
+    cyl = np.vstack([obj["peds"], obj["poles"]])
+    cyl_l = cyl.copy()
+    cyl_l[:, 0] -= lx
+    cyl_l[:, 1] -= ly
+    cyl_l[:, 3:5] -= lz
+    boxes_l = obj["boxes"].copy()
+    boxes_l[:, 0] -= lx
+    boxes_l[:, 1] -= ly
+    boxes_l[:, 5:7] -= lz
+    intensity = np.concatenate(
+        [
+            np.full(len(obj["peds"]), _INTENSITY["ped"]),
+            np.full(len(obj["poles"]), _INTENSITY["pole"]),
+            np.array([_INTENSITY.get(k, 0.3) for k in obj["box_kind"]]),
+        ]
+    )
+    points, rings, labels = lidar_sim.scan(opt.lidar, dirs, ring, cyl_l, boxes_l, intensity, rng)
+    n_points = np.bincount(labels[labels >= 0], minlength=len(cyl) + len(boxes_l))
+    counts = np.zeros(len(world.ped_ids), dtype=np.int64)
+    counts[obj["ped_idx"]] = n_points[: len(obj["ped_idx"])]
+    obj["ped_points"] = counts
+    return points, rings, obj
+
+
+def _colours(n: int, seed: int) -> list[tuple[int, int, int]]:
+    rng = np.random.default_rng(seed + 7919)
+    return [tuple(int(c) for c in rng.integers(30, 230, size=3)) for _ in range(n)]
+
+
+def write_drive(
+    out_path: str | Path,
+    scenario_or_tracks: str | pd.DataFrame,
+    fmt: Format = "mcap",
+    seed: int = 0,
+    duration_s: float = 10.0,
+    *,
+    maneuver: str | None = None,
+    scene: str | None = None,
+    options: DriveOptions | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Simulate a drive and record it as a bag, with its ground truth beside it.
+
+    Args:
+        out_path: The bag to create (``.bag`` file for ``ros1``, a directory for ROS 2).
+        scenario_or_tracks: A built-in scenario name (``crossing``, ``yielding``,
+            ``walking_along``, ``mixed``) or a tracks table to replay.
+        fmt: ``ros1``, ``sqlite3`` or ``mcap``.
+        seed: Random seed; the same seed gives the same drive.
+        duration_s: Drive length (s); a replayed scene is cut to it.
+        maneuver: ``straight`` or ``right_turn`` for built-in scenarios.
+        scene: Scene of the tracks table to replay (default: the first).
+        options: Sensor options (rates, image encoding, topics).
+        overwrite: Replace an existing bag.
+
+    Returns:
+        The bag path. The truth is at :func:`truth_path` of it.
+
+    Raises:
+        InputError: Unknown format or scenario, existing output, or an unusable tracks table.
+    """
+    if fmt not in FORMATS:
+        raise InputError(f"unknown bag format {fmt!r}; expected one of {', '.join(FORMATS)}")
+    opt = options or DriveOptions()
+    out = Path(out_path)
+    if out.exists() and not overwrite:
+        raise InputError(located(out, "already exists (pass overwrite=True to replace it)"))
+    if isinstance(scenario_or_tracks, str):
+        world = scenario_world(scenario_or_tracks, seed, duration_s, maneuver)
+    else:
+        world = tracks_world(scenario_or_tracks, seed, scene=scene, duration_s=duration_s)
+    span = float(world.t[-1])
+    duration = min(duration_s, span) if not isinstance(scenario_or_tracks, str) else duration_s
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}" + (".bag" if fmt == "ros1" else ""))
+    _remove(tmp)
+    try:
+        truth = _record(world, tmp, fmt, seed, duration, opt, scene_name=out.name.split(".")[0])
+        _remove(out)
+        os.replace(tmp, out)
+    finally:
+        _remove(tmp)
+    from prlp.io import write_parquet
+
+    write_parquet(truth, truth_path(out))
+    return out
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
+
+
+def _record(
+    world: World,
+    path: Path,
+    fmt: Format,
+    seed: int,
+    duration: float,
+    opt: DriveOptions,
+    scene_name: str,
+) -> pd.DataFrame:
+    """Write the bag's messages in time order; return the truth table."""
+    rng = np.random.default_rng(seed + 1)
+    dirs, ring = opt.lidar.rays()
+    sensors = synthetic_sensors(opt)
+    colours = _colours(len(world.ped_ids), seed)
+    n_sweeps = max(int(np.floor(duration * opt.lidar_hz + 1e-9)), 1)
+    events: list[tuple[int, int, int]] = []  # (stamp, kind, k) — kind orders same-stamp events
+    events += [(START_NS + round(k * 1e9 / opt.odom_hz), 0, k) for k in range(int(duration * opt.odom_hz) + 1)]
+    events += [(START_NS + round(k * 1e9 / opt.lidar_hz), 1, k) for k in range(n_sweeps)]
+    if sensors.camera_image is not None:
+        n_img = max(int(np.floor(duration * opt.camera_hz + 1e-9)), 1)
+        events += [
+            (START_NS + round(k * 1e9 / opt.camera_hz) + 12_000_000, 2, k) for k in range(n_img)
+        ]
+    events.sort()
+    truth_rows: list[dict[str, object]] = []
+    k_cam = opt.camera.k
+    with BagWriter(path, fmt) as bag:
+        if opt.tf_static:
+            bag.write(
+                TOPICS["tf_static"],
+                msgs.TFMESSAGE,
+                START_NS,
+                bag.tf_message(
+                    START_NS,
+                    [
+                        ("base_link", "velodyne", LIDAR_XYZ, (0.0, 0.0, 0.0)),
+                        ("base_link", "camera_link", opt.camera.position, (0.0, 0.0, 0.0)),
+                        ("camera_link", "camera_optical", (0.0, 0.0, 0.0), OPTICAL_RPY),
+                    ],
+                ),
+            )
+        for stamp, kind, k in events:
+            time = (stamp - START_NS) / 1e9
+            ego, peds_xy = world.at(time)
+            if kind == 0:
+                topic = TOPICS["odometry"]
+                msg = bag.odometry(stamp, *ego, topic=topic)
+                bag.write(topic, msgs.ODOMETRY, stamp, msg)
+            elif kind == 1:
+                points, rings, obj = _sweep(world, ego, peds_xy, opt, dirs, ring, rng)
+                topic = TOPICS["lidar"]
+                bag.write(topic, msgs.POINTCLOUD2, stamp, bag.pointcloud2(stamp, "velodyne", points, topic, rings))
+                truth_rows += _truth(world, ego, peds_xy, obj, k, time, opt, scene_name)
+            else:
+                obj = _objects(world, ego, peds_xy)
+                peds = [
+                    (obj["peds"][i, :2], obj["peds"][i, 2], obj["peds"][i, 4], colours[j])
+                    for i, j in enumerate(obj["ped_idx"])
+                ]
+                box_colours = [
+                    (60, 60, 160) if kd == "car" else (150, 160, 170) for kd in obj["box_kind"]
+                ]
+                boxes = [
+                    (np.r_[b[:5], 0.0, b[6]], c) for b, c in zip(obj["boxes"], box_colours)
+                ]
+                img = render(opt.camera, peds, obj["poles"], boxes)
+                topic = sensors.camera_image
+                assert topic is not None
+                if opt.image == "jpeg":
+                    bag.write(topic, msgs.COMPRESSED_IMAGE, stamp, bag.compressed_image(stamp, "camera_optical", img, topic))
+                else:
+                    bag.write(topic, msgs.IMAGE, stamp, bag.image(stamp, "camera_optical", img, topic))
+                info_topic = TOPICS["camera_info"]
+                bag.write(
+                    info_topic,
+                    msgs.CAMERA_INFO,
+                    stamp,
+                    bag.camera_info(stamp, "camera_optical", k_cam, opt.camera.width, opt.camera.height, info_topic),
+                )
+                if sensors.detections is not None:
+                    boxes2d = _detections(opt, obj, rng)
+                    det_topic = sensors.detections
+                    bag.write(det_topic, msgs.DETECTION2DARRAY, stamp, bag.detection2d_array(stamp, "camera_optical", boxes2d, det_topic))
+    from prlp.schema import empty, validate
+
+    if not truth_rows:
+        out = empty("tracks")
+        for col in ("range_m", "n_points", "in_camera", "box_x1", "box_y1", "box_x2", "box_y2", "visible"):
+            out[col] = pd.Series(dtype=bool if col in ("in_camera", "visible") else float)
+        return out
+    return validate(pd.DataFrame(truth_rows), "tracks", source=f"{scene_name} truth")
+
+
+def _detections(opt: DriveOptions, obj: dict[str, np.ndarray], rng: np.random.Generator) -> np.ndarray:
+    """Jittered image boxes of the pedestrians in view (10 % missed), score 0.6–0.95."""
+    rows = []
+    for i in range(len(obj["peds"])):
+        box = pedestrian_box(opt.camera, obj["peds"][i, :2], obj["peds"][i, 2], obj["peds"][i, 4])
+        if box is None or np.hypot(*obj["peds"][i, :2]) > opt.truth_range_m or rng.random() < 0.1:
+            continue
+        jitter = rng.normal(0.0, 2.0, size=4)
+        rows.append((*np.add(box, jitter), rng.uniform(0.6, 0.95)))
+    return np.asarray(rows, dtype=float).reshape(-1, 5)
+
+
+def _truth(
+    world: World,
+    ego: np.ndarray,
+    peds_xy: np.ndarray,
+    obj: dict[str, np.ndarray],
+    frame: int,
+    time: float,
+    opt: DriveOptions,
+    scene: str,
+) -> list[dict[str, object]]:
+    rows = []
+    for i, j in enumerate(obj["ped_idx"]):
+        x, y = obj["peds"][i, :2]
+        box = pedestrian_box(opt.camera, np.array([x, y]), world.radii[j], world.heights[j])
+        rng_m = float(np.hypot(x, y))
+        n_pts = int(obj["ped_points"][j])
+        rows.append(
+            {
+                "dataset": "synthetic",
+                "scene": scene,
+                "track_id": f"{scene}/{world.ped_ids[j]}",
+                "frame": frame,
+                "t": round(time, 9),
+                "x": float(x),
+                "y": float(y),
+                "ego_speed": float(ego[3]),
+                "ego_yaw_rate": float(ego[4]),
+                "source": "truth",
+                "range_m": rng_m,
+                "n_points": n_pts,
+                "in_camera": box is not None,
+                "box_x1": box[0] if box else np.nan,
+                "box_y1": box[1] if box else np.nan,
+                "box_x2": box[2] if box else np.nan,
+                "box_y2": box[3] if box else np.nan,
+                "visible": bool(box is not None and n_pts > 0 and rng_m <= opt.truth_range_m),
+            }
+        )
+    return rows

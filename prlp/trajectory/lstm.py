@@ -1,0 +1,183 @@
+"""The LSTM trajectory network (paper section 2.2) and its predictor wrapper.
+
+Network: sequence input → LSTM → fully connected → ``T_pred × 2`` (paper eqs. 5–11). What differs
+from a literal reading of the paper, and why (measured in ``benchmarks/bench_trajectory.py``):
+
+* **Inputs** are built per observed step ``j`` from the history: the position relative to the last
+  observed point (translation normalisation), the step displacement ``p_j − p_{j−1}`` (eqs. 2–3
+  times Δt) and the absolute vehicle-frame position (which carries the ego-motion geometry), plus
+  ego speed and yaw rate when ``extra_inputs`` is on. Every channel is standardised with the
+  training set's mean and standard deviation.
+* **Target** (``trajectory.target``): ``absolute`` positions (the paper), the ``offset`` from the
+  last observed point, or the ``residual_cv`` over the constant-velocity extrapolation (default).
+  The network output is scaled by the training targets' standard deviation, so the loss stays the
+  paper's MSE in metres (eq. 10) up to a constant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn.utils.rnn import pack_padded_sequence
+
+from prlp.trajectory.baseline import constant_velocity
+
+TARGETS = ("absolute", "offset", "residual_cv")
+
+
+def step_features(history: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Network inputs of right-aligned padded histories, left-aligned for packing.
+
+    Args:
+        history: ``(n, L, c)`` rows, valid rows at the end, padding repeating the oldest valid row;
+            columns 0–1 are ``x, y``, the rest extra inputs.
+        lengths: ``(n,)`` valid rows per history (>= 2).
+
+    Returns:
+        ``(n, L − 1, 6 + c − 2)`` step features (valid steps first) and ``(n,)`` step counts.
+    """
+    pos = history[:, :, :2]
+    rel = pos - pos[:, -1:, :]
+    step = np.diff(pos, axis=1)
+    feats = np.concatenate([rel[:, 1:], step, pos[:, 1:], history[:, 1:, 2:]], axis=2)
+    steps = lengths - 1
+    width = feats.shape[1]
+    idx = np.minimum(np.arange(width)[None, :] + (width - steps)[:, None], width - 1)
+    return np.take_along_axis(feats, idx[:, :, None], axis=1), steps
+
+
+def pad_histories(
+    histories: Sequence[np.ndarray], max_obs: int, channels: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Right-align the last ``max_obs`` rows of each history into ``(n, max_obs, channels)``.
+
+    Raises:
+        ValueError: A history has fewer than two rows or the wrong number of columns.
+    """
+    n = len(histories)
+    out = np.empty((n, max_obs, channels), dtype=np.float64)
+    lengths = np.empty(n, dtype=np.int64)
+    for i, h in enumerate(histories):
+        h = np.asarray(h, dtype=np.float64)
+        if h.ndim != 2 or h.shape[0] < 2 or h.shape[1] != channels:
+            raise ValueError(f"history {i} has shape {h.shape}; need (t >= 2, {channels})")
+        h = h[-max_obs:]
+        k = len(h)
+        out[i, max_obs - k :] = h
+        out[i, : max_obs - k] = h[0]
+        lengths[i] = k
+    return out, lengths
+
+
+class TrajectoryNet(nn.Module):
+    """LSTM encoder + linear head with fixed input/output normalisation buffers.
+
+    Args:
+        n_inputs: Step-feature channels.
+        hidden_size: LSTM hidden units.
+        num_layers: Stacked LSTM layers.
+        t_pred: Output horizon (frames).
+    """
+
+    def __init__(self, n_inputs: int, hidden_size: int, num_layers: int, t_pred: int) -> None:
+        super().__init__()
+        self.t_pred = t_pred
+        self.lstm = nn.LSTM(n_inputs, hidden_size, num_layers=num_layers, batch_first=True)
+        self.head = nn.Linear(hidden_size, t_pred * 2)
+        nn.init.zeros_(self.head.weight)  # start from the reference (e.g. constant velocity)
+        nn.init.zeros_(self.head.bias)
+        self.register_buffer("in_mean", torch.zeros(n_inputs, dtype=torch.float64))
+        self.register_buffer("in_std", torch.ones(n_inputs, dtype=torch.float64))
+        self.register_buffer("out_mean", torch.zeros(2, dtype=torch.float64))
+        self.register_buffer("out_std", torch.ones(1, dtype=torch.float64))
+
+    def forward(self, x: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
+        """Normalised outputs ``(n, t_pred, 2)`` from standardised, left-aligned step features."""
+        packed = pack_padded_sequence(x, steps, batch_first=True, enforce_sorted=False)
+        _, (h, _) = self.lstm(packed)
+        return self.head(h[-1]).view(-1, self.t_pred, 2)
+
+
+class LSTMPredictor:
+    """A trained LSTM trajectory predictor with the common predictor interface.
+
+    Build it with :func:`prlp.trajectory.fit_lstm` or :func:`prlp.trajectory.load_model`.
+
+    Attributes:
+        t_pred: Prediction horizon (frames).
+        input_columns: Feature-table columns of each history row (``x, y`` first).
+        fps: Frame rate the model was trained at (Hz).
+        max_obs: Most recent history rows the network reads.
+        target: What the network regresses (see module docstring).
+        nets_: The torch networks (an ensemble when more than one; outputs are averaged).
+    """
+
+    def __init__(
+        self,
+        nets: Sequence[TrajectoryNet],
+        *,
+        t_pred: int,
+        input_columns: tuple[str, ...],
+        fps: float,
+        max_obs: int,
+        target: str,
+        config: dict[str, Any] | None = None,
+    ) -> None:
+        if target not in TARGETS:
+            raise ValueError(f"unknown target {target!r}; expected one of {TARGETS}")
+        if not nets:
+            raise ValueError("need at least one network")
+        self.nets_ = [net.eval() for net in nets]
+        self.t_pred = int(t_pred)
+        self.input_columns = tuple(input_columns)
+        self.fps = float(fps)
+        self.max_obs = int(max_obs)
+        self.target = target
+        self.config = dict(config or {})
+
+    def predict(self, histories: Sequence[np.ndarray]) -> np.ndarray:
+        """Future positions ``(n, t_pred, 2)`` from histories ``(t_i >= 2, len(input_columns))``."""
+        if len(histories) == 0:
+            return np.zeros((0, self.t_pred, 2))
+        history, lengths = pad_histories(histories, self.max_obs, len(self.input_columns))
+        return self.predict_padded(history, lengths)
+
+    def predict_padded(self, history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        """:meth:`predict` on right-aligned padded histories (the window format)."""
+        x, steps = self.inputs(history, lengths)
+        with torch.inference_mode():
+            out = sum(net(x, steps) for net in self.nets_) / len(self.nets_)
+        return self.decode(out.double().numpy(), history)
+
+    def inputs(self, history: np.ndarray, lengths: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Standardised float32 step features and step counts for the network."""
+        feats, steps = step_features(history, lengths)
+        mean = self.nets_[0].in_mean.numpy()
+        std = self.nets_[0].in_std.numpy()
+        x = torch.from_numpy(((feats - mean) / std).astype(np.float32))
+        return x, torch.from_numpy(steps)
+
+    def reference(self, history: np.ndarray) -> np.ndarray:
+        """What the target is relative to: 0, the last point, or the constant-velocity guess."""
+        last = history[:, -1, :2]
+        if self.target == "absolute":
+            return np.zeros((len(history), self.t_pred, 2))
+        if self.target == "offset":
+            return np.repeat(last[:, None, :], self.t_pred, axis=1)
+        return constant_velocity(last, last - history[:, -2, :2], self.t_pred)
+
+    def decode(self, out: np.ndarray, history: np.ndarray) -> np.ndarray:
+        """Positions from normalised network outputs."""
+        mean = self.nets_[0].out_mean.numpy()
+        std = self.nets_[0].out_std.numpy()
+        return self.reference(history) + out * std + mean
+
+    def __repr__(self) -> str:
+        return (
+            f"LSTMPredictor(t_pred={self.t_pred}, target={self.target!r}, "
+            f"input_columns={self.input_columns}, fps={self.fps})"
+        )

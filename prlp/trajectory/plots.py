@@ -1,0 +1,64 @@
+"""The ADE-vs-T_pred figure (paper Fig. 7) with both models, as PNG and as a DVC plots CSV."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from prlp.io import atomic_path
+
+# Paper Fig. 7 (LSTM ADE, m, T_pred = 1..8) for the datasets standing in for City and Campus.
+PAPER_ADE = {
+    "kitti": (
+        "paper City",
+        [0.063018, 0.104408, 0.135605, 0.185838, 0.29831, 0.483684, 0.765843, 0.582529],
+    ),
+    "vci-dut": (
+        "paper Campus",
+        [0.013996, 0.036183, 0.163453, 0.195431, 0.191784, 0.3653, 0.456102, 0.440315],
+    ),
+}
+MODELS = {"lstm": "LSTM", "cv": "constant velocity"}
+
+
+def write_plot_csv(result: dict[str, Any], path: str | Path) -> Path:
+    """Write ``t_pred,model,ade,fde`` rows (one per horizon and model) for ``dvc plots``."""
+    lines = ["t_pred,model,ade,fde"]
+    for model in MODELS:
+        for t, ade, fde in zip(
+            result["t_pred_study"], result["ade"][model], result["fde"][model], strict=True
+        ):
+            lines.append(f"{t},{model},{ade:.6f},{fde:.6f}")
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def write_plot_png(result: dict[str, Any], dataset: str, path: str | Path) -> Path:
+    """Draw ADE against T_pred for the LSTM, the baseline and (dashed) the paper's LSTM."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    horizons = result["t_pred_study"]
+    fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
+    for model, label in MODELS.items():
+        ax.plot(horizons, result["ade"][model], marker="o", label=label)
+    if dataset in PAPER_ADE:
+        label, values = PAPER_ADE[dataset]
+        ts = [t for t in horizons if 1 <= t <= len(values)]
+        ax.plot(ts, [values[t - 1] for t in ts], "k--", alpha=0.5, label=f"{label} (Fig. 7)")
+    ax.axvline(result["t_pred"], color="grey", lw=0.8, ls=":")
+    ax.set_xlabel("T_pred (frames)")
+    ax.set_ylabel("ADE (m)")
+    ax.set_title(f"{dataset}: {result['folds']}-fold CV grouped by track")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path
