@@ -14,6 +14,9 @@
 # Commands run with the first `python`/`prlp` on PATH: activate the venv (`. .venv/bin/activate`)
 # or use `make repro`, `prlp.dvcutil.run_dvc` or the flows, which put .venv/bin first on PATH.
 # Every command loads and validates the WHOLE params.yaml, so a bad key stops the first stage.
+# Code deps: each stage depends on its own package (prlp/features, prlp/trajectory, ...), so a
+# code change reruns it; shared modules (prlp/config.py, io.py, schema.py) are not deps (every
+# helper edits them): after changing one, run `dvc repro -f`.
 
 stages:
   # Validate params.yaml and link data/external/<ds> to the dataset's source: the public data
@@ -25,6 +28,8 @@ stages:
     do:
       cmd: python -m prlp.dvcutil --params params.yaml sources ${item} -o data/external/${item}.json
       always_changed: true
+      deps:
+        - prlp/dvcutil.py
       params:
         - datasets
       outs:
@@ -42,7 +47,10 @@ stages:
       deps:
         - data/external/${item}.json
         - data/external/${item}
-        - data/sensors.yaml
+        - prlp/dvcutil.py
+        - prlp/datasets
+        - prlp/bags
+        - prlp/perception
       params:
         - import
         - ingest
@@ -58,7 +66,67 @@ stages:
         -o data/processed/${item}/features.parquet --params params.yaml
       deps:
         - data/interim/${item}/tracks.parquet
+        - prlp/features
       params:
         - features
       outs:
         - data/processed/${item}/features.parquet
+
+  # The production LSTM trajectory predictor (paper section 2.2), trained on every window.
+  train_lstm:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        prlp trajectory train data/processed/${item}/features.parquet
+        -o models/${item}/trajectory.pt --params params.yaml
+      deps:
+        - data/processed/${item}/features.parquet
+        - prlp/trajectory
+      params:
+        - seed
+        # the whole section: the model file records it (study keys included, see H8-requests)
+        - trajectory
+      outs:
+        - models/${item}/trajectory.pt
+
+  # ADE/FDE study of the LSTM against constant velocity, T_pred = 1..8 (paper Fig. 7).
+  evaluate_lstm:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        prlp trajectory evaluate data/processed/${item}/features.parquet --dataset ${item}
+        -o data/metrics/${item}/trajectory.json --plots-dir plots --params params.yaml
+      deps:
+        - data/processed/${item}/features.parquet
+        - prlp/trajectory
+      params:
+        - seed
+        - trajectory
+      outs:
+        - data/metrics/${item}/trajectory.json
+      plots:
+        - plots/trajectory_${item}.png:
+            cache: false
+        - plots/trajectory_${item}.csv:
+            cache: false
+            x: t_pred
+            y: ade
+            title: ADE against the prediction horizon (${item})
+            x_label: T_pred (frames)
+            y_label: ADE (m)
+
+  # Per-dataset metrics parts → metrics/<step>.json with one top-level key per dataset (the
+  # metrics contract; `dvc metrics show/diff`). It reads the parts of the datasets listed now, in
+  # their order, so a dataset removed from params.yaml leaves no stale key behind.
+  metrics:
+    cmd: >-
+      python -m prlp.dvcutil --params params.yaml merge data/metrics -o metrics
+      trajectory
+    deps:
+      - data/metrics
+      - prlp/dvcutil.py
+    params:
+      - datasets
+    metrics:
+      - metrics/trajectory.json:
+          cache: false

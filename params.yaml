@@ -12,14 +12,14 @@ import:
     fov_x_min_m: 0.0          # frontal field of view: min forward distance (m); mimics on-board sensors
     fov_x_max_m: 30.0         # frontal field of view: max forward distance (m)
     fov_y_abs_m: 15.0         # frontal field of view: max lateral distance either side (m)
-    min_ego_speed_mps: 0.5    # a vehicle serves as ego only while moving at least this fast (m/s)
+    min_ego_speed_mps: 0.5    # a vehicle track is an ego only if its median speed is at least this (m/s)
     min_covisible_frames: 10  # minimum frames a pedestrian must be in the ego's view (dataset frames)
 
 features:
   fps: 6.5                    # resampling rate of every track (Hz); paper: 6.5
   max_gap_s: 1.0              # split a track where consecutive observations are further apart (s)
   min_track_frames: 10        # drop tracks shorter than this after resampling (frames)
-  lowess_window_s: 1.5        # LOWESS smoothing window (s), converted to a fraction per track
+  lowess_window_s: 1.5        # LOWESS window (s) -> fraction per track; smooths at the native rate, then resamples
   lowess_iterations: 0        # LOWESS robustifying iterations (0 = plain local regression)
   ttc_cap_s: 10.0             # TTC when not closing, and its upper bound (s); paper: 10
   interaction:                # automatic replacement of the paper's manual car-following removal
@@ -33,18 +33,21 @@ trajectory:
   t_pred: 5                   # prediction horizon of the production model (frames); paper: 5
   t_pred_study: [1, 2, 3, 4, 5, 6, 7, 8]   # horizons of the ADE study (frames); paper: 1..8
   min_obs: 4                  # first prediction after this many observed frames; paper: 4
-  max_obs: 12                 # observation window fed to the LSTM (most recent frames)
-  hidden_size: 64             # LSTM hidden units
+  max_obs: 12                 # observation window fed to the LSTM (most recent frames); paper: all from frame 1
+  hidden_size: 32             # LSTM hidden units; paper: not stated
   num_layers: 1               # stacked LSTM layers; paper: 1
-  target: residual_cv         # what the LSTM regresses: absolute | offset | residual_cv
-  extra_inputs: false         # add velocity and ego speed/yaw rate inputs (off = the paper)
-  epochs: 30                  # training epochs
-  batch_size: 256             # minibatch size (windows)
-  learning_rate: 0.003        # Adam learning rate
+  target: residual_cv         # what the LSTM regresses: absolute (paper) | offset from last point | residual_cv over constant velocity
+  extra_inputs: false         # add ego speed and yaw rate to each history row (off = the paper: positions only)
+  ensemble: 1                 # networks trained with consecutive seeds and averaged; paper: 1
+  epochs: 20                  # training epochs (raised on small data to reach min_steps); paper: not stated
+  min_steps: 1500             # minimum gradient steps of a training run (small datasets get more epochs)
+  batch_size: 128             # minibatch size (windows)
+  learning_rate: 0.003        # Adam learning rate, cosine-decayed to 0 over the run
   weight_decay: 0.0           # Adam weight decay
-  folds: 5                    # k-fold cross-validation grouped by track
-  repeats: 1                  # repeats of the k-fold study with different fold seeds
-  threads: 1                  # torch intra-op threads (1 keeps results bit-reproducible)
+  folds: 5                    # k-fold cross-validation grouped by track; paper: 5
+  repeats: 1                  # repeats of the k-fold study with reshuffled folds; paper: 10
+  study_mode: slice           # slice = one T=max network per fold scored at every T | per_horizon = one network per T (paper)
+  threads: 1                  # torch intra-op threads (results are bit-reproducible for a given value)
 
 risk:
   folds: 5                    # folds of the end-to-end risk evaluation (grouped by track)
@@ -90,6 +93,7 @@ ingest:
     min_range_m: 1.0          # drop returns closer than this to the LiDAR (ego body) (m)
     ground_cell_m: 1.0        # ground grid cell: lowest point per cell is the ground (m)
     ground_max_step_m: 0.3    # a cell's lowest point this far from its 5x5 neighbours' median is not ground (m)
+    ground_plane_tolerance_m: 0.5 # the ground is at most this above a robust plane through the cell grounds (m)
     min_height_m: 0.2         # obstacle points start this high above the local ground (m)
     max_height_m: 3.0         # obstacle points end this high above the local ground (m)
     cluster_cell_m: 0.2       # bird's-eye-view grid cell of connected-component clustering (m)
@@ -97,6 +101,7 @@ ingest:
     ped_max_height_m: 2.1     # ... and at most this high above the ground (m)
     ped_max_bottom_m: 0.8     # ... its lowest point at most this high (m)
     ped_min_vertical_extent_m: 0.5 # ... and its points span at least this height (m)
+    ped_max_depth_std_m: 0.2  # max std of the points along the viewing ray (a body's visible surface is shallow) (m)
     ped_min_width_m: 0.25     # min width across the viewing ray, sqrt(12)*std (rejects poles, grazing wall slices) (m)
     ped_max_footprint_m: 1.2  # largest x or y extent of a pedestrian cluster (m)
     min_points_at_10m: 20.0   # minimum points of a pedestrian at 10 m, scaled by (10/r)^2, floor 3
@@ -107,6 +112,8 @@ ingest:
     nms_iou: 0.5              # non-maximum suppression IoU of 2D boxes
     hog_scale: 1.05           # HOG detectMultiScale pyramid scale factor
     hog_min_image_height: 720 # HOG upscales smaller images to at least this height (px)
+    hog_stride: 8             # HOG window stride (px); 4 finds more at 4x the time
+    hog_hit_threshold: 0.0    # HOG SVM margin of a window hit before grouping (OpenCV default 0)
     onnx_input_size: 640      # square input of the ONNX detector when its input shape is dynamic (px)
     onnx_person_class: 0      # class index of "person" in the ONNX detector's output (COCO: 0)
     ground_z_m: 0.0           # ground height in the base frame for camera-only depth (m)

@@ -18,7 +18,6 @@ the combined table is always rebuilt from the manifest.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -35,8 +34,20 @@ from prlp.io import read_parquet, write_json, write_parquet
 INGESTED = "ingested"
 QUARANTINED = "quarantined"
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-MANIFEST_COLUMNS = ("bag_id", "name", "status", "error", "path", "tracks", "rows", "ingested_at")
-_CHUNK = 1 << 20
+MANIFEST_COLUMNS = (
+    "bag_id",
+    "name",
+    "status",
+    "error",
+    "path",
+    "format",
+    "duration_s",
+    "frames",
+    "tracks",
+    "rows",
+    "ingested_at",
+)
+_INTS = ("frames", "tracks", "rows")
 
 
 @dataclass(frozen=True)
@@ -79,7 +90,7 @@ class Layout:
 
     def bag_tracks(self, bag_id: str) -> Path:
         """The per-bag tracks file of ``bag_id``."""
-        return self.per_bag / f"{bag_id}.parquet"
+        return self.per_bag / f"{short(bag_id)}.parquet"
 
     def relative(self, path: Path) -> str:
         """``path`` relative to the project directory (as stored in the manifest)."""
@@ -110,16 +121,15 @@ def discover(landing: Path) -> list[Path]:
 
 
 def bag_id(path: Path) -> str:
-    """Content hash of a bag: sha256 of a file, or of a folder's relative names and contents."""
-    digest = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for file in files:
-        if path.is_dir():
-            digest.update(file.relative_to(path).as_posix().encode() + b"\0")
-        with file.open("rb") as handle:
-            while chunk := handle.read(_CHUNK):
-                digest.update(chunk)
-    return digest.hexdigest()
+    """Content hash of a bag, ``sha256:<hex>`` (:func:`prlp.bags.reader.bag_id`)."""
+    from prlp.bags.reader import bag_id as content_id
+
+    return content_id(path)
+
+
+def short(bag: str) -> str:
+    """The hex digest of a bag id (for file names)."""
+    return bag.split(":")[-1]
 
 
 def read_manifest(path: Path) -> pd.DataFrame:
@@ -130,19 +140,31 @@ def read_manifest(path: Path) -> pd.DataFrame:
 
 
 def _dtype(column: str) -> str:
-    return "int64" if column in ("tracks", "rows") else "object"
+    if column in _INTS:
+        return "int64"
+    return "float64" if column == "duration_s" else "object"
 
 
 def manifest_row(
-    bag: str, name: str, status: str, path: str, tracks: pd.DataFrame | None, error: str | None
+    bag: str,
+    name: str,
+    status: str,
+    path: str,
+    tracks: pd.DataFrame | None = None,
+    error: str | None = None,
+    info: dict[str, object] | None = None,
 ) -> dict[str, object]:
-    """One manifest row for a processed bag."""
+    """One manifest row for a processed bag (``info``: format, duration_s, frames of the bag)."""
+    info = info or {}
     return {
         "bag_id": bag,
         "name": name,
         "status": status,
         "error": error,
         "path": path,
+        "format": info.get("format", ""),
+        "duration_s": float(info.get("duration_s", float("nan"))),
+        "frames": int(info.get("frames", 0)),
         "tracks": 0 if tracks is None or tracks.empty else int(tracks["track_id"].nunique()),
         "rows": 0 if tracks is None else len(tracks),
         "ingested_at": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -157,8 +179,9 @@ def update_manifest(path: Path, rows: Iterable[dict[str, object]]) -> pd.DataFra
     frames = [f for f in (old, new) if not f.empty]
     table = pd.concat(frames, ignore_index=True) if frames else new
     table = table.sort_values(["name", "bag_id"], kind="stable").reset_index(drop=True)
-    table["tracks"] = table["tracks"].astype("int64")
-    table["rows"] = table["rows"].astype("int64")
+    for column in _INTS:
+        table[column] = table[column].astype("int64")
+    table["duration_s"] = table["duration_s"].astype("float64")
     write_parquet(table, path)
     return table
 
@@ -167,7 +190,7 @@ def destination(folder: Path, name: str, bag: str) -> Path:
     """Where a bag named ``name`` goes in ``folder``: its name, or ``<id8>-<name>`` if taken."""
     target = folder / name
     if target.exists() and bag_id(target) != bag:
-        target = folder / f"{bag[:8]}-{name}"
+        target = folder / f"{short(bag)[:8]}-{name}"
     return target
 
 

@@ -16,6 +16,7 @@ The work itself is :func:`prlp.bags.ingest.ingest_bag`; this module only orchest
 from __future__ import annotations
 
 import logging
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from flows.bagstore import INGESTED, QUARANTINED, Layout
 from flows.project import project_params
 from prlp.config import Params
 from prlp.errors import InputError, PRLPError, located
+from prlp.io import write_parquet
 
 
 @dataclass(frozen=True)
@@ -106,34 +108,56 @@ def find_bags(layout: Layout, paths: list[str] | None) -> list[BagPlan]:
     return plans
 
 
+_TRANSIENT = re.compile(
+    r": (OSError|TimeoutError|ConnectionError|InterruptedError|BlockingIOError)\b"
+)
+
+
+@dataclass
+class BagTracks:
+    """What :func:`ingest_one` returns for a good bag: its tracks and a few manifest facts."""
+
+    tracks: pd.DataFrame
+    info: dict[str, Any]
+
+
 @task(name="ingest bag", task_run_name="ingest {name}", cache_policy=NO_CACHE, persist_result=False)
-def ingest_one(path: str, name: str, params: Params, root: str) -> pd.DataFrame:
-    """Decode, perceive and track one bag; raise :class:`~prlp.errors.BagError` if it is bad."""
+def ingest_one(path: str, name: str, params: Params, root: str) -> BagTracks:
+    """Read, perceive and track one bag (:func:`prlp.bags.ingest.ingest_bag`).
+
+    Raises:
+        BagError: The bag is corrupt, truncated or unusable (never retried).
+        OSError: A transient I/O error while reading it (retried).
+    """
     from prlp.bags.ingest import ingest_bag
+    from prlp.errors import BagError
 
     sensors = Path(root) / params.ingest.sensors
-    result = ingest_bag(Path(path), sensors if sensors.exists() else None, params.ingest)
-    error = getattr(result, "error", None)
-    if error:
-        from prlp.errors import BagError
-
-        raise BagError(located(path, str(error)))
-    return result.tracks
+    result = ingest_bag(Path(path), sensors if sensors.is_file() else None, params.ingest)
+    if not result.ok:
+        if _TRANSIENT.search(result.row.error):
+            raise OSError(result.row.error)
+        raise BagError(result.row.error)
+    row = result.row
+    info = {"format": row.format, "duration_s": row.duration_s, "frames": row.n_frames}
+    return BagTracks(result.tracks, info)
 
 
 @task(name="record bags", cache_policy=NO_CACHE)
 def record(
-    layout: Layout, done: dict[str, pd.DataFrame], failed: dict[str, str], plans: list[BagPlan]
+    layout: Layout, done: dict[str, BagTracks], failed: dict[str, str], plans: list[BagPlan]
 ) -> pd.DataFrame:
     """Write per-bag tracks, the manifest, the combined tracks; move bags to raw or quarantine."""
     by_id = {p.bag_id: p for p in plans}
     rows, moves = [], []
-    for bag, tracks in done.items():
+    for bag, result in done.items():
         plan = by_id[bag]
-        bagstore.write_parquet(tracks, layout.bag_tracks(bag))
+        write_parquet(result.tracks, layout.bag_tracks(bag))
         target = bagstore.destination(layout.raw, plan.name, bag)
         rows.append(
-            bagstore.manifest_row(bag, plan.name, INGESTED, layout.relative(target), tracks, None)
+            bagstore.manifest_row(
+                bag, plan.name, INGESTED, layout.relative(target), result.tracks, None, result.info
+            )
         )
         moves.append((Path(plan.path), target))
     for bag, error in failed.items():
@@ -225,9 +249,9 @@ def ingest(
 
 def _process(
     plans: list[BagPlan], params: Params, root: Path, choice: runners.RunnerChoice
-) -> tuple[dict[str, pd.DataFrame], dict[str, str]]:
+) -> tuple[dict[str, BagTracks], dict[str, str]]:
     """Run :func:`ingest_one` for every bag on the chosen task runner; split good from bad."""
-    done: dict[str, pd.DataFrame] = {}
+    done: dict[str, BagTracks] = {}
     failed: dict[str, str] = {}
     if not plans:
         return done, failed

@@ -25,20 +25,25 @@ class Section(BaseModel):
 
 
 class VciImport(Section):
-    """How VCI drone tracks are turned into ego-vehicle views."""
+    """How VCI drone tracks are turned into ego-vehicle views (see :mod:`prlp.datasets.vci`).
 
-    rear_axle_offset_m: float = 1.0
+    Every vehicle track whose median speed is at least ``min_ego_speed_mps`` is an ego vehicle
+    in turn; pedestrians inside its frontal field of view for ``min_covisible_frames`` dataset
+    frames become its tracks.
+    """
+
+    rear_axle_offset_m: float = Field(1.0, ge=0)
     fov_x_min_m: float = 0.0
-    fov_x_max_m: float = 30.0
-    fov_y_abs_m: float = 15.0
-    min_ego_speed_mps: float = 0.5
+    fov_x_max_m: float = Field(30.0, gt=0)
+    fov_y_abs_m: float = Field(15.0, gt=0)
+    min_ego_speed_mps: float = Field(0.5, ge=0)
     min_covisible_frames: int = Field(10, ge=1)
 
 
 class KittiImport(Section):
-    """KITTI tracking import options."""
+    """KITTI tracking import options (see :mod:`prlp.datasets.kitti`)."""
 
-    max_range_m: float = 50.0
+    max_range_m: float = Field(50.0, gt=0)
 
 
 class ImportParams(Section):
@@ -65,7 +70,7 @@ class InteractionRule(Section):
 
 
 class FeatureParams(Section):
-    """Feature extraction (``prlp features``): paper section 2.1."""
+    """Feature extraction (``prlp features``), paper section 2.1 (see prlp.features.pipeline)."""
 
     fps: float = Field(6.5, gt=0)
     max_gap_s: float = Field(1.0, gt=0)
@@ -89,6 +94,7 @@ class TrajectoryParams(Section):
     extra_inputs: bool = False
     ensemble: int = Field(1, ge=1)
     epochs: int = Field(30, ge=1)
+    min_steps: int = Field(0, ge=0)
     batch_size: int = Field(256, ge=1)
     learning_rate: float = Field(3e-3, gt=0)
     weight_decay: float = Field(0.0, ge=0)
@@ -168,6 +174,7 @@ class LidarParams(Section):
     min_range_m: float = Field(1.0, ge=0)
     ground_cell_m: float = Field(1.0, gt=0)
     ground_max_step_m: float = Field(0.3, gt=0)
+    ground_plane_tolerance_m: float = Field(0.5, gt=0)
     min_height_m: float = Field(0.2, ge=0)
     max_height_m: float = Field(3.0, gt=0)
     cluster_cell_m: float = Field(0.2, gt=0)
@@ -176,6 +183,7 @@ class LidarParams(Section):
     ped_max_bottom_m: float = Field(0.8, gt=0)
     ped_min_vertical_extent_m: float = Field(0.5, ge=0)
     ped_min_width_m: float = Field(0.25, ge=0)
+    ped_max_depth_std_m: float = Field(0.2, gt=0)
     ped_max_footprint_m: float = Field(1.2, gt=0)
     min_points_at_10m: float = Field(20.0, ge=0)
     surface_correction: bool = True
@@ -189,6 +197,8 @@ class CameraParams(Section):
     nms_iou: float = Field(0.5, gt=0, le=1)
     hog_scale: float = Field(1.05, gt=1)
     hog_min_image_height: int = Field(720, ge=128)
+    hog_stride: int = Field(8, ge=1)
+    hog_hit_threshold: float = 0.0
     onnx_input_size: int = Field(640, ge=32)
     onnx_person_class: int = Field(0, ge=0)
     ground_z_m: float = 0.0

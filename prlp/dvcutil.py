@@ -230,7 +230,15 @@ def link_source(dataset: str, params_path: Path, root: Path, marker: Path) -> Pa
         ConfigError: params.yaml is invalid, or the dataset is unknown or not listed.
         InputError: The source folder does not exist.
     """
-    params = _load(params_path)
+    params = _load(root / params_path)
+    unknown = [name for name in params.datasets if name not in SOURCES]
+    if unknown:
+        raise ConfigError(
+            located(
+                params_path,
+                f"datasets: unknown dataset {unknown[0]!r} (known: {', '.join(SOURCES)})",
+            )
+        )
     if dataset not in params.datasets:
         raise ConfigError(located(params_path, f"datasets: {dataset!r} is not listed"))
     target = source_dir(dataset, root)
@@ -259,20 +267,68 @@ def link_source(dataset: str, params_path: Path, root: Path, marker: Path) -> Pa
     return link
 
 
+BAG_SUFFIXES: tuple[str, ...] = (".bag", ".mcap", ".sqlite3", ".db3")
+"""Bag names under ``data/raw``: ROS 1 files, ROS 2 folders ``STEM.mcap/``, ``STEM.sqlite3/``."""
+
+
+def find_bags(folder: Path) -> list[Path]:
+    """The bags directly under ``folder``, sorted by name (other files are ignored)."""
+    return sorted(p for p in folder.iterdir() if p.suffix in BAG_SUFFIXES)
+
+
+def bag_sensors(folder: Path, configured: str | None) -> Path | None:
+    """The sensors file of the bags.
+
+    ``<folder>/sensors.yaml`` (it travels with the bags under DVC, as ``prlp synth`` writes it),
+    else ``ingest.sensors`` of params.yaml if that file exists, else None (topics are then found
+    by message type).
+    """
+    if (folder / "sensors.yaml").is_file():
+        return folder / "sensors.yaml"
+    if configured and Path(configured).is_file():
+        return Path(configured)
+    return None
+
+
 def import_command(
-    dataset: str, src: Path, out: Path, params_path: Path, sensors: str | None = None
+    dataset: str,
+    src: Path,
+    out: Path,
+    params_path: Path,
+    sensors: str | None = None,
+    root: Path = Path("."),
 ) -> list[str]:
-    """The ``prlp`` command that turns a dataset's source into a tracks table at ``out``."""
+    """The ``prlp`` arguments that turn a dataset's source into ``out``.
+
+    Paths should be relative to the project directory ``root`` (the command's working
+    directory): they end up in the outputs (e.g. the bag paths of the ingest manifest), which
+    must not depend on where the project sits.
+
+    Args:
+        dataset: Dataset name of :data:`SOURCES`.
+        src: Its source folder (the ``data/external/<dataset>`` link).
+        out: The tracks file (public datasets) or the output folder (bags).
+        params_path: params.yaml.
+        sensors: ``ingest.sensors`` of params.yaml (bags only).
+        root: Project directory the relative paths refer to.
+
+    Raises:
+        InputError: No bag to ingest.
+    """
     adapter = SOURCES[dataset].adapter
     common = ["--params", str(params_path)]
     if adapter == "kitti":
         return ["import", "kitti", str(src), "-o", str(out), *common]
     if adapter == "vci":
         return ["import", "vci", str(src), "--dataset", dataset, "-o", str(out), *common]
-    bags = sorted(str(p) for p in src.iterdir() if not p.name.startswith("."))
+    bags = [src / bag.name for bag in find_bags(root / src)]
     if not bags:
-        raise InputError(located(src, "no bags to ingest"))
-    return ["ingest", *bags, "-o", str(out), "--sensors", str(sensors), *common]
+        raise InputError(located(src, f"no bags ({', '.join(BAG_SUFFIXES)}) to ingest"))
+    args = ["ingest", *map(str, bags), "-o", str(out), "--no-progress", *common]
+    sensors_file = bag_sensors(root / src, sensors)
+    if sensors_file is not None and sensors_file.is_relative_to(root / src):
+        sensors_file = src / sensors_file.relative_to(root / src)
+    return args + (["--sensors", str(sensors_file)] if sensors_file else [])
 
 
 def import_dataset(dataset: str, params_path: Path, root: Path, out: Path) -> Path:
@@ -291,18 +347,19 @@ def import_dataset(dataset: str, params_path: Path, root: Path, out: Path) -> Pa
     Raises:
         PRLPError: The command failed (its one-line error was already printed on stderr).
     """
-    params = _load(params_path)
+    params = _load(root / params_path)
     if dataset not in SOURCES:
         raise ConfigError(f"datasets: unknown dataset {dataset!r} (known: {', '.join(SOURCES)})")
-    src = root / EXTERNAL / dataset
-    if not src.exists():
+    src = EXTERNAL / dataset
+    if not (root / src).exists():
         raise InputError(located(src, "source link missing (run the `sources` stage first)"))
+    out = root / out
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=f".{dataset}.", dir=out.parent) as tmp:
         staging = Path(tmp)
         bags = SOURCES[dataset].adapter == "bags"
-        target = staging if bags else staging / "tracks.parquet"
-        args = import_command(dataset, src, target, params_path, params.ingest.sensors)
+        target = Path(os.path.relpath(staging if bags else staging / "tracks.parquet", root))
+        args = import_command(dataset, src, target, params_path, params.ingest.sensors, root=root)
         proc = subprocess.run([sys.executable, "-m", "prlp.cli", *args], cwd=root, check=False)
         if proc.returncode != 0:
             raise PRLPError(f"`prlp {' '.join(args[:2])}` failed for dataset {dataset!r}")
@@ -370,6 +427,7 @@ def _parser() -> argparse.ArgumentParser:
     mrg = sub.add_parser("merge", help="merge per-dataset metrics parts")
     mrg.add_argument("parts", type=Path, help="folder of <dataset>/<step>.json parts")
     mrg.add_argument("-o", "--out", type=Path, required=True, help="folder of merged metrics")
+    mrg.add_argument("steps", nargs="+", help=f"metrics steps ({', '.join(METRIC_STEPS)})")
     return parser
 
 
@@ -383,7 +441,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "import":
             import_dataset(args.dataset, args.params, root, args.out)
         else:
-            merge_metrics(args.params, args.parts, args.out)
+            merge_metrics(root / args.params, args.parts, args.out, args.steps)
     except PRLPError as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"prlp: error: {message}", file=sys.stderr)
@@ -396,12 +454,15 @@ if __name__ == "__main__":
 
 
 __all__ = [
+    "BAG_SUFFIXES",
     "EXTERNAL",
     "METRIC_STEPS",
     "SOURCES",
     "DvcError",
     "Source",
+    "bag_sensors",
     "dvc_env",
+    "find_bags",
     "import_command",
     "import_dataset",
     "link_source",

@@ -98,7 +98,9 @@ class Project:
     root: Path
     env: dict[str, str]
 
-    def run(self, *args: str, check: bool = True, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    def run(
+        self, *args: str, check: bool = True, timeout: float = 600
+    ) -> subprocess.CompletedProcess[str]:
         """Run a command in the project; output is text, stderr merged into stdout."""
         proc = subprocess.run(
             list(args),
@@ -114,7 +116,9 @@ class Project:
             raise AssertionError(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stdout}")
         return proc
 
-    def dvc(self, *args: str, check: bool = True, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    def dvc(
+        self, *args: str, check: bool = True, timeout: float = 600
+    ) -> subprocess.CompletedProcess[str]:
         """Run the venv's real ``dvc``."""
         return self.run(str(DVC), *args, check=check, timeout=timeout)
 
@@ -166,6 +170,10 @@ def new_project(
         The project, with one commit holding the copied files.
     """
     dest.mkdir(parents=True, exist_ok=True)
+    # the stages depend on the code they run (prlp/<package>): give the project a copy
+    shutil.copytree(
+        REPO_ROOT / "prlp", dest / "prlp", ignore=shutil.ignore_patterns("__pycache__", "*.pyc")
+    )
     for name in files:
         src = REPO_ROOT / name
         if src.exists():

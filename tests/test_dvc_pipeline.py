@@ -16,7 +16,7 @@ from dvc_harness import FAST, Project, make_shared_slice, new_project, ran_stage
 pytestmark = [pytest.mark.shared_data, pytest.mark.timeout(900)]
 
 DATASETS = FAST["datasets"]
-PER_DATASET = ("sources", "import", "features")
+PER_DATASET = ("sources", "import", "features", "train_lstm", "evaluate_lstm")
 
 
 @pytest.fixture(scope="module")
@@ -41,9 +41,10 @@ def test_repro_runs_every_stage_once_per_dataset(project: Project) -> None:
         assert (project.root / "data" / "processed" / ds / "features.parquet").is_file()
         link = project.root / "data" / "external" / ds
         assert link.is_symlink()
-        assert json.loads((project.root / "data" / "external" / f"{ds}.json").read_text())[
-            "dataset"
-        ] == ds
+        assert (
+            json.loads((project.root / "data" / "external" / f"{ds}.json").read_text())["dataset"]
+            == ds
+        )
 
 
 def test_lock_names_machine_independent_paths(project: Project) -> None:
@@ -117,4 +118,8 @@ def test_params_yaml_of_the_repo_is_valid_for_the_pipeline() -> None:
     assert params.datasets, "params.yaml lists no dataset"
     assert set(params.datasets) <= set(SOURCES)
     stages = yaml.safe_load((REPO_ROOT / "dvc.yaml").read_text())["stages"]
-    assert all(stage.get("foreach") == "${datasets}" for name, stage in stages.items() if name in PER_DATASET)
+    assert all(
+        stage.get("foreach") == "${datasets}"
+        for name, stage in stages.items()
+        if name in PER_DATASET
+    )

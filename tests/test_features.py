@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from prlp.config import FeatureParams, InteractionRule
 from prlp.errors import InputError, SchemaError
@@ -144,10 +146,29 @@ def test_schema_errors_name_the_source() -> None:
         compute_features(tracks, NO_RULE, source="tracks.parquet")
     tracks = approaching()
     tracks.loc[3, "x"] = np.nan
-    with pytest.raises(SchemaError, match="tracks.parquet: column x has 1 missing"):
+    with pytest.raises(SchemaError, match=r"tracks\.parquet: column x has 1 missing"):
         compute_features(tracks, NO_RULE, source="tracks.parquet")
 
 
 def test_nothing_left_is_an_input_error() -> None:
     with pytest.raises(InputError, match="no track has 10 frames"):
         compute_features(approaching(seconds=1.0), NO_RULE, source="short.parquet")
+
+
+coord = st.floats(-30, 30, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(coord, coord, st.floats(-10, 10), st.floats(-10, 10))
+def test_path_entry_time_agrees_with_sampling(x: float, y: float, vx: float, vy: float) -> None:
+    entry = float(path_entry_time(x, y, vx, vy, half_width_m=2.0, horizon_s=5.0))
+    tau = np.linspace(0.0, 5.0, 2001)
+    px, py = x + vx * tau, y + vy * tau
+    inside = (px >= 0.0) & (np.abs(py) <= 2.0)
+    if np.isfinite(entry):
+        assert 0.0 <= entry <= 5.0
+        assert x + vx * entry >= -1e-6 and abs(y + vy * entry) <= 2.0 + 1e-6
+        if inside.any():  # the first sampled hit is no earlier than the exact entry
+            assert tau[np.argmax(inside)] >= entry - 1e-9
+    else:
+        assert not inside.any()

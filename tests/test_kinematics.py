@@ -93,7 +93,9 @@ def test_ttc_is_bounded_and_rotation_invariant(
     assert 0.0 <= ttc <= 10.0
     assume(np.hypot(x, y) > 1e-3)  # at the origin itself rounding decides
     c, s = np.cos(angle), np.sin(angle)
-    rotated = float(time_to_collision(c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy))
+    rotated = float(
+        time_to_collision(c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy)
+    )
     assert rotated == pytest.approx(ttc, rel=1e-6, abs=1e-6)
 
 

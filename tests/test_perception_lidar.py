@@ -109,10 +109,10 @@ def test_sloped_ground_is_removed(slope: float) -> None:
     pts = raycast(PEOPLE, slope=slope)
     scan = segment(pts, LIDAR_TO_BASE, LidarParams(), max_range=25.0)
     base = to_base(pts, LIDAR_TO_BASE)
+    base = base[(np.abs(base[:, 0]) < 27) & (np.abs(base[:, 1]) < 27)]
     # Ground estimate follows the slope.
     g = ground_height(base, 27.0, 1.0, 0.3)
-    near = (np.abs(base[:, 0]) < 25) & (np.abs(base[:, 1]) < 25)
-    on_ground = near & (np.abs(base[:, 2] - slope * base[:, 0]) < 0.05)
+    on_ground = np.abs(base[:, 2] - slope * base[:, 0]) < 0.05
     assert np.abs(g[on_ground] - slope * base[on_ground, 0]).max() < 0.15
     err = _nearest(scan.candidates.xy, PEOPLE)
     assert (err < 0.2).all(), err

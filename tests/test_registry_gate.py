@@ -10,7 +10,7 @@ from test_registry_support import risk_metrics
 
 from prlp.config import GateParams, MlflowParams
 from prlp.errors import InputError
-from prlp.registry.client import RegistryUnavailable, with_retries
+from prlp.registry.client import RegistryUnavailableError, with_retries
 from prlp.registry.gate import GateMetrics, decide
 from prlp.registry.tracking import (
     audit_id_from_lock,
@@ -89,9 +89,11 @@ def test_incomplete_metrics_are_never_promoted(risk):
 
 def test_every_dataset_must_pass():
     both = GateMetrics.from_risk_metrics(
-        {**risk_metrics(0.01, 0.1, 0.9, datasets=("kitti",)),
-         **risk_metrics(0.09, 0.1, 0.9, datasets=("vci-dut",))}
-    )  # fmt: skip
+        {
+            **risk_metrics(0.01, 0.1, 0.9, datasets=("kitti",)),
+            **risk_metrics(0.09, 0.1, 0.9, datasets=("vci-dut",)),
+        }
+    )
     d = decide(both, None, GATE)
     assert not d.promote and d.reason.startswith("failed: vci-dut Dangerous")
 
@@ -112,8 +114,9 @@ def test_metrics_roundtrip_through_tag_json():
 
 
 def test_markdown_and_tags_carry_the_numbers():
-    d = decide(metrics(0.07, 0.1, 0.9), metrics(0.01, 0.1, 0.9), GATE, version="9",
-               champion_version="8")  # fmt: skip
+    d = decide(
+        metrics(0.07, 0.1, 0.9), metrics(0.01, 0.1, 0.9), GATE, version="9", champion_version="8"
+    )
     md = d.to_markdown()
     assert "version 9 rejected" in md and "| kitti | Dangerous miss rate < threshold | 0.0700" in md
     numbers = json.loads(d.tags()["prlp.gate.numbers"])
@@ -131,7 +134,7 @@ def test_retries_back_off_then_raise_one_clear_error():
         calls.append(1)
         raise requests.exceptions.ConnectionError("Connection refused")
 
-    with pytest.raises(RegistryUnavailable, match=r"http://x unreachable.*after 4 attempt"):
+    with pytest.raises(RegistryUnavailableError, match=r"http://x unreachable.*after 4 attempt"):
         with_retries(down, "log", MlflowParams(retries=3, backoff_s=0.5), "http://x", sleeps.append)
     assert len(calls) == 4 and sleeps == [0.5, 1.0, 2.0]
 
@@ -179,8 +182,10 @@ def test_dvc_lock_hashes_and_audit_id(tmp_path):
     assert hashes["evaluate.out.metrics/risk.json"] == "999"
     audit = audit_id_from_lock(hashes)
     changed_model = {**hashes, "evaluate.dep.models/lstm.pt": "000"}
-    assert audit and audit_id_from_lock(changed_model) == audit  # models do not change the audit set
+    assert (
+        audit and audit_id_from_lock(changed_model) == audit
+    )  # models do not change the audit set
     assert dvc_lock_hashes(tmp_path / "absent.lock") == {}
     (tmp_path / "bad.lock").write_text("just text")
-    with pytest.raises(InputError, match="bad.lock"):
+    with pytest.raises(InputError, match=r"bad\.lock"):
         dvc_lock_hashes(tmp_path / "bad.lock")

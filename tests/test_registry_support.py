@@ -20,7 +20,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from prlp import LEVELS
 
@@ -78,12 +77,26 @@ def mlflow_server(backend_uri: str, root: Path) -> Iterator[str]:
     port = free_port()
     log = (root / f"server-{port}.log").open("wb")
     proc = subprocess.Popen(
-        [str(VENV_BIN / "mlflow"), "server", "--backend-store-uri", backend_uri,
-         "--artifacts-destination", str(root / "mlartifacts"), "--host", "127.0.0.1",
-         "--port", str(port), "--workers", "1"],
-        stdout=log, stderr=subprocess.STDOUT, env=server_env(), cwd=root,
+        [
+            str(VENV_BIN / "mlflow"),
+            "server",
+            "--backend-store-uri",
+            backend_uri,
+            "--artifacts-destination",
+            str(root / "mlartifacts"),
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--workers",
+            "1",
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=server_env(),
+        cwd=root,
         start_new_session=True,
-    )  # fmt: skip
+    )
     url = f"http://127.0.0.1:{port}"
     try:
         wait_http(f"{url}/health", proc)
@@ -100,9 +113,13 @@ def risk_metrics(dangerous: float, alert: float, accuracy: float, datasets=("kit
             "accuracy": accuracy,
             "labels": labels,
             "confusion": [[10, 1, 0, 0], [1, 10, 1, 0], [0, 1, 20, 1], [0, 0, 1, 30]],
-            "error": {"Independently Safe": 0.09, "Jointly Safe": 0.16,
-                      "Dangerous": dangerous, "Alert": alert},
-        }  # fmt: skip
+            "error": {
+                "Independently Safe": 0.09,
+                "Jointly Safe": 0.16,
+                "Dangerous": dangerous,
+                "Alert": alert,
+            },
+        }
         for ds in datasets
     }
 
@@ -111,22 +128,51 @@ def write_metrics_dir(path: Path, risk: dict) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     ds = next(iter(risk))
     (path / "risk.json").write_text(json.dumps(risk))
-    (path / "trajectory.json").write_text(json.dumps({ds: {
-        "t_pred": 5, "ade": {"lstm": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
-                             "cv": [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]},
-        "fde": {"lstm": [0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5]}}}))  # fmt: skip
-    (path / "clustering.json").write_text(json.dumps({ds: {
-        "k": 4, "aic": {"2": 10.0, "3": 8.0}, "bic": {"2": 11.0, "3": 9.5},
-        "silhouette": {"kpca_kmc": 0.41, "sc": 0.38}, "levels": {"Dangerous": [1, 2]}}}))  # fmt: skip
-    (path / "classifier.json").write_text(json.dumps({ds: {
-        "all": {"linear": {"accuracy": 0.8, "obs_per_s": 1e5},
-                "gaussian": {"accuracy": 0.9, "obs_per_s": 3e4}},
-        "ttc": {"linear": {"accuracy": 0.7, "obs_per_s": 2e5}}}}))  # fmt: skip
+    (path / "trajectory.json").write_text(
+        json.dumps(
+            {
+                ds: {
+                    "t_pred": 5,
+                    "ade": {
+                        "lstm": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
+                        "cv": [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9],
+                    },
+                    "fde": {"lstm": [0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5]},
+                }
+            }
+        )
+    )
+    (path / "clustering.json").write_text(
+        json.dumps(
+            {
+                ds: {
+                    "k": 4,
+                    "aic": {"2": 10.0, "3": 8.0},
+                    "bic": {"2": 11.0, "3": 9.5},
+                    "silhouette": {"kpca_kmc": 0.41, "sc": 0.38},
+                    "levels": {"Dangerous": [1, 2]},
+                }
+            }
+        )
+    )
+    (path / "classifier.json").write_text(
+        json.dumps(
+            {
+                ds: {
+                    "all": {
+                        "linear": {"accuracy": 0.8, "obs_per_s": 1e5},
+                        "gaussian": {"accuracy": 0.9, "obs_per_s": 3e4},
+                    },
+                    "ttc": {"linear": {"accuracy": 0.7, "obs_per_s": 2e5}},
+                }
+            }
+        )
+    )
     return path
 
 
 def make_predictor(seed: int = 0, lstm: bool = True):
-    """A real, small ``RiskPredictor``: a 1-epoch LSTM (or CV) + a Gaussian SVM on synthetic data."""
+    """A small real ``RiskPredictor``: 1-epoch LSTM (or CV) + Gaussian SVM on synthetic tracks."""
     from prlp.config import TrajectoryParams
     from prlp.predictor import STATE, RiskPredictor
     from prlp.risk.classifier import LevelClassifier, make_svm

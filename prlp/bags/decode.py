@@ -55,11 +55,29 @@ def pointcloud2_xyzi(message: Any) -> np.ndarray:
         offsets.append(int(field.offset))
     step = int(message.point_step)
     width, height, row_step = int(message.width), int(message.height), int(message.row_step)
-    if step <= 0 or any(off + np.dtype(f).itemsize > step for off, f in zip(offsets, formats)):
+    if step <= 0 or any(
+        off + np.dtype(f).itemsize > step for off, f in zip(offsets, formats, strict=True)
+    ):
         raise ValueError(f"PointCloud2 point_step {step} is smaller than its fields")
     dtype = np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": step})
     data = np.asarray(message.data, dtype=np.uint8)
     n = width * height
+    if (
+        names == ["x", "y", "z", "intensity"]
+        and offsets == [0, 4, 8, 12]
+        and len(set(formats)) == 1
+        and formats[0][1:] == "f4"
+        and (height == 1 or row_step == width * step)
+        and data.size >= n * step
+    ):
+        # common layout: x, y, z, intensity float32 at the start of each point: one strided copy
+        block = data[: n * step].reshape(n, step)[:, :16]
+        return (
+            np.ascontiguousarray(block)
+            .view(formats[0])
+            .reshape(n, 4)
+            .astype(np.float32, copy=False)
+        )
     if height > 1 and row_step != width * step:
         need = (height - 1) * row_step + width * step
         if data.size < need:
@@ -98,7 +116,9 @@ def image_bgr(message: Any, compressed: bool) -> np.ndarray:
     h, w, step, enc = int(message.height), int(message.width), int(message.step), message.encoding
     channels = {"bgr8": 3, "rgb8": 3, "mono8": 1, "bgra8": 4, "rgba8": 4}.get(enc)
     if channels is None:
-        raise ValueError(f"Image encoding {enc!r} is not supported (bgr8, rgb8, mono8, bgra8, rgba8)")
+        raise ValueError(
+            f"Image encoding {enc!r} is not supported (bgr8, rgb8, mono8, bgra8, rgba8)"
+        )
     if data.size < h * step or step < w * channels:
         raise ValueError(f"Image payload has {data.size} bytes, needs {h} rows of {step}")
     img = data[: h * step].reshape(h, step)[:, : w * channels].reshape(h, w, channels)
@@ -190,8 +210,6 @@ def detections_xyxys(message: Any) -> np.ndarray:
         pos = getattr(center, "position", center)  # vision_msgs 4 (ROS 2) nests a Point2D
         cx, cy = float(pos.x), float(pos.y)
         sx, sy = float(bbox.size_x), float(bbox.size_y)
-        scores = [
-            float(getattr(getattr(r, "hypothesis", r), "score", 1.0)) for r in det.results
-        ]
+        scores = [float(getattr(getattr(r, "hypothesis", r), "score", 1.0)) for r in det.results]
         rows.append((cx - sx / 2, cy - sy / 2, cx + sx / 2, cy + sy / 2, max(scores, default=1.0)))
     return np.asarray(rows, dtype=np.float64).reshape(-1, 5)

@@ -110,7 +110,9 @@ def ego_from_reader(reader: Any, bag: str | Path, sensors: Sensors) -> pd.DataFr
         try:
             table = _gps_table(fixes, imus)
         except ValueError as exc:
-            raise BagError(located(bag, f"cannot derive ego motion from {sensors.gps}: {exc}"))
+            raise BagError(
+                located(bag, f"cannot derive ego motion from {sensors.gps}: {exc}")
+            ) from exc
         topic = sensors.gps
     else:
         return None
@@ -190,7 +192,10 @@ class EgoInterpolator:
 
     def at(self, stamp_ns: int) -> EgoState | None:
         """The interpolated ego state at ``stamp_ns``, or None outside the recorded span."""
-        if stamp_ns < self.stamps[0] - self.max_gap_ns or stamp_ns > self.stamps[-1] + self.max_gap_ns:
+        if (
+            stamp_ns < self.stamps[0] - self.max_gap_ns
+            or stamp_ns > self.stamps[-1] + self.max_gap_ns
+        ):
             return None
         rel = (self.stamps - self.stamps[0]).astype(float)
         q = float(stamp_ns - self.stamps[0])

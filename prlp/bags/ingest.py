@@ -13,6 +13,7 @@ the Prefect flow maps over bags concurrently and uses to quarantine failures.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -338,10 +339,8 @@ def ingest_bags(
             path = Path(raw)
             scene = scene_name(path)
             if scene in seen_scenes:
-                try:
+                with contextlib.suppress(PRLPError):
                     scene = f"{scene}-{bag_format(path)}"
-                except PRLPError:
-                    pass
             seen_scenes.add(scene)
 
             def tick(index: int, name: str = path.name) -> None:

@@ -25,6 +25,8 @@ _LOW_LEVEL = (
     sqlite3.Error,
     struct.error,
     EOFError,
+    OverflowError,
+    MemoryError,
     OSError,
     KeyError,
     IndexError,
@@ -41,7 +43,21 @@ def _rosbags_errors() -> tuple[type[BaseException], ...]:
     from rosbags.serde import SerdeError
     from rosbags.typesys import TypesysError
 
-    return (AnyReaderError, Reader1Error, Reader2Error, SerdeError, TypesysError, *_LOW_LEVEL)
+    errors: tuple[type[BaseException], ...] = (
+        AnyReaderError,
+        Reader1Error,
+        Reader2Error,
+        SerdeError,
+        TypesysError,
+        *_LOW_LEVEL,
+    )
+    try:  # rosbags reads sqlite3 bags through apsw
+        import apsw
+
+        errors += (apsw.Error,)
+    except ImportError:  # pragma: no cover
+        pass
+    return errors
 
 
 def _describe(exc: BaseException) -> str:
@@ -162,7 +178,7 @@ def read_messages(
     if not conns:
         return
     errors = _rosbags_errors()
-    topic = "?"
+    topic = None
     count = 0
     try:
         for conn, log_time, raw in reader.messages(connections=conns):
@@ -171,10 +187,12 @@ def read_messages(
             count += 1
             yield conn.topic, conn.msgtype, log_time, message
     except errors as exc:
+        after = f", reading {topic}" if topic else ""
         raise BagError(
             located(
                 bag,
-                f"corrupt data after {count} message(s) (last topic {topic}): {_describe(exc)}",
+                f"corrupt chunk or message record (after {count} good message(s){after}): "
+                f"{_describe(exc)}",
             )
         ) from exc
 

@@ -122,7 +122,9 @@ def _check_roles(types: dict[str, str], bag: Path, sensors: Sensors) -> dict[str
             located(bag, f"no LiDAR or camera topic to perceive pedestrians from (topics: {have})")
         )
     if sensors.camera_image is not None and sensors.camera_info is None:
-        raise BagError(located(bag, f"camera image {sensors.camera_image} has no camera_info topic"))
+        raise BagError(
+            located(bag, f"camera image {sensors.camera_image} has no camera_info topic")
+        )
     found = {}
     for role, topic in sensors.topics().items():
         found[role] = require_topic(types, bag, role, topic)
@@ -313,9 +315,7 @@ def _points(message: Any, bag: Path, topic: str, index: int, stats: FrameStats) 
     bad = int(len(points) - finite.sum())
     if bad:
         if bad == len(points):
-            raise BagError(
-                located(bag, f"{topic} message {index}: all {bad} points are NaN/inf")
-            )
+            raise BagError(located(bag, f"{topic} message {index}: all {bad} points are NaN/inf"))
         stats.dropped_points += bad
         points = points[finite]
     return points

@@ -46,6 +46,7 @@ class BagWriter:
         if fmt not in FORMATS:
             raise ValueError(f"unknown bag format {fmt!r}; expected one of {FORMATS}")
         self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.fmt = fmt
         self.ros = 1 if fmt == "ros1" else 2
         self.store = msgs.typestore(self.ros)
@@ -318,6 +319,8 @@ class BagWriter:
                 extra = {"id": ""}
             bbox = t("vision_msgs/msg/BoundingBox2D")(center=center, size_x=sx, size_y=sy)
             dets.append(
-                t("vision_msgs/msg/Detection2D")(header=header, results=[result], bbox=bbox, **extra)
+                t("vision_msgs/msg/Detection2D")(
+                    header=header, results=[result], bbox=bbox, **extra
+                )
             )
         return t(msgs.DETECTION2DARRAY)(header=header, detections=dets)

@@ -1,9 +1,187 @@
-"""CLI commands: bags (placeholder, filled in by its issue)."""
+"""CLI commands for drive recordings: ``prlp ingest``, ``prlp synth``, ``prlp bag info|ego``.
+
+numpy, pandas and rosbags are imported inside the commands so that ``prlp --help`` stays
+instant.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+bag_app = typer.Typer(
+    help="Inspect drive bags (ROS 1 .bag, ROS 2 sqlite3/mcap).", no_args_is_help=True
+)
+
+ParamsOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--params",
+        help="Params file (default: ./params.yaml, else built-in defaults).",
+        dir_okay=False,
+    ),
+]
+SensorsOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--sensors",
+        help="Sensors file (roles → topics); default: find topics by message type.",
+        dir_okay=False,
+    ),
+]
+BagArg = Annotated[Path, typer.Argument(help="A ROS 1 .bag file or ROS 2 bag folder.")]
+_SENSORS_HEADER = """Sensors of the synthetic drives written by `prlp synth` (prlp/sim/drive.py).
+Roles map to topics; extrinsics are the fallback when /tf_static lacks a transform."""
+
+
+def ingest(
+    bags: Annotated[list[Path], typer.Argument(help="Bags: ROS 1 .bag files or ROS 2 folders.")],
+    outdir: Annotated[Path, typer.Option("-o", "--out", help="Output folder (tracks, manifest).")],
+    sensors: SensorsOpt = None,
+    params: ParamsOpt = None,
+    progress: Annotated[
+        bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")
+    ] = True,
+) -> None:
+    """Bags → OUTDIR/tracks.parquet and manifest.parquet; bad bags are recorded, others go on."""
+    from prlp.bags.ingest import ingest_bags
+    from prlp.config import load_params
+
+    cfg = load_params(params)
+    manifest = ingest_bags(bags, outdir, sensors, cfg.ingest, progress=progress)
+    good = len(manifest.rows) - len(manifest.failed)
+    tracks = sum(r.n_tracks for r in manifest.rows)
+    typer.echo(
+        f"wrote {outdir / 'tracks.parquet'}: {tracks} tracks from {good} bag(s); "
+        f"manifest {outdir / 'manifest.parquet'}"
+    )
+    for row in manifest.failed:
+        typer.echo(f"prlp: failed: {row.error}", err=True)
+    if good == 0:
+        raise typer.Exit(1)
+
+
+def synth(
+    outdir: Annotated[Path, typer.Option("-o", "--out", help="Output folder for the bags.")],
+    scenario: Annotated[
+        str, typer.Option("--scenario", help="crossing | yielding | walking_along | mixed.")
+    ] = "mixed",
+    maneuver: Annotated[
+        str | None,
+        typer.Option("--maneuver", help="straight | right_turn (default straight; mixed: random)."),
+    ] = None,
+    from_tracks: Annotated[
+        Path | None,
+        typer.Option(
+            "--from-tracks", help="Replay the scenes of a tracks Parquet file.", dir_okay=False
+        ),
+    ] = None,
+    fmt: Annotated[str, typer.Option("--format", help="ros1 | sqlite3 | mcap | all.")] = "mcap",
+    count: Annotated[int, typer.Option("--count", min=1, help="Drives (per format).")] = 1,
+    seed: Annotated[
+        int | None, typer.Option("--seed", help="Random seed (default: params seed).")
+    ] = None,
+    duration: Annotated[
+        float, typer.Option("--duration", min=0.5, help="Drive length (s).")
+    ] = 15.0,
+    image: Annotated[str, typer.Option("--image", help="jpeg | raw | none.")] = "jpeg",
+    params: ParamsOpt = None,
+) -> None:
+    """Write synthetic drives (bags + <bag>.truth.parquet) and a sensors.yaml beside them."""
+    from prlp.bags.sensors import dump_sensors
+    from prlp.bags.write import FORMATS, bag_target
+    from prlp.config import load_params
+    from prlp.errors import InputError
+    from prlp.sim.drive import DriveOptions, synthetic_sensors, write_drive
+
+    formats = list(FORMATS) if fmt == "all" else [fmt]
+    if any(f not in FORMATS for f in formats):
+        raise InputError(f"unknown --format {fmt!r}; expected ros1, sqlite3, mcap or all")
+    if image not in ("jpeg", "raw", "none"):
+        raise InputError(f"unknown --image {image!r}; expected jpeg, raw or none")
+    base_seed = load_params(params).seed if seed is None else seed
+    options = DriveOptions(image=image)  # type: ignore[arg-type]
+    jobs: list[tuple[str, object, int, str | None]] = []
+    if from_tracks is not None:
+        from prlp.io import read_parquet
+        from prlp.schema import validate
+
+        tracks = validate(read_parquet(from_tracks), "tracks", source=from_tracks)
+        scenes = sorted(tracks["scene"].astype(str).unique())[:count]
+        for i, scene in enumerate(scenes):
+            safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scene)
+            jobs.append((f"replay_{safe}", tracks, base_seed + i, scene))
+    else:
+        for i in range(count):
+            jobs.append((f"{scenario}_{i:03d}", scenario, base_seed + i, None))
+    from rich.progress import Progress
+
+    written = []
+    with Progress() as bar:
+        task = bar.add_task("synth", total=len(jobs) * len(formats))
+        for stem, source, drive_seed, scene in jobs:
+            for f in formats:
+                target = bag_target(outdir, stem, f)  # type: ignore[arg-type]
+                bar.update(task, description=f"synth {target.name}")
+                written.append(
+                    write_drive(
+                        target,
+                        source,
+                        f,
+                        drive_seed,
+                        duration,  # type: ignore[arg-type]
+                        maneuver=maneuver,
+                        scene=scene,
+                        options=options,
+                        overwrite=True,
+                    )
+                )
+                bar.advance(task)
+    dump_sensors(synthetic_sensors(options), outdir / "sensors.yaml", header=_SENSORS_HEADER)
+    typer.echo(f"wrote {len(written)} bag(s) and {outdir / 'sensors.yaml'}")
+
+
+@bag_app.command("info")
+def info(bag: BagArg) -> None:
+    """Topics, message types and counts, duration of a bag."""
+    from prlp.bags.reader import bag_id, bag_info
+
+    summary = bag_info(bag)
+    typer.echo(
+        f"{bag}  format={summary.format}  duration={summary.duration_s:.3f}s  id={bag_id(bag)}"
+    )
+    width = max(len(t) for t in summary.topics)
+    for topic, (msgtype, count) in summary.topics.items():
+        typer.echo(f"  {topic:<{width}}  {count:>8}  {msgtype}")
+
+
+@bag_app.command("ego")
+def ego(
+    bag: BagArg,
+    out: Annotated[
+        Path | None, typer.Option("-o", "--out", help="Write the ego table (Parquet).")
+    ] = None,
+    sensors: SensorsOpt = None,
+) -> None:
+    """Ego motion (t, x, y, yaw, speed, yaw_rate) from odometry, or GPS + IMU."""
+    from prlp.bags.ego import read_ego_motion
+    from prlp.bags.sensors import load_sensors
+    from prlp.io import write_parquet
+
+    table = read_ego_motion(bag, load_sensors(sensors) if sensors else None)
+    if out is not None:
+        write_parquet(table, out)
+    dist = float(((table["x"].diff() ** 2 + table["y"].diff() ** 2) ** 0.5).sum())
+    typer.echo(
+        f"{bag}: {len(table)} ego samples over {table['t'].iloc[-1]:.1f}s, path {dist:.1f} m, "
+        f"mean speed {table['speed'].mean():.2f} m/s" + (f"; wrote {out}" if out else "")
+    )
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to the root app."""
+    app.command("ingest")(ingest)
+    app.command("synth")(synth)
+    app.add_typer(bag_app, name="bag")

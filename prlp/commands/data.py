@@ -7,6 +7,7 @@ Heavy libraries (pandas, statsmodels, matplotlib) are imported inside the comman
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -14,11 +15,18 @@ import_app = typer.Typer(
     help="Import a public dataset as a tracks table (vehicle frame).", no_args_is_help=True
 )
 
-PARAMS_HELP = "Params file (default: ./params.yaml, else built-in defaults)."
-_PARAMS = typer.Option(None, "--params", help=PARAMS_HELP, dir_okay=False)
+ParamsOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--params",
+        help="Params file (default: ./params.yaml, else built-in defaults).",
+        dir_okay=False,
+    ),
+]
+TracksOut = Annotated[Path, typer.Option("-o", "--out", help="Output tracks Parquet file.")]
 
 
-def _echo_tracks(df, out: Path) -> None:  # noqa: ANN001 - pandas imported lazily
+def _echo_tracks(df, out: Path) -> None:  # df: pandas DataFrame (pandas is imported lazily)
     typer.echo(
         f"wrote {out}: {df['track_id'].nunique()} tracks, {len(df)} rows, "
         f"{df['scene'].nunique()} scenes ({df['dataset'].iloc[0]})"
@@ -27,9 +35,9 @@ def _echo_tracks(df, out: Path) -> None:  # noqa: ANN001 - pandas imported lazil
 
 @import_app.command("kitti")
 def import_kitti(
-    src: Path = typer.Argument(..., help="KITTI tracking folder with label/, calib/, oxts/."),
-    out: Path = typer.Option(..., "-o", "--out", help="Output tracks Parquet file."),
-    params: Path | None = _PARAMS,
+    src: Annotated[Path, typer.Argument(help="KITTI tracking folder (label/, calib/, oxts/).")],
+    out: TracksOut,
+    params: ParamsOpt = None,
 ) -> None:
     """KITTI tracking pedestrians → tracks in the vehicle (IMU) frame, with OXTS ego motion."""
     from prlp.config import load_params
@@ -44,12 +52,13 @@ def import_kitti(
 
 @import_app.command("vci")
 def import_vci(
-    src: Path = typer.Argument(..., help="VCI-DUT or VCI-CITR folder (or one clip's CSV)."),
-    out: Path = typer.Option(..., "-o", "--out", help="Output tracks Parquet file."),
-    dataset: str | None = typer.Option(
-        None, "--dataset", help="vci-dut or vci-citr (default: detected from names)."
-    ),
-    params: Path | None = _PARAMS,
+    src: Annotated[Path, typer.Argument(help="VCI-DUT or VCI-CITR folder (or one clip's CSV).")],
+    out: TracksOut,
+    dataset: Annotated[
+        str | None,
+        typer.Option("--dataset", help="vci-dut or vci-citr (default: detected from names)."),
+    ] = None,
+    params: ParamsOpt = None,
 ) -> None:
     """VCI drone tracks → tracks seen from every driving vehicle in turn (frontal view)."""
     from prlp.config import load_params
@@ -63,9 +72,9 @@ def import_vci(
 
 
 def features(
-    src: Path = typer.Argument(..., help="Tracks Parquet file."),
-    out: Path = typer.Option(..., "-o", "--out", help="Output features Parquet file."),
-    params: Path | None = _PARAMS,
+    src: Annotated[Path, typer.Argument(help="Tracks Parquet file.")],
+    out: Annotated[Path, typer.Option("-o", "--out", help="Output features Parquet file.")],
+    params: ParamsOpt = None,
 ) -> None:
     """Tracks → features: resample, LOWESS-smooth, relative velocity, TTC, interaction rule."""
     from prlp.config import load_params
@@ -85,11 +94,11 @@ def features(
 
 
 def stats(
-    inputs: list[Path] = typer.Argument(..., help="Features Parquet file(s)."),
-    out_dir: Path = typer.Option(
-        Path("reports/stats"), "-o", "--out", help="Folder for stats.json, stats.csv, PNG."
-    ),
-    params: Path | None = _PARAMS,
+    inputs: Annotated[list[Path], typer.Argument(help="Features Parquet file(s).")],
+    out_dir: Annotated[
+        Path, typer.Option("-o", "--out", help="Folder for stats.json, stats.csv and the PNG.")
+    ] = Path("reports/stats"),
+    params: ParamsOpt = None,
 ) -> None:
     """Print the paper's Table I (tracks, points, rate per dataset); save the Fig. 6-like plot."""
     import pandas as pd
@@ -125,7 +134,12 @@ def stats(
         )
     for name, ref in PAPER_TABLE_I.items():
         view.add_row(
-            f"paper {name}", str(ref["tracks"]), str(ref["points"]), f"{ref['rate_fps']}", "", "",
+            f"paper {name}",
+            str(ref["tracks"]),
+            str(ref["points"]),
+            f"{ref['rate_fps']}",
+            "",
+            "",
             style="dim",
         )
     Console().print(view)

@@ -1,7 +1,163 @@
-"""CLI commands: prlp registry ... (placeholder, filled in by its issue)."""
+"""CLI commands: ``prlp registry log | promote | show`` (MLflow tracking and model registry).
+
+The tracking store is ``$MLFLOW_TRACKING_URI``, else ``mlflow.tracking_uri`` of params.yaml, else
+``sqlite:///.prlp/mlflow.db``. mlflow is imported inside the commands (``prlp --help`` stays fast).
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
-app = typer.Typer(help="registry commands.", no_args_is_help=True)
+app = typer.Typer(
+    help="MLflow runs, registered models and the promotion gate.", no_args_is_help=True
+)
+
+ParamsOpt = Annotated[
+    Path | None, typer.Option("--params", help="params.yaml (default: ./params.yaml).")
+]
+
+
+@app.command("log")
+def log_command(
+    metrics_dir: Annotated[Path, typer.Option(help="Folder of the DVC metrics files.")] = Path(
+        "metrics"
+    ),
+    predictor_dir: Annotated[
+        Path | None,
+        typer.Option(help="Saved RiskPredictor directory: register its models and run the gate."),
+    ] = None,
+    plots_dir: Annotated[Path | None, typer.Option(help="Folder of PNG figures to log.")] = None,
+    data_summary: Annotated[
+        Path | None, typer.Option(help="JSON file describing the training data.")
+    ] = None,
+    bag: Annotated[
+        list[str] | None, typer.Option("--bag", help="Id of a drive bag trained on (repeatable).")
+    ] = None,
+    params_path: ParamsOpt = None,
+) -> None:
+    """Log a retrain (parent run + one child per dataset); optionally register and gate it."""
+    from prlp.config import load_params
+    from prlp.registry.tracking import log_retrain
+
+    params = load_params(params_path)
+    run = log_retrain(
+        params, metrics_dir, plots_dir=plots_dir, data_summary=data_summary, bag_ids=bag or ()
+    )
+    typer.echo(f"run {run.run_id} ({len(run.children)} dataset run(s))")
+    if predictor_dir is not None:
+        from prlp.registry.models import ModelParts
+        from prlp.registry.promotion import register_and_gate
+
+        decision = register_and_gate(
+            run.run_id, ModelParts.from_predictor_dir(predictor_dir), metrics_dir, params
+        )
+        typer.echo(f"prlp-risk version {decision.version}: {decision.verdict}: {decision.reason}")
+
+
+@app.command("promote")
+def promote_command(
+    version: Annotated[
+        str | None, typer.Option("--version", help="prlp-risk version to gate.")
+    ] = None,
+    run_id: Annotated[
+        str | None, typer.Option("--run-id", help="Gate the prlp-risk version of a run.")
+    ] = None,
+    params_path: ParamsOpt = None,
+) -> None:
+    """Run the promotion gate on a registered prlp-risk version (champion only if it passes)."""
+    from prlp.config import load_params
+    from prlp.errors import InputError
+    from prlp.registry.client import make_client, with_retries
+    from prlp.registry.models import RISK
+    from prlp.registry.promotion import gate_version
+
+    if (version is None) == (run_id is None):
+        raise InputError("give exactly one of --version or --run-id")
+    params = load_params(params_path)
+    client = make_client(params.mlflow)
+    if run_id is not None:
+        found = with_retries(
+            lambda: client.search_model_versions(f"name='{RISK}' and run_id='{run_id}'"),
+            "find the run's model version",
+            params.mlflow,
+            client.tracking_uri,
+        )
+        if not found:
+            raise InputError(f"run {run_id} has no registered {RISK} version")
+        version = max(found, key=lambda mv: int(mv.version)).version
+    decision = gate_version(client, str(version), params.gate, params.mlflow)
+    typer.echo(f"{RISK} version {decision.version}: {decision.verdict}: {decision.reason}")
+    if not decision.promote:
+        raise typer.Exit(2)
+
+
+@app.command("show")
+def show_command(
+    last: Annotated[int, typer.Option(help="How many recent gate decisions to list.")] = 5,
+    params_path: ParamsOpt = None,
+) -> None:
+    """Champion and challenger of every model, and the latest gate decisions."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from prlp.config import load_params
+    from prlp.registry.client import make_client, with_retries
+    from prlp.registry.models import MODEL_NAMES, RISK
+    from prlp.registry.promotion import CHALLENGER, CHAMPION, version_by_alias
+
+    params = load_params(params_path)
+    client = make_client(params.mlflow)
+    console = Console()
+    aliases = Table(title=f"Registered models ({client.tracking_uri})")
+    for col in ("model", "alias", "version", "run", "decision", "metrics"):
+        aliases.add_column(col)
+    for name in MODEL_NAMES:
+        for alias in (CHAMPION, CHALLENGER):
+            mv = with_retries(
+                lambda n=name, a=alias: version_by_alias(client, n, a),
+                "read the aliases",
+                params.mlflow,
+                client.tracking_uri,
+            )
+            if mv is None:
+                aliases.add_row(name, alias, "-", "", "", "")
+                continue
+            tags = mv.tags or {}
+            summary = ", ".join(
+                f"{k.removeprefix('prlp.metric.')}={v}"
+                for k, v in sorted(tags.items())
+                if k.startswith("prlp.metric.")
+            )
+            aliases.add_row(
+                name,
+                alias,
+                mv.version,
+                (mv.run_id or "")[:12],
+                tags.get("prlp.gate.decision", ""),
+                summary,
+            )
+    console.print(aliases)
+    versions = with_retries(
+        lambda: client.search_model_versions(f"name='{RISK}'", order_by=["version_number DESC"]),
+        "list versions",
+        params.mlflow,
+        client.tracking_uri,
+    )
+    decided = [mv for mv in versions if "prlp.gate.decision" in (mv.tags or {})][:last]
+    history = Table(title=f"Last {last} gate decisions ({RISK})")
+    for col in ("#", "version", "time", "decision", "champion before", "reason"):
+        history.add_column(col)
+    for mv in decided:
+        tags = mv.tags
+        history.add_row(
+            tags.get("prlp.gate.sequence", ""),
+            mv.version,
+            tags.get("prlp.gate.time", ""),
+            tags["prlp.gate.decision"],
+            tags.get("prlp.gate.champion_before", ""),
+            tags.get("prlp.gate.reason", "")[:160],
+        )
+    console.print(history)

@@ -1,7 +1,263 @@
-"""CLI commands: prlp risk ... (placeholder, filled in by its issue)."""
+"""CLI commands ``prlp risk ...``: discover risk levels, train the SVMs, evaluate, assemble, predict.
+
+Typical pipeline for one dataset (``<ds>`` = kitti, vci-dut, ...)::
+
+    prlp risk cluster  data/processed/<ds>.features.parquet -o models/risk/<ds>/clusters.json \\
+        --metrics metrics/clustering.json --plots-dir plots
+    prlp risk train    data/processed/<ds>.features.parquet --clusters models/risk/<ds>/clusters.json \\
+        -o models/risk/<ds> --metrics metrics/classifier.json
+    prlp risk evaluate data/processed/<ds>.features.parquet --clusters models/risk/<ds>/clusters.json \\
+        --classifiers models/risk/<ds> --metrics metrics/risk.json --plots-dir plots
+    prlp risk assemble --trajectory-model models/trajectory/<ds>/lstm.pt \\
+        --classifiers models/risk/<ds> -o models/predictor/<ds>
+    prlp risk predict  data/processed/<ds>.features.parquet --model models/predictor/<ds> -o risk.parquet
+
+Every command reads only the ``risk`` section of ``--params`` (plus ``seed``, and ``trajectory`` /
+``features.ttc_cap_s`` where a trajectory model is involved). Heavy libraries are imported inside
+the command functions.
+"""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import typer
 
-app = typer.Typer(help="risk commands.", no_args_is_help=True)
+from prlp.errors import InputError, located
+
+app = typer.Typer(
+    help="Risk levels: cluster states, train SVM classifiers, evaluate future risk sequences.",
+    no_args_is_help=True,
+)
+
+PARAMS = typer.Option(None, "--params", help="params.yaml to read (default ./params.yaml).")
+DATASET = typer.Option(
+    None, "--dataset", "-d", help="Dataset key (metrics key, row filter); default: the table's."
+)
+
+
+def _features(path: Path, dataset: str | None) -> tuple[Any, str]:
+    """Read and validate a features table; keep one dataset's rows."""
+    from prlp.io import read_parquet
+    from prlp.schema import validate
+
+    df = validate(read_parquet(path), "features", source=path)
+    names = sorted(df["dataset"].astype(str).unique())
+    if dataset is None:
+        if len(names) != 1:
+            raise InputError(located(path, f"holds datasets {names}; choose one with --dataset"))
+        dataset = names[0]
+    elif dataset in names:
+        df = df[df["dataset"] == dataset].reset_index(drop=True)
+    elif len(names) != 1:
+        raise InputError(located(path, f"no rows of dataset {dataset!r} (found {names})"))
+    return df, dataset
+
+
+def _labels_path(clusters: Path) -> Path:
+    return clusters.with_name(clusters.stem + ".labels.parquet")
+
+
+def _say(message: str) -> None:
+    from rich.console import Console
+
+    Console(stderr=True).print(f"[bold]prlp risk[/bold] {message}")
+
+
+@app.command("cluster")
+def cluster(
+    features: Path = typer.Argument(..., help="Features table (Parquet)."),
+    output: Path = typer.Option(..., "-o", "--output", help="clusters.json to write."),
+    dataset: str | None = DATASET,
+    metrics: Path | None = typer.Option(None, "--metrics", help="metrics/clustering.json to update."),
+    plots_dir: Path | None = typer.Option(None, "--plots-dir", help="Write Figs. 8–12 here."),
+    reference: Path | None = typer.Option(
+        None, "--reference", help="A previous clusters.json whose level names to keep (Hungarian)."
+    ),
+    params: Path | None = PARAMS,
+) -> None:
+    """Sweep K for KPCA-KMC and SC, choose K/method, cluster S_all/S_p/S_v/S_TTC, name levels.
+
+    Writes ``clusters.json`` (K, method, AIC/BIC, silhouettes, level centroids) and beside it
+    ``<stem>.labels.parquet`` (track_id, frame, cluster ids, ``level``, ``level_ttc``).
+    """
+    from prlp.config import load_params
+    from prlp.io import read_json, update_json, write_json, write_parquet
+    from prlp.risk.levels import discover_levels
+
+    cfg = load_params(params)
+    df, dataset = _features(features, dataset)
+    ref = read_json(reference) if reference is not None else None
+    _say(f"clustering {len(df)} states of {dataset}")
+    found = discover_levels(df, cfg.risk.clustering, cfg.seed, reference=ref)
+    description = found.describe()
+    description["dataset"] = dataset
+    write_parquet(found.labels, _labels_path(output))
+    write_json(description, output)
+    if metrics is not None:
+        update_json(metrics, dataset, description)
+    if plots_dir is not None:
+        from prlp.report import risk_plots
+
+        risk_plots.clustering_figures(df, found, Path(plots_dir) / dataset)
+    sel = found.selection
+    sil = found.silhouettes
+    _say(
+        f"K={sel.k} ({sel.k_reason}); method {sel.method} ({sel.method_reason}); "
+        f"silhouettes own-space {sil['own']}"
+    )
+
+
+@app.command("train")
+def train(
+    features: Path = typer.Argument(..., help="Features table (Parquet)."),
+    clusters: Path = typer.Option(..., "--clusters", help="clusters.json of `prlp risk cluster`."),
+    output: Path = typer.Option(..., "-o", "--output", help="Directory for phi_all/phi_ttc."),
+    dataset: str | None = DATASET,
+    metrics: Path | None = typer.Option(None, "--metrics", help="metrics/classifier.json to update."),
+    params: Path | None = PARAMS,
+) -> None:
+    """Tables II/III: 5-fold CV accuracy and speed of each SVM kernel for Φ_all and Φ_ttc.
+
+    Saves the best kernel of each (fastest within ``accuracy_tolerance`` of the most accurate)
+    as ``phi_all.skops``/``phi_ttc.skops`` with JSON sidecars, and ``classifier_study.json``.
+    """
+    from dataclasses import asdict
+
+    from prlp.config import load_params
+    from prlp.io import read_parquet, update_json, write_json
+    from prlp.risk.naming import STATE_COLUMNS
+    from prlp.risk.training import classifier_study
+
+    cfg = load_params(params)
+    df, dataset = _features(features, dataset)
+    labels = read_parquet(_labels_path(clusters))
+    data = df.merge(labels[["track_id", "frame", "level", "level_ttc"]], on=["track_id", "frame"])
+    if len(data) != len(df):
+        raise InputError(located(clusters, f"labels cover {len(data)} of {len(df)} states"))
+    states = data[list(STATE_COLUMNS)].to_numpy(dtype=float)
+    study: dict[str, Any] = {"best": {}}
+    for key, x, y, names in (
+        ("all", states, data["level"], STATE_COLUMNS),
+        ("ttc", states[:, 4:5], data["level_ttc"], ("ttc",)),
+    ):
+        results, best, clf = classifier_study(
+            x, y.to_numpy().astype(str), cfg.risk.classifier, cfg.seed, tuple(names),
+            progress=lambda k, key=key: _say(f"{dataset} Φ_{key}: {k} kernel"),
+        )  # fmt: skip
+        clf.save(output, f"phi_{key}")
+        study[key] = {k: asdict(r) for k, r in results.items()}
+        study["best"][key] = best
+        line = ", ".join(f"{k} {r.accuracy:.3f} @ {r.obs_per_s:,.0f}/s" for k, r in results.items())
+        _say(f"Φ_{key}: {line}; best {best}")
+    write_json(study, Path(output) / "classifier_study.json")
+    if metrics is not None:
+        update_json(metrics, dataset, study)
+
+
+@app.command("evaluate")
+def evaluate(
+    features: Path = typer.Argument(..., help="Features table (Parquet)."),
+    clusters: Path = typer.Option(..., "--clusters", help="clusters.json of `prlp risk cluster`."),
+    classifiers: Path = typer.Option(
+        ..., "--classifiers", help="Directory of `prlp risk train` (for the chosen kernels)."
+    ),
+    dataset: str | None = DATASET,
+    trajectory: str | None = typer.Option(
+        None, "--trajectory", help="lstm (fit per fold) or cv; default risk.trajectory."
+    ),
+    metrics: Path | None = typer.Option(None, "--metrics", help="metrics/risk.json to update."),
+    plots_dir: Path | None = typer.Option(None, "--plots-dir", help="Write Figs. 13–14 here."),
+    params: Path | None = PARAMS,
+) -> None:
+    """Track-grouped k-fold evaluation of future risk sequences against the true future levels.
+
+    In each fold the trajectory model and the classifiers are fitted without the test tracks.
+    Reports accuracy, confusion matrix, per-level miss rate, level-change accuracy, and the
+    constant-velocity and persistence baselines.
+    """
+    from prlp.config import load_params
+    from prlp.io import read_json, read_parquet, update_json
+    from prlp.risk.evaluation import evaluate_risk
+
+    cfg = load_params(params)
+    df, dataset = _features(features, dataset)
+    labels = read_parquet(_labels_path(clusters))
+    study = read_json(Path(classifiers) / "classifier_study.json")
+    kind = trajectory or cfg.risk.trajectory
+    if kind not in ("lstm", "cv"):
+        raise InputError(f"--trajectory must be lstm or cv, got {kind!r}")
+    result, timeline = evaluate_risk(
+        df, labels, cfg, study["best"]["all"], study["best"].get("ttc"), kind,
+        progress=lambda m: _say(f"{dataset} {m}"),
+    )  # fmt: skip
+    if metrics is not None:
+        update_json(metrics, dataset, result)
+    if plots_dir is not None:
+        from prlp.report import risk_plots
+
+        risk_plots.evaluation_figures(result, timeline, Path(plots_dir) / dataset)
+    base = result["baselines"]
+    _say(
+        f"{dataset}: accuracy {result['accuracy']:.3f} (cv {base['cv']['accuracy']:.3f}, "
+        f"persistence {base['persistence']['accuracy']:.3f}); change frames "
+        f"{result['change_accuracy']}; miss rates {result['error']}"
+    )
+
+
+@app.command("assemble")
+def assemble(
+    classifiers: Path = typer.Option(..., "--classifiers", help="Directory of `prlp risk train`."),
+    output: Path = typer.Option(..., "-o", "--output", help="Predictor directory to write."),
+    trajectory_model: str = typer.Option(
+        "cv", "--trajectory-model", help="Trajectory model file (save_model), or `cv`."
+    ),
+    params: Path | None = PARAMS,
+) -> None:
+    """Compose a trajectory model and Φ_all/Φ_ttc into a saved :class:`RiskPredictor`."""
+    from prlp.config import load_params
+    from prlp.predictor import RiskPredictor
+    from prlp.risk.classifier import LevelClassifier
+
+    cfg = load_params(params)
+    if trajectory_model == "cv":
+        from prlp.trajectory import ConstantVelocityPredictor
+
+        model: Any = ConstantVelocityPredictor(t_pred=cfg.trajectory.t_pred, fps=cfg.features.fps)
+    else:
+        from prlp.trajectory import load_model
+
+        model = load_model(trajectory_model)
+    phi_ttc = (
+        LevelClassifier.load(classifiers, "phi_ttc")
+        if (Path(classifiers) / "phi_ttc.skops").exists()
+        else None
+    )
+    predictor = RiskPredictor(
+        model,
+        LevelClassifier.load(classifiers, "phi_all"),
+        phi_ttc,
+        min_obs=cfg.trajectory.min_obs,
+        max_obs=cfg.trajectory.max_obs,
+        ttc_cap_s=cfg.features.ttc_cap_s,
+    )
+    predictor.save(output)
+    _say(f"wrote {output}")
+
+
+@app.command("predict")
+def predict(
+    features: Path = typer.Argument(..., help="Features table (Parquet)."),
+    model: Path = typer.Option(..., "--model", help="Predictor directory (`prlp risk assemble`)."),
+    output: Path = typer.Option(..., "-o", "--output", help="Risk table (Parquet) to write."),
+) -> None:
+    """Future risk-level sequences of every observed state (the ``risk`` table)."""
+    from prlp.io import read_parquet, write_parquet
+    from prlp.predictor import RiskPredictor
+    from prlp.schema import validate
+
+    df = validate(read_parquet(features), "features", source=features)
+    table = RiskPredictor.load(model).predict(df)
+    write_parquet(table, output)
+    _say(f"wrote {len(table)} rows to {output}")

@@ -62,8 +62,11 @@ def read_csv_table(path: Path, columns: Sequence[str], finite: Sequence[str] = (
         if bad.any():
             row = int(np.flatnonzero(bad)[0]) + 2  # 1-based, after the header line
             raise InputError(
-                located(path, f"column {name} has {int(bad.sum())} NaN/non-numeric value(s) "
-                        f"(first on line {row})")
+                located(
+                    path,
+                    f"column {name} has {int(bad.sum())} NaN/non-numeric value(s) "
+                    f"(first on line {row})",
+                )
             )
         df[name] = values
     return df

@@ -202,7 +202,9 @@ def load_clip(clip: Clip, dataset: str, params: VciImport, root: Path) -> pd.Dat
         pairs["psi_est"].to_numpy(),
         params.rear_axle_offset_m,
     )
-    inside = (x >= params.fov_x_min_m) & (x <= params.fov_x_max_m) & (np.abs(y) <= params.fov_y_abs_m)
+    inside = (
+        (x >= params.fov_x_min_m) & (x <= params.fov_x_max_m) & (np.abs(y) <= params.fov_y_abs_m)
+    )
     pairs = pairs.assign(x=x, y=y)[inside]
     counts = pairs.groupby(["id_v", "id_p"])["frame"].transform("size")
     pairs = pairs[counts >= params.min_covisible_frames]

@@ -50,7 +50,7 @@ def path_entry_time(
     hi = np.full(x.shape, float(horizon_s))
     # Each constraint reads a + b·τ ≥ 0.
     for a, b in ((x, vx), (half_width_m - y, -vy), (half_width_m + y, vy)):
-        with np.errstate(divide="ignore", invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             root = -a / b
         lo = np.where(b > 0, np.maximum(lo, root), lo)
         hi = np.where(b < 0, np.minimum(hi, root), hi)

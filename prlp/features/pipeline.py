@@ -16,6 +16,7 @@ Per track, in this order:
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -61,10 +62,12 @@ def split_at_gaps(t: np.ndarray, max_gap_s: float) -> list[slice]:
     """
     cuts = np.flatnonzero(np.diff(t) > max_gap_s) + 1
     bounds = [0, *cuts.tolist(), len(t)]
-    return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    return [slice(a, b) for a, b in itertools.pairwise(bounds)]
 
 
-def lowess_smooth(t: np.ndarray, values: np.ndarray, window_s: float, iterations: int) -> np.ndarray:
+def lowess_smooth(
+    t: np.ndarray, values: np.ndarray, window_s: float, iterations: int
+) -> np.ndarray:
     """LOWESS-smooth ``values(t)`` with a window given in seconds.
 
     Args:
@@ -83,9 +86,7 @@ def lowess_smooth(t: np.ndarray, values: np.ndarray, window_s: float, iterations
     from statsmodels.nonparametric.smoothers_lowess import lowess
 
     frac = min(1.0, max(window_s / duration, 3.0 / n))
-    return lowess(
-        values, t, frac=frac, it=iterations, delta=0.01 * duration, return_sorted=False
-    )
+    return lowess(values, t, frac=frac, it=iterations, delta=0.01 * duration, return_sorted=False)
 
 
 def resample_times(t0: float, t1: float, fps: float) -> np.ndarray:
@@ -163,6 +164,8 @@ def build_features(
         InputError: No track survives the length and interaction rules.
     """
     tracks = validate(tracks, "tracks", source).sort_values(["track_id", "t"], kind="stable")
+    # Interpolation needs strictly increasing times: keep the first of repeated timestamps.
+    tracks = tracks.drop_duplicates(["track_id", "t"], keep="first")
     summary = FeatureSummary(input_tracks=int(tracks["track_id"].nunique()), input_rows=len(tracks))
     parts: list[pd.DataFrame] = []
     for track_id, group in tracks.groupby("track_id", sort=True):

@@ -17,9 +17,9 @@ in pixels of that image.
     or models exported with NMS).
 
   An output with fewer rows than columns (``4 + C < N``, true of every real model) is read as
-  channels-first (v8); otherwise as rows. With 6 values per row the post-NMS form is assumed, with ``5 + C`` the
-  v5 form. Only ``person_class`` is kept; boxes are mapped back through the letterbox and
-  non-maximum suppressed.
+  channels-first (v8); otherwise as rows. With 6 values per row the post-NMS form is assumed,
+  with ``5 + C`` the v5 form. Only ``person_class`` is kept; boxes are mapped back through the
+  letterbox and non-maximum suppressed.
 * recorded detections (the bag's detections topic) are already boxes: see
   :func:`filter_boxes`.
 """
@@ -82,8 +82,10 @@ class HogDetector:
     Args:
         scale: Pyramid scale step of ``detectMultiScale`` (1.05 finds more, 1.2 is 4× faster).
         min_image_height: Images lower than this are upscaled to it first (px).
-        min_score: Minimum SVM margin of a kept window.
+        min_score: Minimum SVM margin of a kept window (after grouping).
         nms_iou: IoU of the final non-maximum suppression.
+        stride: Window stride (px); 4 finds more than 8 at 4× the cost.
+        hit_threshold: SVM margin of a window to be a hit before grouping (OpenCV default 0).
     """
 
     def __init__(
@@ -92,9 +94,13 @@ class HogDetector:
         min_image_height: int = 720,
         min_score: float = 0.3,
         nms_iou: float = 0.5,
+        stride: int = 8,
+        hit_threshold: float = 0.0,
     ) -> None:
         import cv2
 
+        self.stride = stride
+        self.hit_threshold = hit_threshold
         self.scale = scale
         self.min_image_height = min_image_height
         self.min_score = min_score
@@ -111,7 +117,11 @@ class HogDetector:
             image, None, fx=factor, fy=factor, interpolation=cv2.INTER_LINEAR
         )
         rects, weights = self._hog.detectMultiScale(
-            work, winStride=(8, 8), padding=(8, 8), scale=self.scale
+            work,
+            hitThreshold=self.hit_threshold,
+            winStride=(self.stride, self.stride),
+            padding=(8, 8),
+            scale=self.scale,
         )
         if len(rects) == 0:
             return np.zeros((0, 5))

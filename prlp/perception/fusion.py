@@ -4,14 +4,14 @@ Geometry conventions: the camera optical frame has z forward, x right, y down; t
 x forward, y left, z up (origin rear-axle midpoint). ``CameraModel.camera_to_base`` maps the
 first to the second.
 
-Association of a 2D box with the LiDAR: the obstacle points of the scan are projected into the
-image; the points inside a box vote for their cluster. A box takes the pedestrian candidate
-with most votes (each candidate at most once, greedy by votes) → source ``"fusion"`` at the
-candidate's bias-corrected position. A box whose points belong to no candidate (e.g. a person
-merged with a wall) is placed at the points of the median-depth layer inside the box, also
-``"fusion"``. Without LiDAR a box is placed where the ray through its bottom centre meets the
-ground plane (source ``"camera"``): the bottom centre is between the feet, i.e. the body centre
-on the ground.
+Association of a 2D box with the LiDAR: the points of the person-like clusters of the scan are
+projected into the image and vote for their cluster when inside a box. A box takes the pedestrian
+candidate with most votes, or else a *partial* candidate (a cluster that an occlusion keeps from
+passing every LiDAR test), each at most once → source ``"fusion"`` at the cluster's bias-corrected
+position. A box with no such cluster is dropped (its points belong to an occluder or the
+background: placing it at their depth makes false positives). Without LiDAR a box is placed where
+the ray through its bottom centre meets the ground plane (source ``"camera"``): the bottom centre
+is between the feet, i.e. the body centre on the ground.
 """
 
 from __future__ import annotations
@@ -22,9 +22,6 @@ import numpy as np
 
 from prlp.bags.frames import CameraModel
 from prlp.perception.lidar import LidarScan
-
-#: Depth band around the median depth of a box's points that is taken as the person (m).
-DEPTH_BAND_M = 0.6
 
 
 @dataclass(frozen=True)
@@ -130,69 +127,65 @@ def fuse(
     min_box_points: int,
     max_range: float,
 ) -> tuple[Detections, np.ndarray]:
-    """Associate 2D boxes with the LiDAR scan.
+    """Associate 2D boxes with the LiDAR clusters of the same instant.
+
+    The obstacle points projecting into the central part of a box vote for their cluster. A box
+    takes the pedestrian candidate with most votes, else the *partial* candidate (a cluster an
+    occlusion keeps from passing every test) with most votes; each cluster is taken once,
+    boxes with most votes first. A box with fewer than ``min_box_points`` votes for any such
+    cluster is dropped: its points belong to an occluder, a wall or nothing.
 
     Args:
         boxes: ``(M, 5)`` ``x1, y1, x2, y2, score`` (pixels).
-        scan: The segmented LiDAR scan of the same instant.
+        scan: The segmented LiDAR scan.
         camera: The camera of the boxes.
-        min_box_points: Fewest projected LiDAR points inside a box to use LiDAR depth.
+        min_box_points: Fewest points of a cluster inside a box to associate them.
         max_range: Detections farther than this are dropped (m).
 
     Returns:
         ``(detections, used)``: the fused detections (source ``"fusion"``) and a boolean mask
         over ``scan.candidates`` of the candidates taken by a box.
     """
-    cands = scan.candidates
-    used = np.zeros(len(cands), dtype=bool)
-    if len(boxes) == 0 or len(scan.obstacles) == 0:
+    strong, partial = scan.candidates, scan.partial
+    n_strong = len(strong)
+    used = np.zeros(n_strong, dtype=bool)
+    pool = n_strong + len(partial)
+    if len(boxes) == 0 or pool == 0:
         return Detections.empty(), used
-    uv, depth = project(scan.obstacles, camera)
+    clusters = np.concatenate([strong.cluster, partial.cluster])
+    member = np.isin(scan.labels, clusters)
+    points = scan.obstacles[member]
+    labels = scan.labels[member]
+    uv, depth = project(points, camera)
     front = depth > 0.5
-    in_image = (
-        front & (uv[:, 0] >= 0) & (uv[:, 0] < camera.width) & (uv[:, 1] >= 0)
-        & (uv[:, 1] < camera.height)
-    )
-    idx = np.flatnonzero(in_image)
-    uv, depth, labels = uv[idx], depth[idx], scan.labels[idx]
-    cand_of_label = {int(lab): k for k, lab in enumerate(cands.cluster)}
-    # Votes: rows = boxes, columns = candidates; plus the points of each box.
-    votes = np.zeros((len(boxes), len(cands)))
-    inside_sets = []
+    uv, labels = uv[front], labels[front]
+    column = {int(lab): k for k, lab in enumerate(clusters)}
+    col = np.array([column[int(lab)] for lab in labels], dtype=int) if len(labels) else labels
+    votes = np.zeros((len(boxes), pool))
     for b, (x1, y1, x2, y2, _score) in enumerate(boxes):
-        inset = 0.15 * (x2 - x1)  # boxes are wider than the body: use the central part
-        inside = np.flatnonzero(
-            (uv[:, 0] >= x1 + inset) & (uv[:, 0] <= x2 - inset) & (uv[:, 1] >= y1)
-            & (uv[:, 1] <= y2)
+        inset = 0.15 * (x2 - x1)  # boxes are wider than the body: use their central part
+        margin = 0.05 * (y2 - y1)  # a ring at head height may graze the top edge
+        inside = (
+            (uv[:, 0] >= x1 + inset) & (uv[:, 0] <= x2 - inset) & (uv[:, 1] >= y1 - margin)
+            & (uv[:, 1] <= y2 + margin)
         )
-        inside_sets.append(inside)
-        for lab, n in zip(*np.unique(labels[inside], return_counts=True), strict=True):
-            k = cand_of_label.get(int(lab))
-            if k is not None:
-                votes[b, k] = n
+        votes[b] = np.bincount(col[inside], minlength=pool)
     xy, score = [], []
-    order = np.argsort(-votes.max(axis=1)) if len(cands) else np.arange(len(boxes))
-    for b in order:
-        row = votes[b] if len(cands) else np.zeros(0)
-        row = np.where(used, 0, row)
-        if len(row) and row.max() >= min_box_points:
-            k = int(np.argmax(row))
+    taken = np.zeros(pool, dtype=bool)
+    for b in np.argsort(-votes.max(axis=1), kind="stable"):
+        row = np.where(taken | (votes[b] < min_box_points), 0, votes[b])
+        if row.max() <= 0:
+            continue
+        k = int(np.argmax(row[:n_strong])) if row[:n_strong].max(initial=0) > 0 else \
+            n_strong + int(np.argmax(row[n_strong:]))
+        taken[k] = True
+        if k < n_strong:
             used[k] = True
-            xy.append(cands.xy[k])
-            score.append(max(float(boxes[b, 4]), float(cands.score[k])))
-            continue
-        inside = inside_sets[b]
-        if len(inside) < min_box_points:
-            continue
-        d = depth[inside]
-        layer = idx[inside][np.abs(d - np.median(d)) <= DEPTH_BAND_M / 2]
-        if len(layer) < min_box_points:
-            continue
-        pos = scan.obstacles[layer, :2].mean(axis=0).astype(np.float64)
-        ray = pos - scan.sensor_xy
-        pos = pos + ray / max(np.linalg.norm(ray), 1e-6) * (np.pi / 4 * 0.2)
-        xy.append(pos)
-        score.append(float(boxes[b, 4]))
+            xy.append(strong.xy[k])
+            score.append(max(float(boxes[b, 4]), float(strong.score[k])))
+        else:
+            xy.append(partial.xy[k - n_strong])
+            score.append(float(boxes[b, 4]) * float(partial.score[k - n_strong]))
     if not xy:
         return Detections.empty(), used
     xy_arr = np.asarray(xy, dtype=np.float64)

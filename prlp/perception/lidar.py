@@ -8,8 +8,9 @@ milliseconds:
 2. **ground**: the lowest point of each ``ground_cell_m`` cell is the ground there, unless it
    departs by more than ``ground_max_step_m`` from the median of the lowest points of the
    occupied cells of its 5×5 neighbourhood (a cell hit only on a body or a car side, or a
-   spurious return below the road), where that median is used instead. This follows sloped and curved roads (the test is
-   local, not a global plane);
+   spurious return below the road), where that median is used instead (and where that
+   neighbourhood is nearly empty, as in the shadow behind a car, the median over 15×15 m).
+   This follows sloped and curved roads (the test is local, not a global plane);
 3. **obstacles** are the points ``min_height_m``–``max_height_m`` above the local ground;
 4. **clusters** are 8-connected components of the obstacle occupancy grid (``cluster_cell_m``);
 5. a cluster is a **pedestrian** when its top is ``ped_min_height_m``–``ped_max_height_m`` above
@@ -17,7 +18,9 @@ milliseconds:
    ``ped_min_vertical_extent_m`` (not a slice of a car roof or a single ring), its footprint
    at most ``ped_max_footprint_m``, its width across the viewing ray (√12·σ of the points
    across the ray) at least ``ped_min_width_m`` (not a pole, nor a sliver of a wall or car
-   side seen at a grazing angle) and it has enough points for its range
+   side seen at a grazing angle), its depth spread along the ray (σ) at most
+   ``ped_max_depth_std_m`` (a body's visible surface is shallow; a car corner is not) and it
+   has enough points for its range
    (``min_points_at_10m`` × (10 m / r)², floor 3).
 
 The LiDAR sees only the near surface of a body, so the centroid of its points lies in front of
@@ -67,6 +70,8 @@ class LidarScan:
         sensor_xy: LiDAR position in the base frame (m), origin of the viewing rays.
         ground_z: ``(M,)`` local ground height under each obstacle point (base frame z, m).
         candidates: The clusters that passed the pedestrian test.
+        partial: Clusters that may be partly occluded people (see :func:`segment`); used only
+            when a camera box confirms them.
     """
 
     obstacles: np.ndarray
@@ -75,6 +80,7 @@ class LidarScan:
     sensor_xy: np.ndarray
     ground_z: np.ndarray
     candidates: Candidates
+    partial: Candidates
 
 
 def to_base(points: np.ndarray, lidar_to_base: np.ndarray | None) -> np.ndarray:
@@ -90,7 +96,9 @@ def to_base(points: np.ndarray, lidar_to_base: np.ndarray | None) -> np.ndarray:
     return out
 
 
-def ground_height(xyz: np.ndarray, extent: float, cell: float, max_step: float) -> np.ndarray:
+def ground_height(
+    xyz: np.ndarray, extent: float, cell: float, max_step: float, plane_tolerance: float = 0.5
+) -> np.ndarray:
     """Local ground height under each point (base-frame z, m).
 
     Args:
@@ -100,6 +108,8 @@ def ground_height(xyz: np.ndarray, extent: float, cell: float, max_step: float) 
         max_step: A cell whose lowest point is more than this above or below the median of the
             lowest points of the occupied cells of its 5×5 neighbourhood is taken to have no
             (valid) ground return, and gets that median (m).
+        plane_tolerance: The ground is never more than this above the robust lower plane
+            fitted to the cell grounds (m).
 
     Returns:
         ``(N,)`` ground z under each point.
@@ -111,22 +121,66 @@ def ground_height(xyz: np.ndarray, extent: float, cell: float, max_step: float) 
     lowest = np.full(n * n, np.inf, dtype=np.float32)
     np.minimum.at(lowest, flat, xyz[:, 2])
     grid = lowest.reshape(n, n)
-    reference = _finite_median(grid, radius=2)
+    reference, support = _finite_median(grid, radius=2)
+    # Where the 5×5 neighbourhood has too few occupied cells (the shadow behind a car, sparse
+    # far rings), fall back to the median of the lowest points of the surrounding 15×15 m
+    # (3×3 blocks of 5×5 cells).
+    block = 5
+    m = -(-n // block)
+    padded = np.pad(grid, (0, m * block - n), constant_values=np.inf)
+    coarse = padded.reshape(m, block, m, block).min(axis=(1, 3))
+    coarse_ref, _ = _finite_median(coarse, radius=1)
+    coarse_ref = np.repeat(np.repeat(coarse_ref, block, axis=0), block, axis=1)[:n, :n]
+    reference = np.where(support >= 3, reference, coarse_ref)
     with np.errstate(invalid="ignore"):  # inf - inf in empty areas
         off = np.abs(grid - reference) > max_step
     ground = np.where(off & np.isfinite(reference), reference, grid)
+    # Where everything around is object (a pedestrian seen above a car in front of a
+    # building), the local minima are no ground: cap the ground at a robust plane + tolerance.
+    plane = _lower_plane(ground, extent, cell)
+    if plane is not None:
+        ground = np.minimum(ground, plane + plane_tolerance)
     return ground.reshape(-1)[flat]
 
 
-def _finite_median(grid: np.ndarray, radius: int) -> np.ndarray:
-    """Lower median of the finite cells in each ``(2r+1)²`` window (inf where none is finite)."""
+def _lower_plane(ground: np.ndarray, extent: float, cell: float) -> np.ndarray | None:
+    """Plane ``z = a + b·x + c·y`` through the lower envelope of the cell grounds (or None).
+
+    Least squares, refitted three times on the cells at most 0.2 m above the previous plane,
+    so objects standing on the ground drop out.
+    """
+    n = ground.shape[0]
+    centres = (np.arange(n) + 0.5) * cell - extent
+    gx, gy = np.meshgrid(centres, centres, indexing="ij")
+    finite = np.isfinite(ground)
+    if finite.sum() < 10:
+        return None
+    a = np.column_stack([np.ones(int(finite.sum())), gx[finite], gy[finite]])
+    z = ground[finite].astype(np.float64)
+    keep = np.ones(len(z), dtype=bool)
+    coef = np.zeros(3)
+    for _ in range(4):
+        if keep.sum() < 10:
+            break
+        coef = np.linalg.lstsq(a[keep], z[keep], rcond=None)[0]
+        keep = z - a @ coef < 0.2
+    return (coef[0] + coef[1] * gx + coef[2] * gy).astype(np.float32)
+
+
+def _finite_median(grid: np.ndarray, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lower median of the finite cells in each ``(2r+1)²`` window, and their number.
+
+    Returns:
+        ``(median, count)``; the median is inf where no cell of the window is finite.
+    """
     padded = np.pad(grid, radius, constant_values=np.inf)
     size = 2 * radius + 1
     windows = np.lib.stride_tricks.sliding_window_view(padded, (size, size))
     flat = np.sort(windows.reshape(grid.size, size * size), axis=1)
     finite = np.isfinite(flat).sum(axis=1)
     pick = np.maximum(finite - 1, 0) // 2
-    return flat[np.arange(grid.size), pick].reshape(grid.shape)
+    median = flat[np.arange(grid.size), pick].reshape(grid.shape)
+    return median, finite.reshape(grid.shape)
 
 
 def min_points(range_m: np.ndarray, at_10m: float) -> np.ndarray:
@@ -166,7 +220,9 @@ def segment(
     xyz = xyz[keep]
     if len(xyz) == 0:
         return _empty_scan(sensor)
-    ground = ground_height(xyz, extent, params.ground_cell_m, params.ground_max_step_m)
+    ground = ground_height(
+        xyz, extent, params.ground_cell_m, params.ground_max_step_m, params.ground_plane_tolerance_m
+    )
     height = xyz[:, 2] - ground
     obstacle = (height > params.min_height_m) & (height < params.max_height_m)
     obs, height, ground = xyz[obstacle], height[obstacle], ground[obstacle]
@@ -181,8 +237,10 @@ def segment(
     occupied[ix, iy] = True
     grid_labels, n_clusters = ndimage.label(occupied, structure=_EIGHT)
     labels = grid_labels[ix, iy].astype(np.int32)
-    candidates = _pedestrians(obs, height, labels, n_clusters, sensor[:2], params, max_range)
-    return LidarScan(obs, height, labels, sensor[:2].copy(), ground, candidates)
+    candidates, partial = _pedestrians(
+        obs, height, labels, n_clusters, sensor[:2], params, max_range
+    )
+    return LidarScan(obs, height, labels, sensor[:2].copy(), ground, candidates, partial)
 
 
 def _pedestrians(
@@ -193,8 +251,14 @@ def _pedestrians(
     sensor_xy: np.ndarray,
     params: LidarParams,
     max_range: float,
-) -> Candidates:
-    """Apply the pedestrian size/shape test to every cluster and place the survivors."""
+) -> tuple[Candidates, Candidates]:
+    """Apply the pedestrian size/shape test to every cluster and place the survivors.
+
+    Returns:
+        ``(candidates, partial)``: clusters that pass every test, and clusters that fail only
+        the tests an occlusion breaks (point count, top/bottom height, vertical extent) while
+        being small, low enough and wide enough to be part of a person.
+    """
     del n_clusters  # clusters are reduced in label order below
     order = np.argsort(labels, kind="stable")
     lab = labels[order]
@@ -213,18 +277,23 @@ def _pedestrians(
     mx = np.add.reduceat(x, starts) / count
     my = np.add.reduceat(y, starts) / count
     rng = np.hypot(mx - sensor_xy[0], my - sensor_xy[1])
-    ok = (
-        (count >= min_points(rng, params.min_points_at_10m))
-        & (top >= params.ped_min_height_m)
+    plausible = (
+        (count >= 3)
+        & (top >= 0.5 * params.ped_min_height_m)
         & (top <= params.ped_max_height_m)
-        & (bottom <= params.ped_max_bottom_m)
-        & (top - bottom >= params.ped_min_vertical_extent_m)
         & (footprint <= params.ped_max_footprint_m)
         & (np.hypot(mx, my) <= max_range + 1.0)
     )
-    sel = np.flatnonzero(ok)
+    strong = (
+        plausible
+        & (count >= min_points(rng, params.min_points_at_10m))
+        & (top >= params.ped_min_height_m)
+        & (bottom <= params.ped_max_bottom_m)
+        & (top - bottom >= params.ped_min_vertical_extent_m)
+    )
+    sel = np.flatnonzero(plausible)
     if len(sel) == 0:
-        return Candidates(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int32))
+        return _no_candidates(), _no_candidates()
     cnt = count[sel]
     sxx = np.add.reduceat(x * x, starts)[sel] / cnt - mx[sel] ** 2
     syy = np.add.reduceat(y * y, starts)[sel] / cnt - my[sel] ** 2
@@ -236,20 +305,34 @@ def _pedestrians(
     # deep, so it is wide across every ray; a slice of a wall or a car side seen at a
     # grazing angle is thin across the ray (its extent runs along it).
     var_lat = np.maximum(u[:, 1] ** 2 * sxx + u[:, 0] ** 2 * syy - 2 * u[:, 0] * u[:, 1] * sxy, 0)
-    wide = np.sqrt(12.0 * var_lat) >= params.ped_min_width_m
-    sel, centre, u, var_lat = sel[wide], centre[wide], u[wide], var_lat[wide]
+    width = np.sqrt(12.0 * var_lat)
+    # Spread along the ray: the visible surface of a body is shallow (σ ≈ 0.05–0.15 m);
+    # a car corner or a wall seen edge-on runs along the ray.
+    var_along = np.maximum(u[:, 0] ** 2 * sxx + u[:, 1] ** 2 * syy + 2 * u[:, 0] * u[:, 1] * sxy, 0)
+    shallow = np.sqrt(var_along) <= params.ped_max_depth_std_m
     if params.surface_correction:
         radius = np.clip(np.sqrt(3.0 * var_lat), *params.body_radius_m)
         centre = centre + u * (np.pi / 4.0 * radius)[:, None]
-    keep = np.hypot(centre[:, 0], centre[:, 1]) <= max_range
+    in_range = np.hypot(centre[:, 0], centre[:, 1]) <= max_range
     expected = min_points(rng[sel], params.min_points_at_10m)
     shape = 1.0 - np.clip(np.abs(top[sel] - 1.7) / 1.0, 0.0, 0.8)
-    score = np.clip(shape * np.sqrt(np.minimum(1.0, count[sel] / (3.0 * expected))), 0.05, 1.0)
-    return Candidates(centre[keep], score[keep], ids[sel][keep].astype(np.int32))
+    score = np.clip(shape * np.sqrt(np.minimum(1.0, cnt / (3.0 * expected))), 0.05, 1.0)
+    is_strong = strong[sel] & (width >= params.ped_min_width_m) & shallow & in_range
+    is_partial = ~is_strong & (width >= 0.5 * params.ped_min_width_m) & shallow & in_range
+    ids_sel = ids[sel].astype(np.int32)
+    return (
+        Candidates(centre[is_strong], score[is_strong], ids_sel[is_strong]),
+        Candidates(centre[is_partial], 0.5 * score[is_partial], ids_sel[is_partial]),
+    )
+
+
+def _no_candidates() -> Candidates:
+    return Candidates(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int32))
 
 
 def _empty_scan(sensor: np.ndarray) -> LidarScan:
     empty3 = np.zeros((0, 3), np.float32)
     empty = np.zeros(0, np.float32)
-    candidates = Candidates(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.int32))
-    return LidarScan(empty3, empty, np.zeros(0, np.int32), sensor[:2].copy(), empty, candidates)
+    labels = np.zeros(0, np.int32)
+    none = _no_candidates()
+    return LidarScan(empty3, empty, labels, sensor[:2].copy(), empty, none, none)

@@ -108,7 +108,8 @@ class FramePerception:
             return self._onnx(frame.image)
         if self._hog is None:
             self._hog = detect2d.HogDetector(
-                cam.hog_scale, cam.hog_min_image_height, cam.min_score, cam.nms_iou
+                cam.hog_scale, cam.hog_min_image_height, cam.min_score, cam.nms_iou,
+                cam.hog_stride, cam.hog_hit_threshold,
             )
         return self._hog(frame.image)
 

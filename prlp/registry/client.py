@@ -11,7 +11,7 @@ MLflow's own HTTP layer retries too (``MLFLOW_HTTP_REQUEST_MAX_RETRIES``, defaul
 factor 2: several minutes against a dead server). :func:`configure_environment` lowers it to one
 retry with a short timeout, unless the user set those variables, so that the visible policy is
 ours: ``params.mlflow.retries`` attempts after the first, waiting ``backoff_s``, then twice that,
-and so on, then one :class:`RegistryUnavailable` naming the server.
+and so on, then one :class:`RegistryUnavailableError` naming the server.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ _ENV_DEFAULTS = {
 }
 
 
-class RegistryUnavailable(PRLPError):
+class RegistryUnavailableError(PRLPError):
     """The tracking server could not be reached after every retry."""
 
 
@@ -106,7 +106,7 @@ def check_reachable(client: MlflowClient, params: MlflowParams | None = None) ->
     """Fail fast, before logging anything, when the tracking store does not answer.
 
     Raises:
-        RegistryUnavailable: After ``params.retries`` retries with exponential backoff.
+        RegistryUnavailableError: After ``params.retries`` retries with exponential backoff.
     """
     with_retries(
         lambda: client.search_experiments(max_results=1),
@@ -139,7 +139,7 @@ def with_retries(
         The call's result.
 
     Raises:
-        RegistryUnavailable: Still failing after every retry.
+        RegistryUnavailableError: Still failing after every retry.
     """
     delay = params.backoff_s
     for attempt in range(params.retries + 1):
@@ -149,7 +149,7 @@ def with_retries(
             if not is_transient(exc):
                 raise
             if attempt == params.retries:
-                raise RegistryUnavailable(
+                raise RegistryUnavailableError(
                     f"MLflow tracking server {uri or '?'} unreachable: could not {what} after "
                     f"{params.retries + 1} attempt(s) ({type(exc).__name__}: "
                     f"{str(exc).splitlines()[0][:200] if str(exc) else ''})"
@@ -171,11 +171,20 @@ def is_transient(exc: BaseException) -> bool:
 
     if isinstance(exc, MlflowException):
         text = str(exc)
-        markers = ("database is locked", "Max retries exceeded", "Connection refused",
-                   "Connection aborted", "Read timed out", "could not connect to server")
+        markers = (
+            "database is locked",
+            "Max retries exceeded",
+            "Connection refused",
+            "Connection aborted",
+            "Read timed out",
+            "could not connect to server",
+        )
         if any(m in text for m in markers):
             return True
-        return getattr(exc, "error_code", "") in ("TEMPORARILY_UNAVAILABLE", "REQUEST_LIMIT_EXCEEDED")
+        return getattr(exc, "error_code", "") in (
+            "TEMPORARILY_UNAVAILABLE",
+            "REQUEST_LIMIT_EXCEEDED",
+        )
     return False
 
 

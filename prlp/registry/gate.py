@@ -220,13 +220,23 @@ def decide(
     checks: list[Check] = []
     for ds, m in sorted(candidate.datasets.items()):
         checks.append(
-            Check(ds, f"{DANGEROUS} miss rate < threshold", m.dangerous_error,
-                  params.max_dangerous_error, m.dangerous_error < params.max_dangerous_error)
-        )  # fmt: skip
+            Check(
+                ds,
+                f"{DANGEROUS} miss rate < threshold",
+                m.dangerous_error,
+                params.max_dangerous_error,
+                m.dangerous_error < params.max_dangerous_error,
+            )
+        )
         checks.append(
-            Check(ds, f"{ALERT} miss rate < threshold", m.alert_error,
-                  params.max_alert_error, m.alert_error < params.max_alert_error)
-        )  # fmt: skip
+            Check(
+                ds,
+                f"{ALERT} miss rate < threshold",
+                m.alert_error,
+                params.max_alert_error,
+                m.alert_error < params.max_alert_error,
+            )
+        )
         ref = champion.datasets.get(ds) if champion is not None else None
         if ref is None or ref.missing():
             continue
@@ -235,14 +245,24 @@ def decide(
             (ALERT, m.alert_error, ref.alert_error + params.error_tolerance),
         ):
             checks.append(
-                Check(ds, f"{name} miss rate <= champion + tolerance", value, limit,
-                      value <= limit + _SLACK)
-            )  # fmt: skip
+                Check(
+                    ds,
+                    f"{name} miss rate <= champion + tolerance",
+                    value,
+                    limit,
+                    value <= limit + _SLACK,
+                )
+            )
         floor = ref.accuracy - params.max_accuracy_drop
         checks.append(
-            Check(ds, "accuracy >= champion - max drop", m.accuracy, floor,
-                  m.accuracy >= floor - _SLACK)
-        )  # fmt: skip
+            Check(
+                ds,
+                "accuracy >= champion - max drop",
+                m.accuracy,
+                floor,
+                m.accuracy >= floor - _SLACK,
+            )
+        )
     failed = [c for c in checks if not c.passed]
     if failed:
         return result(False, "failed: " + "; ".join(c.describe() for c in failed), checks)

@@ -1,5 +1,6 @@
-"""Log and register the three models of a retrain: ``prlp-trajectory``, ``prlp-risk-classifier``,
-``prlp-risk``.
+"""Log and register the three models of a retrain (trajectory, classifier, risk).
+
+Registered names: ``prlp-trajectory``, ``prlp-risk-classifier``, ``prlp-risk``.
 
 Order (so that no half-registered bundle exists):
 
@@ -21,6 +22,7 @@ each pyfunc (``code_paths``), so serving needs no prlp install.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import tempfile
 import uuid
@@ -47,7 +49,11 @@ RISK = "prlp-risk"
 MODEL_NAMES = (TRAJECTORY, CLASSIFIER, RISK)
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
-"""The prlp package directory, bundled with the pyfunc models."""
+"""The prlp package directory, bundled (in part) with the pyfunc models."""
+
+BUNDLED_SUBPACKAGES = ("features", "risk", "trajectory", "registry")
+"""What inference imports, besides prlp's top-level modules (bags, perception, CLI... are left
+out: every bundled file is one artifact upload)."""
 
 _REQUIREMENTS = ("mlflow", "pandas", "numpy", "pyarrow", "scikit-learn", "skops", "scipy", "torch")
 
@@ -117,8 +123,9 @@ def features_signature() -> ModelSignature:
     from prlp.schema import FEATURES, RISK
 
     def spec(schema: Any) -> Any:
-        return Schema([ColSpec(_mlflow_type(f.type), f.name, required=not f.nullable)
-                       for f in schema])  # fmt: skip
+        return Schema(
+            [ColSpec(_mlflow_type(f.type), f.name, required=not f.nullable) for f in schema]
+        )
 
     return ModelSignature(inputs=spec(FEATURES), outputs=spec(RISK))
 
@@ -139,12 +146,40 @@ def example_features(rows: int = 6) -> pd.DataFrame:
     ttc = np.where(closing > 0, np.minimum(dist / np.where(closing > 0, closing, 1.0), 10.0), 10.0)
     df = pd.DataFrame(
         {
-            "dataset": "example", "scene": "example", "track_id": "example-1",
-            "frame": np.arange(rows), "t": t, "x": x, "y": y, "ego_speed": 5.0,
-            "ego_yaw_rate": 0.0, "source": "example", "vx": vx, "vy": vy, "ttc": ttc,
+            "dataset": "example",
+            "scene": "example",
+            "track_id": "example-1",
+            "frame": np.arange(rows),
+            "t": t,
+            "x": x,
+            "y": y,
+            "ego_speed": 5.0,
+            "ego_yaw_rate": 0.0,
+            "source": "example",
+            "vx": vx,
+            "vy": vy,
+            "ttc": ttc,
         }
-    )  # fmt: skip
+    )
     return validate(df, "features", "example features")
+
+
+def code_bundle(root: Path) -> Path:
+    """Copy the parts of prlp that inference needs to ``root/prlp`` and return that path."""
+    import shutil
+
+    target = root / "prlp"
+    target.mkdir(parents=True, exist_ok=True)
+    for file in PACKAGE_DIR.glob("*.py"):
+        shutil.copy2(file, target / file.name)
+    for sub in BUNDLED_SUBPACKAGES:
+        if (PACKAGE_DIR / sub).is_dir():
+            shutil.copytree(
+                PACKAGE_DIR / sub,
+                target / sub,
+                ignore=shutil.ignore_patterns("__pycache__", "*.pyc"),
+            )
+    return target
 
 
 def save_risk_model(parts: ModelParts, path: Path, example: pd.DataFrame | None = None) -> None:
@@ -152,19 +187,22 @@ def save_risk_model(parts: ModelParts, path: Path, example: pd.DataFrame | None 
     import mlflow.pyfunc
 
     example = example_features() if example is None else example
-    mlflow.pyfunc.save_model(
-        str(path),
-        python_model=str(Path(__file__).with_name("risk_model_code.py")),
-        artifacts={"predictor": str(parts.predictor)},
-        model_config={"predictor_class": parts.predictor_class},
-        signature=features_signature(),
-        input_example=example.head(20),
-        pip_requirements=pip_requirements(),
-        code_paths=[str(PACKAGE_DIR)],
-    )
+    with tempfile.TemporaryDirectory(prefix="prlp-code-") as code:
+        mlflow.pyfunc.save_model(
+            str(path),
+            python_model=str(Path(__file__).with_name("risk_model_code.py")),
+            artifacts={"predictor": str(parts.predictor)},
+            model_config={"predictor_class": parts.predictor_class},
+            signature=features_signature(),
+            input_example=example.head(20),
+            pip_requirements=pip_requirements(),
+            code_paths=[str(code_bundle(Path(code)))],
+        )
 
 
-def save_trajectory_model(model_file: Path, path: Path, max_obs: int | None = None) -> None:
+def save_trajectory_model(
+    model_file: Path, path: Path, max_obs: int | None = None, example: pd.DataFrame | None = None
+) -> None:
     """Write the ``prlp-trajectory`` pyfunc model (around the state-dict file) to ``path``."""
     import mlflow.pyfunc
 
@@ -172,14 +210,29 @@ def save_trajectory_model(model_file: Path, path: Path, max_obs: int | None = No
     sidecar = model_file.with_name(model_file.name + ".json")
     if sidecar.exists():
         files["config"] = str(sidecar)
-    mlflow.pyfunc.save_model(
-        str(path),
-        python_model=str(Path(__file__).with_name("trajectory_model_code.py")),
-        artifacts=files,
-        model_config={"max_obs": max_obs} if max_obs else None,
-        pip_requirements=pip_requirements(),
-        code_paths=[str(PACKAGE_DIR)],
+    from mlflow.models import ModelSignature
+    from mlflow.types import ColSpec, Schema
+
+    outputs = Schema(
+        [
+            ColSpec("string", "track_id"),
+            ColSpec("long", "frame"),
+            ColSpec("long", "k"),
+            ColSpec("double", "x"),
+            ColSpec("double", "y"),
+        ]
     )
+    with tempfile.TemporaryDirectory(prefix="prlp-code-") as code:
+        mlflow.pyfunc.save_model(
+            str(path),
+            python_model=str(Path(__file__).with_name("trajectory_model_code.py")),
+            artifacts=files,
+            signature=ModelSignature(inputs=features_signature().inputs, outputs=outputs),
+            input_example=(example_features() if example is None else example).head(20),
+            model_config={"max_obs": max_obs} if max_obs else None,
+            pip_requirements=pip_requirements(),
+            code_paths=[str(code_bundle(Path(code)))],
+        )
 
 
 def save_classifier_model(classifier: Any, path: Path) -> None:
@@ -223,7 +276,10 @@ def log_models(
     if parts.classifier is not None:
         savers.insert(0, (CLASSIFIER, lambda p: save_classifier_model(parts.classifier, p)))
     if parts.trajectory is not None:
-        savers.insert(0, (TRAJECTORY, lambda p: save_trajectory_model(Path(parts.trajectory), p)))
+        savers.insert(
+            0,
+            (TRAJECTORY, lambda p: save_trajectory_model(Path(parts.trajectory), p, None, example)),
+        )
     logged: dict[str, LoggedModel] = {}
     with tempfile.TemporaryDirectory(prefix="prlp-models-") as tmp:
         for name, save in savers:
@@ -286,9 +342,12 @@ def register_bundle(
             # latter through the *global* tracking URI, not this client's.
             created[name] = with_retries(
                 lambda n=name: client.create_model_version(
-                    n, source=logged[n].artifact_location, run_id=run_id, tags=base,
+                    n,
+                    source=logged[n].artifact_location,
+                    run_id=run_id,
+                    tags=base,
                     model_id=logged[n].model_id,
-                ),  # fmt: skip
+                ),
                 f"register a version of {name}",
                 params,
                 client.tracking_uri,
@@ -347,7 +406,6 @@ def _mlflow_type(arrow_type: Any) -> str:
 
 
 def _quietly(call: Any) -> None:
-    try:
+    """Run a cleanup call; its failure must not hide the failure being cleaned up after."""
+    with contextlib.suppress(Exception):
         call()
-    except Exception:  # noqa: S110 - cleanup after a failure must not hide the failure
-        pass

@@ -61,7 +61,7 @@ METRICS_TAG = "prlp.gate.metrics"
 SEQUENCE_TAG = "prlp.gate.sequence"
 
 
-class GateLockTimeout(PRLPError):
+class GateLockTimeoutError(PRLPError):
     """Another promotion held the gate lock for longer than the timeout."""
 
 
@@ -91,7 +91,7 @@ class RegistryLock:
         """Wait until this client holds the lock.
 
         Raises:
-            GateLockTimeout: Still held by someone else after ``lock_timeout_s``.
+            GateLockTimeoutError: Still held by someone else after ``lock_timeout_s``.
         """
         from mlflow.exceptions import MlflowException
 
@@ -120,7 +120,7 @@ class RegistryLock:
                 continue
             if time.monotonic() > deadline:
                 owner = holder.get("owner", "?") if holder else "?"
-                raise GateLockTimeout(
+                raise GateLockTimeoutError(
                     f"promotion gate lock {self.name!r} on {self.client.tracking_uri} still held "
                     f"by {owner} after {self.params.lock_timeout_s:g} s"
                 )
@@ -200,7 +200,7 @@ def gate_version(
 
     Raises:
         PRLPError: The version does not exist, is not fully registered, or the fence check
-            failed; RegistryUnavailable when the server is gone.
+            failed; RegistryUnavailableError when the server is gone.
     """
 
     def retry(call: Callable[[], Any], what: str) -> Any:
@@ -217,8 +217,10 @@ def gate_version(
             critical_hook()
         components = _components(candidate)
         for name, ver in components.items():
-            retry(lambda n=name, v=ver: client.set_registered_model_alias(n, CHALLENGER, v),
-                  "set challenger")  # fmt: skip
+            retry(
+                lambda n=name, v=ver: client.set_registered_model_alias(n, CHALLENGER, v),
+                "set challenger",
+            )
         champ = version_by_alias(client, RISK, CHAMPION)
         cand_metrics = stored_metrics(candidate) or GateMetrics(datasets={})
         champ_metrics = None
@@ -229,9 +231,14 @@ def gate_version(
                 champ_metrics = GateMetrics(datasets={})
         if champ is not None and champ.version == candidate.version:
             decision = GateDecision(
-                True, f"version {version} is already champion", cand_metrics, None, [],
-                candidate.version, champ.version,
-            )  # fmt: skip
+                True,
+                f"version {version} is already champion",
+                cand_metrics,
+                None,
+                [],
+                candidate.version,
+                champ.version,
+            )
         else:
             decision = decide(
                 cand_metrics,
@@ -244,24 +251,36 @@ def gate_version(
         sequence = int((registered.tags or {}).get(SEQUENCE_TAG, "0")) + 1
         tags = {**decision.tags(), SEQUENCE_TAG: str(sequence), "prlp.gate.time": _now()}
         for key, value in tags.items():
-            retry(lambda k=key, v=value: client.set_model_version_tag(RISK, candidate.version,
-                  k, v), "tag the version")  # fmt: skip
+            retry(
+                lambda k=key, v=value: client.set_model_version_tag(RISK, candidate.version, k, v),
+                "tag the version",
+            )
         if decision.promote:
             for name, ver in components.items():  # RISK last: serving reads prlp-risk@champion
-                retry(lambda n=name, v=ver: client.set_registered_model_alias(n, CHAMPION, v),
-                      "set champion")  # fmt: skip
-                retry(lambda n=name: client.delete_registered_model_alias(n, CHALLENGER),
-                      "clear challenger")  # fmt: skip
+                retry(
+                    lambda n=name, v=ver: client.set_registered_model_alias(n, CHAMPION, v),
+                    "set champion",
+                )
+                retry(
+                    lambda n=name: client.delete_registered_model_alias(n, CHALLENGER),
+                    "clear challenger",
+                )
             now = version_by_alias(client, RISK, CHAMPION)
             if now is None or now.version != candidate.version:
                 raise PRLPError(
                     f"concurrent promotion detected: {RISK}@champion is "
                     f"{now.version if now else 'unset'} right after setting it to {version}"
                 )
-        retry(lambda: client.set_registered_model_tag(RISK, SEQUENCE_TAG, str(sequence)),
-              "record the gate sequence")  # fmt: skip
-        retry(lambda: client.set_registered_model_tag(RISK, "prlp.gate.last",
-              f"v{candidate.version} {decision.verdict} (#{sequence})"), "tag registry")  # fmt: skip
+        retry(
+            lambda: client.set_registered_model_tag(RISK, SEQUENCE_TAG, str(sequence)),
+            "record the gate sequence",
+        )
+        retry(
+            lambda: client.set_registered_model_tag(
+                RISK, "prlp.gate.last", f"v{candidate.version} {decision.verdict} (#{sequence})"
+            ),
+            "tag registry",
+        )
     _record_on_run(client, candidate, decision, tags, mlflow_params)
     return decision
 
@@ -295,7 +314,7 @@ def register_and_gate(
         The gate decision (``decision.version`` is the new ``prlp-risk`` version).
 
     Raises:
-        RegistryUnavailable: The server did not answer after the retries (nothing registered).
+        RegistryUnavailableError: The server did not answer after the retries (nothing registered).
         PRLPError: Registration failed (partial versions deleted).
     """
     mp = params.mlflow
@@ -336,9 +355,10 @@ def _reevaluate_champion(
     with tempfile.TemporaryDirectory(prefix="prlp-champion-") as tmp:
         local = with_retries(
             lambda: mlflow.artifacts.download_artifacts(
-                artifact_uri=f"models:/{RISK}/{champ.version}", dst_path=tmp,
+                artifact_uri=f"models:/{RISK}/{champ.version}",
+                dst_path=tmp,
                 tracking_uri=client.tracking_uri,
-            ),  # fmt: skip
+            ),
             "download the champion",
             mp,
             client.tracking_uri,
@@ -372,8 +392,12 @@ def _record_on_run(
         return
     run_id = candidate.run_id
     for key, value in {**tags, "prlp.gate.version": candidate.version}.items():
-        with_retries(lambda k=key, v=value: client.set_tag(run_id, k, v), "tag the run", mp,
-                     client.tracking_uri)  # fmt: skip
+        with_retries(
+            lambda k=key, v=value: client.set_tag(run_id, k, v),
+            "tag the run",
+            mp,
+            client.tracking_uri,
+        )
     with_retries(
         lambda: client.log_text(
             run_id, decision.to_markdown(), f"gate/decision-v{candidate.version}.md"

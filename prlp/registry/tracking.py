@@ -14,6 +14,7 @@ every call is retried (:func:`prlp.registry.client.with_retries`).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -28,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from prlp.config import MlflowParams, Params, flatten
+from prlp.config import Params, flatten
 from prlp.errors import InputError, located
 from prlp.registry.client import check_reachable, ensure_experiment, make_client, with_retries
 
@@ -96,12 +97,18 @@ def git_state(repo: Path) -> tuple[str | None, bool | None]:
     try:
         commit = subprocess.run(
             ["git", "-C", str(repo), "rev-parse", "HEAD"],
-            capture_output=True, text=True, timeout=10, check=True,
-        ).stdout.strip()  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
         status = subprocess.run(
             ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True, text=True, timeout=10, check=True,
-        ).stdout  # fmt: skip
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return None, None
     return commit or None, bool(status.strip())
@@ -299,7 +306,7 @@ def log_retrain(
 
     Raises:
         InputError: A metrics file or the data summary is malformed.
-        RegistryUnavailable: The tracking server did not answer (nothing is half-logged as a
+        RegistryUnavailableError: The tracking server did not answer (nothing is half-logged as a
             finished run: the parent is marked FAILED if logging breaks midway).
     """
     from mlflow.entities import Metric, Param
@@ -328,8 +335,10 @@ def log_retrain(
     children: dict[str, str] = {}
     try:
         now = int(time.time() * 1000)
-        flat = {k: _cap(json.dumps(v) if isinstance(v, list | dict) else str(v), _PARAM_VALUE_MAX)
-                for k, v in flatten(params).items()}  # fmt: skip
+        flat = {
+            k: _cap(json.dumps(v) if isinstance(v, list | dict) else str(v), _PARAM_VALUE_MAX)
+            for k, v in flatten(params).items()
+        }
         param_list = [Param(k, v) for k, v in sorted(flat.items())]
         headline = [
             Metric(k, v, now, 0)
@@ -338,8 +347,10 @@ def log_retrain(
         ]
         for start in range(0, max(len(param_list), len(headline)), 100):
             chunk_p, chunk_m = param_list[start : start + 100], headline[start : start + 100]
-            retry(lambda p=chunk_p, m=chunk_m: client.log_batch(run_id, metrics=m, params=p),
-                  "log params and metrics")  # fmt: skip
+            retry(
+                lambda p=chunk_p, m=chunk_m: client.log_batch(run_id, metrics=m, params=p),
+                "log params and metrics",
+            )
         with tempfile.TemporaryDirectory(prefix="prlp-retrain-") as tmp:
             staging = Path(tmp)
             (staging / "lineage.json").write_text(json.dumps(lineage.to_dict(), indent=2))
@@ -359,10 +370,14 @@ def log_retrain(
                 lambda ds=ds: client.create_run(
                     experiment_id,
                     run_name=f"{run_name}/{ds}",
-                    tags={MLFLOW_PARENT_RUN_ID: run_id, "prlp.dataset": ds,
-                          "prlp.kind": "retrain-dataset", MLFLOW_RUN_NAME: f"{run_name}/{ds}",
-                          **lineage.tags()},
-                ),  # fmt: skip
+                    tags={
+                        MLFLOW_PARENT_RUN_ID: run_id,
+                        "prlp.dataset": ds,
+                        "prlp.kind": "retrain-dataset",
+                        MLFLOW_RUN_NAME: f"{run_name}/{ds}",
+                        **lineage.tags(),
+                    },
+                ),
                 "create child run",
             )
             cid = child.info.run_id
@@ -378,17 +393,17 @@ def log_retrain(
             risk = metrics.get("risk", {}).get(ds)
             if risk and "confusion" in risk:
                 confusion = {"labels": risk.get("labels"), "confusion": risk["confusion"]}
-                retry(lambda c=confusion, i=cid: client.log_dict(i, c, "confusion.json"),
-                      "log confusion matrix")  # fmt: skip
+                retry(
+                    lambda c=confusion, i=cid: client.log_dict(i, c, "confusion.json"),
+                    "log confusion matrix",
+                )
             retry(lambda i=cid: client.set_terminated(i, "FINISHED"), "finish child run")
         retry(lambda: client.set_tag(run_id, "prlp.children", json.dumps(children)), "tag run")
         retry(lambda: client.set_terminated(run_id, "FINISHED"), "finish run")
     except BaseException:
         for rid in [*children.values(), run_id]:
-            try:
+            with contextlib.suppress(Exception):  # the server may be what failed
                 client.set_terminated(rid, "FAILED")
-            except Exception:  # noqa: S110 - best effort: the server may be the thing that failed
-                pass
         raise
     return RetrainRun(run_id=run_id, children=children, experiment_id=experiment_id)
 

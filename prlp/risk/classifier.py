@@ -37,7 +37,7 @@ KERNELS: dict[str, dict[str, object]] = {
 }
 """SVC settings of the paper's kernel names."""
 
-CHUNK_ROWS = 65_536
+CHUNK_ROWS = 16_384
 TRUSTED_TYPES: tuple[str, ...] = (
     "sklearn.pipeline.Pipeline",
     "sklearn.preprocessing._data.StandardScaler",
@@ -89,14 +89,15 @@ def _monomials(n_features: int, degree: int) -> list[tuple[int, ...]]:
     ]
 
 
-def _monomial_features(z: np.ndarray, terms: list[tuple[int, ...]]) -> np.ndarray:
-    out = np.empty((len(z), len(terms)), dtype=float)
+def _monomial_rows(zt: np.ndarray, terms: list[tuple[int, ...]]) -> np.ndarray:
+    """Monomials of the columns of ``zt`` (d, n) as rows (n_terms, n); each row is contiguous."""
+    out = np.empty((len(terms), zt.shape[1]), dtype=float)
     index = {(): 0}
     for j, term in enumerate(terms):
         if not term:
-            out[:, j] = 1.0
+            out[j] = 1.0
         else:
-            out[:, j] = out[:, index[term[:-1]]] * z[:, term[-1]]
+            np.multiply(out[index[term[:-1]]], zt[term[-1]], out=out[j])
         index[term] = j
     return out
 
@@ -146,21 +147,29 @@ class PolynomialSVM:
                 for t in self.terms_
             ]
         )
-        self.weights_ = (_monomial_features(sv, self.terms_).T @ alpha) * coef[:, None]
+        self.weights_ = (_monomial_rows(np.ascontiguousarray(sv.T), self.terms_) @ alpha) * coef[
+            :, None
+        ]
         self.intercept_ = np.asarray(svc.intercept_, dtype=float)
+        if n_classes == 2:  # sklearn flips binary SVCs (positive = classes_[1]); undo: ovo sign
+            self.weights_, self.intercept_ = -self.weights_, -self.intercept_
         self.pairs_ = pairs
 
     def decision_function(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
-        """One-vs-one decision values (n, n_pairs), as ``SVC.decision_function`` (ovo)."""
+        """One-vs-one decision values (n, n_pairs), as ``SVC.decision_function`` (ovo).
+
+        Sign convention of libsvm: pair (i, j) is positive for class i; for a binary SVC this is
+        the negative of sklearn's ``decision_function``.
+        """
         x = np.asarray(X, dtype=float)
+        mean = self.scaler_.mean_ if self.scaler_ is not None else 0.0
+        scale = self.scaler_.scale_ if self.scaler_ is not None else 1.0
+        w_t = np.ascontiguousarray(self.weights_.T)
         out = np.empty((len(x), len(self.pairs_)))
         for start in range(0, len(x), CHUNK_ROWS):
-            part = x[start : start + CHUNK_ROWS]
-            if self.scaler_ is not None:
-                part = self.scaler_.transform(part)
-            out[start : start + len(part)] = (
-                _monomial_features(part, self.terms_) @ self.weights_ + self.intercept_
-            )
+            zt = ((x[start : start + CHUNK_ROWS] - mean) / scale).T.copy()
+            dec = w_t @ _monomial_rows(zt, self.terms_)
+            out[start : start + zt.shape[1]] = dec.T + self.intercept_
         return out
 
     def predict(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
@@ -168,16 +177,46 @@ class PolynomialSVM:
         return self.classes_[vote(self.decision_function(X), len(self.classes_))]
 
 
+def ovo(decision: np.ndarray, n_classes: int) -> np.ndarray:
+    """sklearn decision values → (n, n_pairs) in libsvm's sign convention (binary: negated)."""
+    dec = np.asarray(decision, dtype=float)
+    return -dec.reshape(-1, 1) if n_classes == 2 else dec.reshape(len(dec), -1)
+
+
+def _pairs(n_classes: int) -> list[tuple[int, int]]:
+    return [(i, j) for i in range(n_classes) for j in range(i + 1, n_classes)]
+
+
+def vote_table(n_classes: int) -> np.ndarray:
+    """Winner of every one-vs-one outcome pattern (bit p set = pair p positive), libsvm's ties."""
+    pairs = _pairs(n_classes)
+    codes = np.arange(2 ** len(pairs))
+    votes = np.zeros((len(codes), n_classes), dtype=np.int64)
+    for p, (i, j) in enumerate(pairs):
+        win = (codes >> p) & 1
+        votes[:, i] += win
+        votes[:, j] += 1 - win
+    return np.argmax(votes, axis=1)
+
+
 def vote(decision: np.ndarray, n_classes: int) -> np.ndarray:
-    """Class index by one-vs-one majority vote (pair (i, j) votes i when its value is > 0)."""
-    votes = np.zeros((len(decision), n_classes), dtype=np.int64)
-    p = 0
-    for i in range(n_classes):
-        for j in range(i + 1, n_classes):
-            win = decision[:, p] > 0
-            votes[:, i] += win
-            votes[:, j] += ~win
-            p += 1
+    """Class index by one-vs-one majority vote (pair (i, j) votes i when its value is > 0).
+
+    Ties go to the lowest class index, as in libsvm. The outcome pattern of all pairs is packed
+    into an integer and looked up in :func:`vote_table` (up to 5 classes).
+    """
+    pairs = _pairs(n_classes)
+    dec_t = np.asarray(decision, dtype=float).T
+    if len(pairs) <= 10:
+        code = np.zeros(dec_t.shape[1], dtype=np.int64)
+        for p in range(len(pairs)):
+            code |= (dec_t[p] > 0).astype(np.int64) << p
+        return vote_table(n_classes)[code]
+    votes = np.zeros((dec_t.shape[1], n_classes), dtype=np.int64)
+    for p, (i, j) in enumerate(pairs):
+        win = dec_t[p] > 0
+        votes[:, i] += win
+        votes[:, j] += ~win
     return np.argmax(votes, axis=1)
 
 
@@ -282,7 +321,7 @@ class LevelClassifier:
         """One-vs-one decision values (exact closed form where the kernel allows)."""
         if self.fast_ is not None:
             return self.fast_.decision_function(X)
-        return np.atleast_2d(self.pipeline.decision_function(np.asarray(X, dtype=float)).T).T
+        return ovo(self.pipeline.decision_function(np.asarray(X, dtype=float)), len(self.classes_))
 
     def predict(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
         """Level name of every row."""

@@ -8,6 +8,7 @@ arms, head) in their own clothing colours, painted far to near so nearer things 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -62,6 +63,17 @@ def pedestrian_box(
     return float(x1), float(y1), float(x2), float(y2)
 
 
+@cache
+def _background(width: int, height: int, horizon: int) -> np.ndarray:
+    """Sky above the horizon row, asphalt below, with gentle vertical gradients (read-only)."""
+    rows = np.arange(height)[:, None]
+    sky = np.clip(np.array([235, 200, 160]) - rows * 0.15, 0, 255)
+    ground = np.clip(np.array([95, 95, 100]) + (rows - horizon) * 0.12, 0, 255)
+    img = np.where(rows < horizon, sky, ground)[:, None, :].astype(np.uint8).repeat(width, axis=1)
+    img.flags.writeable = False
+    return img
+
+
 def _clip_near(poly: np.ndarray) -> np.ndarray:
     """Sutherland–Hodgman clip of a polygon ``(N, 3)`` (optical frame) against z ≥ NEAR."""
     out = []
@@ -113,21 +125,25 @@ def render(
     import cv2
 
     h, w = cam.height, cam.width
-    horizon = int(round(cam.k[1, 2] - cam.k[1, 1] * (0.0 / 1.0)))
-    img = np.empty((h, w, 3), np.uint8)
-    rows = np.arange(h)[:, None]
-    sky = np.clip(np.array([235, 200, 160]) - rows * 0.15, 0, 255)
-    ground = np.clip(np.array([95, 95, 100]) + (rows - horizon) * 0.12, 0, 255)
-    img[:] = np.where(rows < horizon, sky, ground)[:, None, :].astype(np.uint8).repeat(w, axis=1)
+    img = _background(w, h, round(cam.k[1, 2])).copy()  # the camera looks level
 
     items: list[tuple[float, str, object]] = []
     for box, colour in boxes:
-        for face in _box_faces(box):
+        if np.hypot(box[0], box[1]) - max(box[3], box[4]) > 150.0:
+            continue
+        for face in _box_faces(box)[1:]:  # the bottom face is never seen
             opt = cam.to_optical(face)
+            if opt[:, 2].max() < NEAR:
+                continue
             clipped = _clip_near(opt)
             if len(clipped) >= 3:
-                normal = np.cross(face[1] - face[0], face[2] - face[0])
-                shade = 0.6 + 0.4 * abs(normal[0]) / (np.linalg.norm(normal) + 1e-9)
+                a, b = face[1] - face[0], face[2] - face[0]
+                nx, ny, nz = (
+                    a[1] * b[2] - a[2] * b[1],
+                    a[2] * b[0] - a[0] * b[2],
+                    a[0] * b[1] - a[1] * b[0],
+                )
+                shade = 0.6 + 0.4 * abs(nx) / (np.sqrt(nx * nx + ny * ny + nz * nz) + 1e-9)
                 items.append((float(clipped[:, 2].mean()), "poly", (clipped, colour, shade)))
     for pole in poles:
         opt = cam.to_optical(np.array([[pole[0], pole[1], pole[3]], [pole[0], pole[1], pole[4]]]))
@@ -170,10 +186,10 @@ def _figure(
     def px(z: float, lateral: float = 0.0) -> tuple[int, int]:
         p = cam.to_optical(np.array([[xy[0], xy[1] + lateral, z]]))
         u, v = cam.project(p)[0]
-        return int(round(u)), int(round(v))
+        return round(u), round(v)
 
     scale = cam.k[0, 0] / max(cam.to_optical(np.array([[xy[0], xy[1], 0.0]]))[0, 2], 0.5)
-    thick = max(int(round(0.12 * scale)), 1)
+    thick = max(round(0.12 * scale), 1)
     hip, shoulder = 0.52 * height, 0.8 * height
     trousers = tuple(int(c * 0.5) for c in colour)
     for side in (-1, 1):
@@ -183,4 +199,4 @@ def _figure(
     right, bottom = px(hip, -radius * 0.8)
     cv2.rectangle(img, (min(left, right), top), (max(left, right), bottom), colour, -1)
     hu, hv = px(0.91 * height)
-    cv2.circle(img, (hu, hv), max(int(round(0.1 * scale)), 1), (120, 150, 200), -1, cv2.LINE_AA)
+    cv2.circle(img, (hu, hv), max(round(0.1 * scale), 1), (120, 150, 200), -1, cv2.LINE_AA)

@@ -125,9 +125,9 @@ def _objects(world: World, ego: np.ndarray, peds_xy: np.ndarray) -> dict[str, np
     ped_base = _to_base(ego, peds_xy[present]) if present.any() else np.zeros((0, 2))
     poles = np.array([[p.x, p.y, p.radius, p.height] for p in world.poles]).reshape(-1, 4)
     pole_base = _to_base(ego, poles[:, :2]) if len(poles) else np.zeros((0, 2))
-    boxes = np.array(
-        [[b.x, b.y, b.yaw, b.length, b.width, b.height] for b in world.boxes]
-    ).reshape(-1, 6)
+    boxes = np.array([[b.x, b.y, b.yaw, b.length, b.width, b.height] for b in world.boxes]).reshape(
+        -1, 6
+    )
     box_base = _to_base(ego, boxes[:, :2]) if len(boxes) else np.zeros((0, 2))
     return {
         "ped_idx": ped_idx,
@@ -136,7 +136,14 @@ def _objects(world: World, ego: np.ndarray, peds_xy: np.ndarray) -> dict[str, np
         ),
         "poles": np.column_stack([pole_base, poles[:, 2], np.zeros(len(poles)), poles[:, 3]]),
         "boxes": np.column_stack(
-            [box_base, boxes[:, 2] - ego[2], boxes[:, 3], boxes[:, 4], np.zeros(len(boxes)), boxes[:, 5]]
+            [
+                box_base,
+                boxes[:, 2] - ego[2],
+                boxes[:, 3],
+                boxes[:, 4],
+                np.zeros(len(boxes)),
+                boxes[:, 5],
+            ]
         ),
         "box_kind": np.array([b.kind for b in world.boxes]),
     }
@@ -264,7 +271,10 @@ def _record(
     colours = _colours(len(world.ped_ids), seed)
     n_sweeps = max(int(np.floor(duration * opt.lidar_hz + 1e-9)), 1)
     events: list[tuple[int, int, int]] = []  # (stamp, kind, k) — kind orders same-stamp events
-    events += [(START_NS + round(k * 1e9 / opt.odom_hz), 0, k) for k in range(int(duration * opt.odom_hz) + 1)]
+    events += [
+        (START_NS + round(k * 1e9 / opt.odom_hz), 0, k)
+        for k in range(int(duration * opt.odom_hz) + 1)
+    ]
     events += [(START_NS + round(k * 1e9 / opt.lidar_hz), 1, k) for k in range(n_sweeps)]
     if sensors.camera_image is not None:
         n_img = max(int(np.floor(duration * opt.camera_hz + 1e-9)), 1)
@@ -299,7 +309,12 @@ def _record(
             elif kind == 1:
                 points, rings, obj = _sweep(world, ego, peds_xy, opt, dirs, ring, rng)
                 topic = TOPICS["lidar"]
-                bag.write(topic, msgs.POINTCLOUD2, stamp, bag.pointcloud2(stamp, "velodyne", points, topic, rings))
+                bag.write(
+                    topic,
+                    msgs.POINTCLOUD2,
+                    stamp,
+                    bag.pointcloud2(stamp, "velodyne", points, topic, rings),
+                )
                 truth_rows += _truth(world, ego, peds_xy, obj, k, time, opt, scene_name)
             else:
                 obj = _objects(world, ego, peds_xy)
@@ -311,37 +326,68 @@ def _record(
                     (60, 60, 160) if kd == "car" else (150, 160, 170) for kd in obj["box_kind"]
                 ]
                 boxes = [
-                    (np.r_[b[:5], 0.0, b[6]], c) for b, c in zip(obj["boxes"], box_colours)
+                    (np.r_[b[:5], 0.0, b[6]], c)
+                    for b, c in zip(obj["boxes"], box_colours, strict=True)
                 ]
                 img = render(opt.camera, peds, obj["poles"], boxes)
                 topic = sensors.camera_image
                 assert topic is not None
                 if opt.image == "jpeg":
-                    bag.write(topic, msgs.COMPRESSED_IMAGE, stamp, bag.compressed_image(stamp, "camera_optical", img, topic))
+                    bag.write(
+                        topic,
+                        msgs.COMPRESSED_IMAGE,
+                        stamp,
+                        bag.compressed_image(stamp, "camera_optical", img, topic),
+                    )
                 else:
-                    bag.write(topic, msgs.IMAGE, stamp, bag.image(stamp, "camera_optical", img, topic))
+                    bag.write(
+                        topic, msgs.IMAGE, stamp, bag.image(stamp, "camera_optical", img, topic)
+                    )
                 info_topic = TOPICS["camera_info"]
                 bag.write(
                     info_topic,
                     msgs.CAMERA_INFO,
                     stamp,
-                    bag.camera_info(stamp, "camera_optical", k_cam, opt.camera.width, opt.camera.height, info_topic),
+                    bag.camera_info(
+                        stamp,
+                        "camera_optical",
+                        k_cam,
+                        opt.camera.width,
+                        opt.camera.height,
+                        info_topic,
+                    ),
                 )
                 if sensors.detections is not None:
                     boxes2d = _detections(opt, obj, rng)
                     det_topic = sensors.detections
-                    bag.write(det_topic, msgs.DETECTION2DARRAY, stamp, bag.detection2d_array(stamp, "camera_optical", boxes2d, det_topic))
+                    bag.write(
+                        det_topic,
+                        msgs.DETECTION2DARRAY,
+                        stamp,
+                        bag.detection2d_array(stamp, "camera_optical", boxes2d, det_topic),
+                    )
     from prlp.schema import empty, validate
 
     if not truth_rows:
         out = empty("tracks")
-        for col in ("range_m", "n_points", "in_camera", "box_x1", "box_y1", "box_x2", "box_y2", "visible"):
+        for col in (
+            "range_m",
+            "n_points",
+            "in_camera",
+            "box_x1",
+            "box_y1",
+            "box_x2",
+            "box_y2",
+            "visible",
+        ):
             out[col] = pd.Series(dtype=bool if col in ("in_camera", "visible") else float)
         return out
     return validate(pd.DataFrame(truth_rows), "tracks", source=f"{scene_name} truth")
 
 
-def _detections(opt: DriveOptions, obj: dict[str, np.ndarray], rng: np.random.Generator) -> np.ndarray:
+def _detections(
+    opt: DriveOptions, obj: dict[str, np.ndarray], rng: np.random.Generator
+) -> np.ndarray:
     """Jittered image boxes of the pedestrians in view (10 % missed), score 0.6–0.95."""
     rows = []
     for i in range(len(obj["peds"])):

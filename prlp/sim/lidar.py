@@ -201,7 +201,9 @@ def scan(
     r = rng_[keep] + rng.normal(0.0, model.range_noise_m, size=int(keep.sum()))
     lab = label[keep]
     pts = dirs[keep] * r[:, None]
-    base = np.where(lab == GROUND, 0.15, intensity_of[np.maximum(lab, 0)] if len(intensity_of) else 0.15)
+    base = np.where(
+        lab == GROUND, 0.15, intensity_of[np.maximum(lab, 0)] if len(intensity_of) else 0.15
+    )
     inten = np.clip(base + rng.normal(0.0, 0.03, size=len(r)), 0.0, 1.0)
     out = np.column_stack([pts, inten]).astype(np.float32)
     return out, ring[keep], lab

@@ -105,9 +105,7 @@ def _path(maneuver: str, x_turn: float, length: float = 600.0) -> np.ndarray:
     cx, cy = x_turn, LANE_Y - r
     seg2 = np.column_stack([cx + r * np.sin(theta), cy + r * np.cos(theta), -theta])
     s3 = np.arange(0, length, ds)
-    seg3 = np.column_stack(
-        [np.full_like(s3, cx + r), cy - s3, np.full_like(s3, -np.pi / 2)]
-    )
+    seg3 = np.column_stack([np.full_like(s3, cx + r), cy - s3, np.full_like(s3, -np.pi / 2)])
     xyz = np.vstack([seg1, seg2, seg3])
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xyz[:, :2], axis=0).T))])
     return np.column_stack([s, xyz])
@@ -182,7 +180,9 @@ def scenario_world(
     speed = np.full_like(t, v0)
     if maneuver == "right_turn":
         slow_start = max(event_t - 3.0, 0.2)
-        speed = np.interp(t, [0, slow_start, slow_start + 1.5, t[-1]], [v0, v0, turn_speed, turn_speed])
+        speed = np.interp(
+            t, [0, slow_start, slow_start + 1.5, t[-1]], [v0, v0, turn_speed, turn_speed]
+        )
     s_of_t = _cumulative_s(t, speed)
     s_event = float(np.interp(event_t, t, s_of_t))
     # distance along the path from the start to the crosswalk, as a function of x_turn
@@ -211,10 +211,12 @@ def scenario_world(
         walk_speeds = rng.uniform(1.1, 1.6, size=rng.integers(1, 3))
         starts = t_stopped + rng.uniform(-0.5, 1.0) + np.arange(len(walk_speeds)) * 1.2
         dist_ac = np.linalg.norm(c_on_path - a)
-        t_go = max(st + (dist_ac + 2.0) / ws for st, ws in zip(starts, walk_speeds)) + 0.5
+        t_go = (
+            max(st + (dist_ac + 2.0) / ws for st, ws in zip(starts, walk_speeds, strict=True)) + 0.5
+        )
         speed = np.where(t < t_brake, speed, np.maximum(v_slow - decel * (t - t_brake), 0.0))
         speed = np.where(t > t_go, np.minimum(1.5 * (t - t_go), v0), speed)
-        for st, ws in zip(starts, walk_speeds):
+        for st, ws in zip(starts, walk_speeds, strict=True):
             t_end = st + np.linalg.norm(b - a) / ws
             onward = b + 8.0 * along * rng.choice([-1.0, 1.0])
             peds.append(_walk(t, [(st, *a), (t_end, *b), (t_end + 8.0 / ws, *onward)]))
@@ -363,8 +365,12 @@ def tracks_world(
     v = np.interp(t, ft, per_frame["ego_speed"].to_numpy(float))
     w = np.interp(t, ft, per_frame["ego_yaw_rate"].to_numpy(float))
     yaw = np.concatenate([[0.0], np.cumsum((w[1:] + w[:-1]) / 2 * DT)])
-    x = np.concatenate([[0.0], np.cumsum((v[1:] * np.cos(yaw[1:]) + v[:-1] * np.cos(yaw[:-1])) / 2 * DT)])
-    y = np.concatenate([[0.0], np.cumsum((v[1:] * np.sin(yaw[1:]) + v[:-1] * np.sin(yaw[:-1])) / 2 * DT)])
+    x = np.concatenate(
+        [[0.0], np.cumsum((v[1:] * np.cos(yaw[1:]) + v[:-1] * np.cos(yaw[:-1])) / 2 * DT)]
+    )
+    y = np.concatenate(
+        [[0.0], np.cumsum((v[1:] * np.sin(yaw[1:]) + v[:-1] * np.sin(yaw[:-1])) / 2 * DT)]
+    )
     ego = np.column_stack([x, y, yaw, v, w])
     ids = sorted(df["track_id"].astype(str).unique())
     peds = np.full((len(t), len(ids), 2), np.nan)

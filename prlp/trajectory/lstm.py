@@ -22,15 +22,14 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
-from torch.nn.utils.rnn import pack_padded_sequence
 
 from prlp.trajectory.baseline import constant_velocity
 
 TARGETS = ("absolute", "offset", "residual_cv")
 
 
-def step_features(history: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Network inputs of right-aligned padded histories, left-aligned for packing.
+def step_features(history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Network inputs of right-aligned padded histories, one row per observed step.
 
     Args:
         history: ``(n, L, c)`` rows, valid rows at the end, padding repeating the oldest valid row;
@@ -38,16 +37,18 @@ def step_features(history: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray,
         lengths: ``(n,)`` valid rows per history (>= 2).
 
     Returns:
-        ``(n, L − 1, 6 + c − 2)`` step features (valid steps first) and ``(n,)`` step counts.
+        ``(n, L − 1, 7 + c − 2)`` features of the steps ``j − 1 → j``: position relative to the
+        last observed point, step displacement, absolute position, extra inputs, and a validity
+        flag (0 on padding steps, which come first so the last LSTM state is the last real step).
     """
     pos = history[:, :, :2]
     rel = pos - pos[:, -1:, :]
     step = np.diff(pos, axis=1)
-    feats = np.concatenate([rel[:, 1:], step, pos[:, 1:], history[:, 1:, 2:]], axis=2)
-    steps = lengths - 1
-    width = feats.shape[1]
-    idx = np.minimum(np.arange(width)[None, :] + (width - steps)[:, None], width - 1)
-    return np.take_along_axis(feats, idx[:, :, None], axis=1), steps
+    width = step.shape[1]
+    valid = (np.arange(width)[None, :] >= (width - (lengths - 1))[:, None]).astype(np.float64)
+    return np.concatenate(
+        [rel[:, 1:], step, pos[:, 1:], history[:, 1:, 2:], valid[:, :, None]], axis=2
+    )
 
 
 def pad_histories(
@@ -95,10 +96,9 @@ class TrajectoryNet(nn.Module):
         self.register_buffer("out_mean", torch.zeros(2, dtype=torch.float64))
         self.register_buffer("out_std", torch.ones(1, dtype=torch.float64))
 
-    def forward(self, x: torch.Tensor, steps: torch.Tensor) -> torch.Tensor:
-        """Normalised outputs ``(n, t_pred, 2)`` from standardised, left-aligned step features."""
-        packed = pack_padded_sequence(x, steps, batch_first=True, enforce_sorted=False)
-        _, (h, _) = self.lstm(packed)
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Normalised outputs ``(n, t_pred, 2)`` from standardised step features."""
+        _, (h, _) = self.lstm(x)
         return self.head(h[-1]).view(-1, self.t_pred, 2)
 
 
@@ -148,18 +148,17 @@ class LSTMPredictor:
 
     def predict_padded(self, history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
         """:meth:`predict` on right-aligned padded histories (the window format)."""
-        x, steps = self.inputs(history, lengths)
+        x = self.inputs(history, lengths)
         with torch.inference_mode():
-            out = sum(net(x, steps) for net in self.nets_) / len(self.nets_)
+            out = sum(net(x) for net in self.nets_) / len(self.nets_)
         return self.decode(out.double().numpy(), history)
 
-    def inputs(self, history: np.ndarray, lengths: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """Standardised float32 step features and step counts for the network."""
-        feats, steps = step_features(history, lengths)
+    def inputs(self, history: np.ndarray, lengths: np.ndarray) -> torch.Tensor:
+        """Standardised float32 step features for the network."""
+        feats = step_features(history, lengths)
         mean = self.nets_[0].in_mean.numpy()
         std = self.nets_[0].in_std.numpy()
-        x = torch.from_numpy(((feats - mean) / std).astype(np.float32))
-        return x, torch.from_numpy(steps)
+        return torch.from_numpy(((feats - mean) / std).astype(np.float32))
 
     def reference(self, history: np.ndarray) -> np.ndarray:
         """What the target is relative to: 0, the last point, or the constant-velocity guess."""

@@ -83,10 +83,11 @@ def fit_windows(
     ``params.ensemble`` networks are trained with seeds ``seed, seed + 1, ...`` and averaged.
     """
     t_pred = windows.future.shape[1]
-    feats, steps = step_features(windows.history, windows.lengths)
-    valid = np.arange(feats.shape[1])[None, :] < steps[:, None]
+    feats = step_features(windows.history, windows.lengths)
+    valid = feats[:, :, -1] > 0
     in_mean = feats[valid].mean(axis=0)
     in_std = np.maximum(feats[valid].std(axis=0), 1e-6)
+    in_mean[-1], in_std[-1] = 0.0, 1.0  # the validity flag stays 0/1
     template = LSTMPredictor(
         [TrajectoryNet(feats.shape[2], 1, 1, t_pred)],
         t_pred=t_pred,
@@ -100,9 +101,11 @@ def fit_windows(
     out_std = max(float(residual.std()), 1e-6)
     x = torch.from_numpy(((feats - in_mean) / in_std).astype(np.float32))
     y = torch.from_numpy(((residual - out_mean) / out_std).astype(np.float32))
-    s = torch.from_numpy(steps)
     nets = []
-    with deterministic(params.threads), _progress(progress, params, t_pred) as tick:
+    with (
+        deterministic(params.threads),
+        _progress(progress, training_epochs(len(x), params) * params.ensemble, t_pred) as tick,
+    ):
         for member in range(params.ensemble):
             torch.manual_seed(seed + member)
             net = TrajectoryNet(feats.shape[2], params.hidden_size, params.num_layers, t_pred)
@@ -110,7 +113,7 @@ def fit_windows(
             net.in_std.copy_(torch.from_numpy(in_std))
             net.out_mean.copy_(torch.from_numpy(out_mean))
             net.out_std.fill_(out_std)
-            _train(net, x, s, y, params, seed + member, tick)
+            _train(net, x, y, params, seed + member, tick)
             nets.append(net)
     return LSTMPredictor(
         nets,
@@ -126,7 +129,6 @@ def fit_windows(
 def _train(
     net: TrajectoryNet,
     x: torch.Tensor,
-    steps: torch.Tensor,
     y: torch.Tensor,
     params: TrajectoryParams,
     seed: int,
@@ -146,7 +148,7 @@ def _train(
         for b in range(batches):
             idx = order[b * params.batch_size : (b + 1) * params.batch_size]
             opt.zero_grad(set_to_none=True)
-            loss = torch.nn.functional.mse_loss(net(x[idx], steps[idx]), y[idx])
+            loss = torch.nn.functional.mse_loss(net(x[idx]), y[idx])
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
             opt.step()
@@ -155,8 +157,14 @@ def _train(
     net.eval()
 
 
+def training_epochs(n_windows: int, params: TrajectoryParams) -> int:
+    """Epochs of a training run: ``params.epochs``, raised to reach ``params.min_steps`` steps."""
+    batches = max(1, -(-n_windows // params.batch_size))
+    return max(params.epochs, -(-params.min_steps // batches))
+
+
 @contextlib.contextmanager
-def _progress(enabled: bool, params: TrajectoryParams, t_pred: int) -> Iterator[Callable[[], None]]:
+def _progress(enabled: bool, total: int, t_pred: int) -> Iterator[Callable[[], None]]:
     """A rich progress bar over training epochs, or a no-op."""
     if not enabled:
         yield lambda: None
@@ -164,7 +172,5 @@ def _progress(enabled: bool, params: TrajectoryParams, t_pred: int) -> Iterator[
     from rich.progress import Progress
 
     with Progress(transient=False) as bar:
-        task = bar.add_task(
-            f"training LSTM (T_pred={t_pred})", total=params.epochs * params.ensemble
-        )
+        task = bar.add_task(f"training LSTM (T_pred={t_pred})", total=total)
         yield lambda: bar.advance(task)

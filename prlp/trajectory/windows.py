@@ -67,7 +67,9 @@ def track_arrays(
     """Split a features table into per-track arrays of ``columns``, ordered by time.
 
     A track is cut where two consecutive rows are more than 1.5 frame intervals apart, so every
-    segment is evenly sampled. Null ego speed / yaw rate become 0.
+    segment is evenly sampled. Null ego speed / yaw rate become 0. The group of a segment is its
+    pedestrian: the track id without a ``#k`` split suffix (the features stage names the pieces of
+    a track split at a gap ``<id>#1``, ``<id>#2``...), so the pieces never straddle folds.
 
     Args:
         features: Features table (``prlp.schema.FEATURES``).
@@ -75,7 +77,7 @@ def track_arrays(
         fps: Frame rate; inferred from the table when None.
 
     Returns:
-        Segment group ids (the track id) and the ``(len, len(columns))`` float arrays.
+        Segment group ids (the pedestrian's track id) and the ``(len, len(columns))`` float arrays.
 
     Raises:
         SchemaError: A needed column is missing.
@@ -92,7 +94,7 @@ def track_arrays(
     gap = np.r_[False, np.diff(t) > 1.5 / fps]
     starts = np.flatnonzero(new_track | gap)
     bounds = np.r_[starts, len(df)]
-    groups = [str(ids[s]) for s in starts]
+    groups = [str(ids[s]).split("#", 1)[0] for s in starts]
     arrays = [values[a:b] for a, b in itertools.pairwise(bounds)]
     return groups, arrays
 

@@ -1,0 +1,136 @@
+"""Perception + tracking time per frame on a 32-beam scan (~55k points) with 10 pedestrians.
+
+Scans are ray-cast with the project's simulated HDL-32E (:mod:`prlp.sim.lidar`): ground,
+10 walking pedestrians within 5–24 m, poles and parked cars. Measured on one core:
+
+* ``prlp``: the whole per-frame path of ``perceive`` — ground removal, clustering, pedestrian
+  test, tracking (``FramePerception`` + ``PedestrianTracker``);
+* baseline: scikit-learn DBSCAN (eps 0.3 m, min_samples 5) on the raw cloud cropped to the same
+  range, i.e. the clustering step alone done the common way;
+* reference: bare decode cost, a copy of the PointCloud2 buffer into float32 x, y, z, i.
+
+Prints median and p99 ms per frame, the real-time factor at the paper's 6.5 fps
+(frame period / median time), and the baseline's ratio. Run:
+``.venv/bin/python benchmarks/bench_perception.py [--frames 200]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from prlp.config import IngestParams  # noqa: E402
+from prlp.perception.pipeline import FramePerception  # noqa: E402
+from prlp.perception.tracking import PedestrianTracker, to_world  # noqa: E402
+from prlp.sim.lidar import LidarModel, scan  # noqa: E402
+from prlp.bags.frames import SensorFrame  # noqa: E402
+
+FPS = 6.5
+LIDAR_TO_BASE = np.array([[1, 0, 0, 1.5], [0, 1, 0, 0], [0, 0, 1, 1.8], [0, 0, 0, 1.0]])
+
+
+def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
+    """``n`` consecutive sweeps (10 Hz) of 10 walking pedestrians, poles and parked cars."""
+    rng = np.random.default_rng(seed)
+    model = LidarModel()
+    dirs, ring = model.rays()
+    r = rng.uniform(5.0, 24.0, 10)
+    a = rng.uniform(-np.pi, np.pi, 10)
+    start = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    heading = rng.uniform(-np.pi, np.pi, 10)
+    vel = 1.3 * np.column_stack([np.cos(heading), np.sin(heading)])
+    poles = np.column_stack([rng.uniform(-20, 20, 6), rng.choice([-6.0, 6.0], 6)])
+    cars = np.array([[x, side * 4.5, 0.0, 4.4, 1.8] for x, side in
+                     [(-12, 1), (-5, 1), (3, -1), (11, -1), (17, 1)]])
+    h = model.height_m
+    scans = []
+    for k in range(n):
+        peds = start + vel * 0.1 * k - LIDAR_TO_BASE[:2, 3]
+        cyl = np.column_stack([peds, np.full(10, 0.25), np.full(10, -h), np.full(10, 1.75 - h)])
+        cyl = np.vstack([cyl, np.column_stack([poles - LIDAR_TO_BASE[:2, 3], np.full(6, 0.1),
+                                               np.full(6, -h), np.full(6, 5.0 - h)])])
+        boxes = np.column_stack([cars[:, 0] - 1.5, cars[:, 1], cars[:, 2], cars[:, 3], cars[:, 4],
+                                 np.full(len(cars), -h), np.full(len(cars), 1.5 - h)])
+        inten = np.full(len(cyl) + len(boxes), 0.4)
+        pts, _, _ = scan(model, dirs, ring, cyl, boxes, inten, rng)
+        scans.append(pts)
+    return scans
+
+
+def timed(fn, items) -> np.ndarray:
+    out = []
+    for item in items:
+        t0 = time.perf_counter()
+        fn(item)
+        out.append(time.perf_counter() - t0)
+    return np.asarray(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--baseline-frames", type=int, default=10)
+    args = parser.parse_args()
+    scans = make_scans(args.frames)
+    n_pts = int(np.median([len(s) for s in scans]))
+    params = IngestParams()
+    detect = FramePerception(params)
+    tracker = PedestrianTracker(params.tracker)
+    frames = [SensorFrame(index=k, t=0.1 * k, stamp_ns=k, points=s, lidar_to_base=LIDAR_TO_BASE)
+              for k, s in enumerate(scans)]
+    found = []
+
+    def ours(frame: SensorFrame) -> None:
+        det = detect(frame)
+        found.append(len(det))
+        tracker.step(frame.index, frame.t, to_world(det.xy, (0.0, 0.0, 0.0)), det.source)
+
+    ours(frames[0])  # warm-up (imports, first allocation)
+    t_ours = timed(ours, frames)
+
+    raw = []
+    for s in scans:
+        rec = np.zeros(len(s), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "<f4"),
+                                      ("ring", "<u2"), ("time", "<f4")])
+        raw.append(rec.view(np.uint8).tobytes())
+
+    def decode(buf: bytes) -> None:
+        rec = np.frombuffer(buf, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "<f4"),
+                                        ("ring", "<u2"), ("time", "<f4")])
+        np.column_stack([rec["x"], rec["y"], rec["z"], rec["i"]])
+
+    t_decode = timed(decode, raw)
+
+    from sklearn.cluster import DBSCAN
+
+    def dbscan(points: np.ndarray) -> None:
+        xyz = points[:, :3]
+        xyz = xyz[np.hypot(xyz[:, 0], xyz[:, 1]) < params.max_range_m + 2]
+        DBSCAN(eps=0.3, min_samples=5, n_jobs=1).fit(xyz)
+
+    t_dbscan = timed(dbscan, scans[: args.baseline_frames])
+
+    period = 1.0 / FPS
+    print(f"scan: 32 beams, median {n_pts} points, 10 pedestrians; {args.frames} frames; "
+          f"median {np.median(found):.0f} detections/frame (pedestrians: 10)")
+    print(f"{'method':44s} {'median ms':>10s} {'p99 ms':>8s} {'x real time @6.5fps':>20s} "
+          f"{'vs prlp':>8s}")
+    med_ours = np.median(t_ours)
+    for name, t in [
+        ("prlp perception + tracking (per frame)", t_ours),
+        ("baseline: sklearn DBSCAN on the raw cloud", t_dbscan),
+        ("reference: PointCloud2 buffer decode", t_decode),
+    ]:
+        med = np.median(t)
+        print(f"{name:44s} {med * 1e3:10.2f} {np.percentile(t, 99) * 1e3:8.2f} "
+              f"{period / med:20.1f} {med / med_ours:8.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,342 @@
+"""Bag reading: formats, decoding, frame alignment, extrinsics, ego motion, sensors file, CLI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import shared_subdir
+
+from prlp.bags import decode
+from prlp.bags.ego import read_ego_motion
+from prlp.bags.fixtures import CAMERA_XYZ, LIDAR_XYZ, START_NS, make_bag
+from prlp.bags.reader import bag_id, bag_info
+from prlp.bags.sensors import Extrinsic, Sensors, autodetect, load_sensors
+from prlp.bags.stream import FrameStats, frame_to_base, iter_frames
+from prlp.bags.write import FORMATS, bag_target
+from prlp.errors import BagError, ConfigError
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _bag(tmp_path: Path, fmt: str, name: str = "drive", **kw) -> Path:
+    return make_bag(bag_target(tmp_path, name, fmt), fmt, **kw)
+
+
+# ------------------------------------------------------------------------------ decoding
+def _cloud_msg(rec: np.ndarray, fields, *, height=1, row_step=None, bigendian=False):
+    data = rec.view(np.uint8).reshape(-1)
+    return SimpleNamespace(
+        fields=[SimpleNamespace(name=n, offset=o, datatype=d, count=1) for n, o, d in fields],
+        is_bigendian=bigendian,
+        point_step=rec.dtype.itemsize,
+        width=len(rec) // height,
+        height=height,
+        row_step=row_step if row_step is not None else rec.dtype.itemsize * (len(rec) // height),
+        data=data,
+    )
+
+
+def test_pointcloud2_any_layout_and_endianness() -> None:
+    dtype = np.dtype(
+        {
+            "names": ["x", "y", "z", "intensity"],
+            "formats": [">f4", ">f4", ">f4", ">f8"],
+            "offsets": [0, 4, 8, 16],
+            "itemsize": 32,
+        }
+    )
+    rec = np.zeros(5, dtype)
+    rec["x"], rec["y"], rec["z"], rec["intensity"] = np.arange(5), -np.arange(5), 2.0, 0.5
+    out = decode.pointcloud2_xyzi(
+        _cloud_msg(
+            rec, [("x", 0, 7), ("y", 4, 7), ("z", 8, 7), ("intensity", 16, 8)], bigendian=True
+        )
+    )
+    assert out.dtype == np.float32 and out.shape == (5, 4)
+    np.testing.assert_array_equal(out[:, 0], np.arange(5))
+    np.testing.assert_array_equal(out[:, 1], -np.arange(5))
+    assert np.all(out[:, 3] == 0.5)
+
+
+def test_pointcloud2_organized_with_row_padding_and_no_intensity() -> None:
+    dtype = np.dtype(
+        {"names": ["x", "y", "z"], "formats": ["<f4"] * 3, "offsets": [0, 4, 8], "itemsize": 12}
+    )
+    rec = np.zeros(6, dtype)
+    rec["x"] = np.arange(6)
+    raw = rec.view(np.uint8).reshape(2, 36)
+    padded = np.zeros((2, 40), np.uint8)
+    padded[:, :36] = raw
+    msg = _cloud_msg(rec, [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)], height=2, row_step=40)
+    msg.data = padded.reshape(-1)
+    out = decode.pointcloud2_xyzi(msg)
+    np.testing.assert_array_equal(out[:, 0], np.arange(6))
+    assert np.all(out[:, 3] == 0)
+
+
+def test_pointcloud2_without_xyz_or_short_payload_is_an_error() -> None:
+    dtype = np.dtype(
+        {"names": ["x", "y"], "formats": ["<f4"] * 2, "offsets": [0, 4], "itemsize": 8}
+    )
+    with pytest.raises(ValueError, match="no field"):
+        decode.pointcloud2_xyzi(_cloud_msg(np.zeros(3, dtype), [("x", 0, 7), ("y", 4, 7)]))
+    dtype = np.dtype(
+        {"names": ["x", "y", "z"], "formats": ["<f4"] * 3, "offsets": [0, 4, 8], "itemsize": 12}
+    )
+    msg = _cloud_msg(np.zeros(4, dtype), [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)])
+    msg.data = msg.data[:20]
+    with pytest.raises(ValueError, match="payload"):
+        decode.pointcloud2_xyzi(msg)
+
+
+def test_camera_info_zero_focal_length_is_rejected() -> None:
+    k = np.zeros(9)
+    msg = SimpleNamespace(p=np.zeros(12), k=k, width=640, height=480)
+    with pytest.raises(ValueError, match="focal length"):
+        decode.camera_intrinsics(msg)
+
+
+# -------------------------------------------------------------------------- formats + frames
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_all_formats_round_trip_with_alignment(tmp_path: Path, fmt: str) -> None:
+    bag = _bag(tmp_path, fmt, camera_hz=15.0, camera_offset_s=0.01, detections=True)
+    info = bag_info(bag)
+    assert info.format == fmt
+    assert info.message_counts["/velodyne_points"] == 5
+    assert info.topics["/detections"][0] == "vision_msgs/msg/Detection2DArray"
+    stats = FrameStats()
+    frames = list(iter_frames(bag, stats=stats))
+    assert [f.index for f in frames] == [0, 1, 2, 3, 4]
+    assert stats.n_frames == 5 and stats.frames_without_image == 0
+    for f in frames:
+        sweep_t = f.index / 10.0
+        assert f.t == pytest.approx(sweep_t)
+        assert f.stamp_ns == START_NS + round(sweep_t * 1e9)
+        assert f.points is not None and f.points.shape == (200, 4)
+        assert f.points[0, 3] == f.index  # the cloud of this sweep
+        # nearest image in header time: images at 0.01 + k/15 s
+        img_times = 0.01 + np.arange(10) / 15.0
+        expect = int(np.argmin(np.abs(img_times - sweep_t)))
+        assert f.image is not None and f.image[0, 0, 0] == expect
+        assert f.extras["image_dt_s"] == pytest.approx(img_times[expect] - sweep_t, abs=1e-6)
+        # ego interpolated from 50 Hz odometry: x = 2 t, yaw = 0.1 t
+        assert f.ego is not None
+        assert f.ego.x == pytest.approx(2.0 * sweep_t, abs=1e-6)
+        assert f.ego.yaw == pytest.approx(0.1 * sweep_t, abs=1e-6)
+        assert f.ego.speed == pytest.approx(2.0) and f.ego.yaw_rate == pytest.approx(0.1)
+        assert f.detections is not None and f.detections.shape == (1, 5)
+        np.testing.assert_allclose(f.detections[0, :4], [100, 50, 120, 110])
+        assert f.camera is not None and f.camera.k[0, 0] == 400.0
+
+
+def test_compressed_images_and_camera_only_trigger(tmp_path: Path) -> None:
+    bag = _bag(tmp_path, "mcap", lidar=False, camera_hz=10.0, compressed=True)
+    frames = list(iter_frames(bag))
+    assert len(frames) == 6  # images trigger the frames when there is no LiDAR
+    assert all(f.points is None and f.image is not None for f in frames)
+    assert [int(f.image[2, 2, 0]) for f in frames] == pytest.approx(list(range(6)), abs=3)
+    assert frames[0].image.shape == (240, 320, 3)
+
+
+def test_extrinsics_from_tf_static_chain(tmp_path: Path) -> None:
+    frame = next(iter_frames(_bag(tmp_path, "ros1", camera_hz=10.0)))
+    np.testing.assert_allclose(frame.lidar_to_base[:3, 3], LIDAR_XYZ)
+    np.testing.assert_allclose(frame.lidar_to_base[:3, :3], np.eye(3), atol=1e-12)
+    cam = frame.camera.camera_to_base
+    np.testing.assert_allclose(cam[:3, 3], CAMERA_XYZ)
+    # optical z (forward) → base x, optical x (right) → base −y, optical y (down) → base −z
+    np.testing.assert_allclose(cam[:3, :3] @ [0, 0, 1], [1, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(cam[:3, :3] @ [1, 0, 0], [0, -1, 0], atol=1e-9)
+    np.testing.assert_allclose(cam[:3, :3] @ [0, 1, 0], [0, 0, -1], atol=1e-9)
+
+
+def test_extrinsics_fallback_from_sensors_file(tmp_path: Path) -> None:
+    bag = _bag(tmp_path, "sqlite3", tf_static=False)
+    sensors = Sensors(
+        lidar="/velodyne_points",
+        odometry="/odom",
+        extrinsics={"velodyne": Extrinsic(xyz=(1.0, 0.5, 2.0), rpy=(0.0, 0.0, np.pi / 2))},
+    )
+    frame = next(iter_frames(bag, sensors))
+    np.testing.assert_allclose(frame.lidar_to_base[:3, 3], [1.0, 0.5, 2.0])
+    np.testing.assert_allclose(frame.lidar_to_base[:3, :3] @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    with pytest.raises(BagError, match="no transform from the LiDAR frame 'velodyne'"):
+        list(iter_frames(bag, Sensors(lidar="/velodyne_points")))
+
+
+def test_tf_static_wins_over_the_fallback_and_chains_compose() -> None:
+    r90 = decode.homogeneous(decode.rpy_matrix(0, 0, np.pi / 2), (1.0, 0.0, 0.0))
+    tree = {"a": ("b", r90), "b": ("base_link", decode.homogeneous(np.eye(3), (0, 0, 2.0)))}
+    out = frame_to_base("/a", "base_link", tree, {"a": Extrinsic(xyz=(9, 9, 9))})
+    np.testing.assert_allclose(out @ [1, 0, 0, 1], [1, 1, 2, 1], atol=1e-12)
+    assert frame_to_base("c", "base_link", tree, {}) is None
+
+
+def test_nan_points_are_dropped_and_counted(tmp_path: Path) -> None:
+    def cloud(k: int) -> np.ndarray:
+        pts = np.ones((50, 4), np.float32)
+        pts[: k + 1, 0] = np.nan
+        pts[-1, 2] = np.inf
+        return pts
+
+    stats = FrameStats()
+    frames = list(iter_frames(_bag(tmp_path, "mcap", cloud=cloud), stats=stats))
+    assert [len(f.points) for f in frames] == [48, 47, 46, 45, 44]
+    assert stats.dropped_points == sum(k + 2 for k in range(5))
+    assert all(np.isfinite(f.points).all() for f in frames)
+
+
+def test_frames_without_odometry_have_no_ego(tmp_path: Path) -> None:
+    frames = list(iter_frames(_bag(tmp_path, "ros1", odom_hz=0.0)))
+    assert frames and all(f.ego is None for f in frames)
+
+
+# ------------------------------------------------------------------------------ ego motion
+def test_ego_motion_from_gps_and_imu(tmp_path: Path) -> None:
+    bag = _bag(tmp_path, "ros1", sweeps=20, odom_hz=0.0, gps_hz=5.0)
+    ego = read_ego_motion(bag)  # autodetect: no odometry → NavSatFix + Imu
+    assert list(ego.columns) == ["stamp_ns", "t", "x", "y", "yaw", "speed", "yaw_rate"]
+    assert ego["speed"].median() == pytest.approx(2.0, rel=1e-3)
+    assert ego["yaw"].median() == pytest.approx(0.3, abs=1e-9)  # from the IMU
+    heading = np.arctan2(ego["y"].iloc[-1], ego["x"].iloc[-1])
+    assert heading == pytest.approx(0.3, abs=1e-3)  # east-north frame from lat/lon
+
+
+def test_ego_motion_prefers_odometry(tmp_path: Path) -> None:
+    ego = read_ego_motion(_bag(tmp_path, "mcap", gps_hz=5.0))
+    assert len(ego) == 27  # the 50 Hz odometry, not the 5 Hz GPS
+    np.testing.assert_allclose(ego["x"], 2.0 * ego["t"], atol=1e-9)
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize(
+    ("name", "odom", "n", "min_path_m"),
+    [
+        ("test1.bag", "/husky_velocity_controller/odom", 3952, 300.0),
+        ("test2.bag", "/jackal_velocity_controller/odom", 3060, 50.0),
+    ],
+)
+def test_real_bags_ego_motion_but_no_perception(
+    shared_data: Path, tmp_path: Path, name: str, odom: str, n: int, min_path_m: float
+) -> None:
+    bag = shared_subdir(shared_data, "bags") / name
+    ego = read_ego_motion(bag)
+    assert len(ego) == n
+    assert ego["stamp_ns"].is_monotonic_increasing
+    path = np.hypot(np.diff(ego["x"]), np.diff(ego["y"])).sum()
+    assert path > min_path_m
+    assert 0.3 < ego["speed"].abs().mean() < 3.0  # a small ground robot
+    assert autodetect({odom: "nav_msgs/msg/Odometry"}).odometry == odom
+    with pytest.raises(BagError, match=r"test\d\.bag: no LiDAR or camera topic"):
+        list(iter_frames(bag))
+    from prlp.bags.ingest import ingest_bags
+
+    manifest = ingest_bags([bag], tmp_path / "out", progress=False, perceive=_standin)
+    row = manifest.rows[0]
+    assert row.status == "failed" and "no LiDAR or camera topic" in row.error
+    assert row.message_counts[odom] == n and row.duration_s > 60
+
+
+@pytest.mark.shared_data
+def test_gps_ego_of_real_bag(shared_data: Path) -> None:
+    bag = shared_subdir(shared_data, "bags") / "test1.bag"
+    ego = read_ego_motion(bag, Sensors(gps="/fix", imu="/imu/data"))
+    assert len(ego) > 900
+    span = np.hypot(ego["x"].max() - ego["x"].min(), ego["y"].max() - ego["y"].min())
+    assert 20 < span < 1000  # metres, a campus-scale drive
+
+
+# ------------------------------------------------------------------------------- sensors file
+def test_sensors_file_unknown_key_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "sensors.yaml"
+    path.write_text("lidar: /points\nlidarr: /typo\n")
+    with pytest.raises(ConfigError, match=r"sensors.yaml: unknown key 'lidarr'"):
+        load_sensors(path)
+    path.write_text("extrinsics:\n  velodyne: {xyz: [1, 2], rpy: [0, 0, 0]}\n")
+    with pytest.raises(ConfigError, match=r"extrinsics\.velodyne\.xyz"):
+        load_sensors(path)
+
+
+def test_example_sensors_file_loads() -> None:
+    sensors = load_sensors(REPO / "prlp" / "bags" / "sensors.example.yaml")
+    assert sensors.lidar == "/velodyne_points" and sensors.base_frame == "base_link"
+    np.testing.assert_allclose(sensors.extrinsics["velodyne"].matrix()[:3, 3], [1.5, 0, 1.8])
+
+
+def test_bag_id_is_a_stable_content_hash(tmp_path: Path) -> None:
+    a = _bag(tmp_path / "a", "mcap")
+    b = _bag(tmp_path / "b", "mcap")
+    c = _bag(tmp_path / "c", "mcap", sweeps=6)
+    assert bag_id(a) == bag_id(b) != bag_id(c)
+    assert bag_id(a).startswith("sha256:") and len(bag_id(a)) == 7 + 64
+
+
+# ------------------------------------------------------------------------------------ ingest
+def _standin(frames, params, *, scene, dataset):
+    """Perception stand-in: one 'pedestrian' at the cloud's first point, tracked through."""
+    rows = [
+        {
+            "dataset": dataset,
+            "scene": scene,
+            "track_id": f"{scene}:0",
+            "frame": f.index,
+            "t": f.t,
+            "x": float(f.points[:, 0].mean()),
+            "y": 0.0,
+            "ego_speed": f.ego.speed if f.ego else None,
+            "ego_yaw_rate": None,
+            "source": "lidar",
+        }
+        for f in frames
+    ]
+    return pd.DataFrame(rows)
+
+
+def test_ingest_bags_writes_tracks_and_manifest(tmp_path: Path) -> None:
+    from prlp.bags.ingest import Manifest, ingest_bag, ingest_bags
+
+    bags = [_bag(tmp_path / "in", fmt, name=f"d{i}") for i, fmt in enumerate(FORMATS)]
+    result = ingest_bag(bags[0], None, perceive=_standin)
+    assert result.ok and result.row.n_frames == 5 and result.row.n_tracks == 1
+    assert result.raise_for_status() is result
+    manifest = ingest_bags(bags, tmp_path / "out", progress=False, perceive=_standin)
+    assert [r.status for r in manifest.rows] == ["ok"] * 3
+    tracks = pd.read_parquet(tmp_path / "out" / "tracks.parquet")
+    assert len(tracks) == 15 and tracks["bag_id"].nunique() == 3
+    assert sorted(tracks["scene"].unique()) == ["d0", "d1", "d2"]
+    back = Manifest.read(tmp_path / "out" / "manifest.parquet")
+    assert back.rows == manifest.rows
+    assert back.rows[1].format == "sqlite3" and back.rows[1].message_counts["/odom"] == 27
+    assert (tmp_path / "out" / "manifest.json").exists()
+
+
+def test_same_content_twice_is_recorded_once(tmp_path: Path) -> None:
+    from prlp.bags.ingest import ingest_bags
+
+    a = _bag(tmp_path / "a", "ros1")
+    b = _bag(tmp_path / "b", "ros1")
+    manifest = ingest_bags([a, b], tmp_path / "out", progress=False, perceive=_standin)
+    assert [r.status for r in manifest.rows] == ["ok", "failed"]
+    assert "same content as" in manifest.rows[1].error and str(b) in manifest.rows[1].error
+    assert len(pd.read_parquet(tmp_path / "out" / "tracks.parquet")) == 5
+
+
+# --------------------------------------------------------------------------------------- CLI
+def test_cli_bag_info_and_ego(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    bag = _bag(tmp_path, "mcap", camera_hz=10.0)
+    out = CliRunner().invoke(app, ["bag", "info", str(bag)])
+    assert out.exit_code == 0, out.output
+    assert "format=mcap" in out.output and "/velodyne_points" in out.output
+    assert "sensor_msgs/msg/PointCloud2" in out.output
+    ego_file = tmp_path / "ego.parquet"
+    out = CliRunner().invoke(app, ["bag", "ego", str(bag), "-o", str(ego_file)])
+    assert out.exit_code == 0, out.output
+    assert len(pd.read_parquet(ego_file)) == 27

@@ -1,0 +1,234 @@
+"""The Prefect flows on synthetic bags, under one Prefect test harness for the whole module.
+
+Bags are written once per session with :func:`prlp.sim.drive.write_drive` (LiDAR only, short
+drives) plus one truncated copy that must be quarantined.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="prlp-prefect-home-"))
+os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
+
+GOOD = (("crossing", 1), ("yielding", 2), ("mixed", 3))
+
+
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory: pytest.TempPathFactory):
+    from prefect.settings import PREFECT_HOME, temporary_settings
+    from prefect.testing.utilities import prefect_test_harness
+
+    home = tmp_path_factory.mktemp("prefect-home")
+    with (
+        temporary_settings(updates={PREFECT_HOME: str(home)}),
+        prefect_test_harness(server_startup_timeout=60),
+    ):
+        yield
+
+
+@pytest.fixture(scope="session")
+def bag_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three good synthetic bags (ROS 1, LiDAR only, 1.5 s) and one truncated bag."""
+    from prlp.sim.drive import DriveOptions, write_drive
+    from prlp.sim.lidar import LidarModel
+
+    out = tmp_path_factory.mktemp("bags")
+    opts = DriveOptions(
+        camera_hz=0, image="none", detections=False, lidar=LidarModel(azimuth_steps=900)
+    )
+    for scenario, seed in GOOD:
+        write_drive(
+            out / f"{scenario}.bag", scenario, "ros1", seed=seed, duration_s=1.5, options=opts
+        )
+    for truth in out.glob("*.truth.parquet"):
+        truth.unlink()
+    good = (out / "crossing.bag").read_bytes()
+    (out / "broken.bag").write_bytes(good[: len(good) // 3])
+    return out
+
+
+def make_project(root: Path, bags: Path, *, names: tuple[str, ...] | None = None) -> Path:
+    landing = root / "data" / "landing"
+    landing.mkdir(parents=True)
+    for bag in sorted(bags.iterdir()):
+        if names is None or bag.name in names:
+            shutil.copy2(bag, landing / bag.name)
+    return root
+
+
+def tracks_of(root: Path) -> pd.DataFrame:
+    df = pd.read_parquet(root / "data" / "interim" / "bags.tracks.parquet")
+    return df.sort_values(["bag_id", "track_id", "frame"]).reset_index(drop=True)
+
+
+def git_dvc_repo(root: Path) -> None:
+    env = {**os.environ, "DVC_NO_ANALYTICS": "1", "DVC_SITE_CACHE_DIR": str(root / ".dvc-site")}
+
+    def run(*args: str) -> None:
+        subprocess.run(args, cwd=root, env=env, check=True, capture_output=True)
+
+    run("git", "init", "-q")
+    run("git", "config", "user.email", "t@example.org")
+    run("git", "config", "user.name", "t")
+    run(sys.executable, "-m", "dvc", "init", "-q")
+    run(sys.executable, "-m", "dvc", "remote", "add", "-d", "local", str(root / ".remote"))
+    (root / "params.yaml").write_text("orchestration:\n  git_commit: true\n  retry_delay_s: 0.1\n")
+    run("git", "add", ".")
+    run("git", "commit", "-q", "-m", "init")
+
+
+@pytest.fixture(scope="module")
+def reference(harness, bag_dir, tmp_path_factory):
+    """One threads-runner ingest of every bag into a git + DVC project with a local remote."""
+    from flows.ingest import ingest
+
+    root = make_project(tmp_path_factory.mktemp("reference") / "proj", bag_dir)
+    git_dvc_repo(root)
+    return root, ingest(str(root), return_state=True)
+
+
+def test_ingest_quarantines_corrupt_bag_versions_data_and_rerun_is_noop(reference):
+    from flows.ingest import ingest
+
+    root, state = reference
+    summary = state.result()
+    assert state.is_completed() and state.name == "Quarantined"
+    assert sorted(summary.ingested) == ["crossing.bag", "mixed.bag", "yielding.bag"]
+    assert list(summary.quarantined) == ["broken.bag"]
+    data = root / "data"
+    assert sorted(p.name for p in (data / "raw").iterdir()) == sorted(summary.ingested)
+    assert not list((data / "landing").iterdir())
+    assert (data / "quarantine" / "broken.bag").exists()
+    error = (data / "quarantine" / "broken.bag.error.json").read_text()
+    assert "broken.bag" in error and summary.quarantined["broken.bag"] in error
+    manifest = pd.read_parquet(data / "interim" / "bags.manifest.parquet")
+    assert manifest.set_index("name")["status"].to_dict() == {
+        "broken.bag": "quarantined",
+        "crossing.bag": "ingested",
+        "mixed.bag": "ingested",
+        "yielding.bag": "ingested",
+    }
+    tracks = tracks_of(root)
+    assert set(tracks["bag_id"]) == set(manifest.loc[manifest.status == "ingested", "bag_id"])
+    assert len(tracks) == summary.tracks > 0
+    # Data version: raw bags added to DVC, pushed to the local remote, .dvc file committed.
+    assert (data / "raw.dvc").exists() and summary.version["pushed"]
+    assert summary.version["commit"]
+    log = subprocess.run(["git", "log", "--oneline"], cwd=root, capture_output=True, text=True)
+    assert "data: ingest" in log.stdout
+    assert any((root / ".remote").rglob("*"))
+
+    again = ingest(str(root), return_state=True)
+    assert again.name == "Completed"
+    assert again.result().ingested == [] and again.result().quarantined == {}
+    pd.testing.assert_frame_equal(tracks_of(root), tracks)
+
+
+def test_interrupted_ingest_resumes_to_the_same_result(reference, bag_dir, tmp_path, monkeypatch):
+    from flows import bagstore
+    from flows.ingest import ingest
+
+    clean = reference[0]
+    crashed = make_project(tmp_path / "crashed", bag_dir)
+    real_move = bagstore.move
+    calls = []
+
+    def crash_after_first(source: Path, target: Path) -> None:
+        calls.append(source)
+        if len(calls) > 1:
+            raise RuntimeError("killed")
+        real_move(source, target)
+
+    monkeypatch.setattr(bagstore, "move", crash_after_first)
+    state = ingest(str(crashed), return_state=True)
+    assert state.is_failed()
+    assert len(list((crashed / "data" / "landing").iterdir())) == 3  # one bag moved, then killed
+    monkeypatch.setattr(bagstore, "move", real_move)
+    summary = ingest(str(crashed))
+    assert summary.ingested == [] and sorted(summary.skipped) == sorted(
+        ["broken.bag", "mixed.bag", "yielding.bag"]
+    )
+    pd.testing.assert_frame_equal(tracks_of(crashed), tracks_of(clean))
+    for folder in ("raw", "quarantine", "landing"):
+        assert sorted(p.name for p in (crashed / "data" / folder).iterdir()) == sorted(
+            p.name for p in (clean / "data" / folder).iterdir()
+        )
+
+
+def test_ingest_on_a_dask_cluster_of_two_processes_gives_the_thread_tracks(
+    reference, bag_dir, tmp_path, monkeypatch
+):
+    """Issues 8 + 10: a Dask LocalCluster (2 worker processes), chosen by env with no code
+    change, ingests the same tracks as the thread runner."""
+    from distributed import Client, LocalCluster
+
+    from flows.ingest import ingest
+
+    names = ("mixed.bag", "yielding.bag")
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        monkeypatch.setenv("PRLP_TASK_RUNNER", "dask")
+        monkeypatch.setenv("PRLP_DASK_ADDRESS", cluster.scheduler_address)
+        remote = make_project(tmp_path / "remote", bag_dir, names=names)
+        summary = ingest(str(remote))
+        with Client(cluster) as client:
+            workers = client.scheduler_info()["workers"]
+            assert len(workers) == 2
+            pids = client.run(os.getpid)
+    assert os.getpid() not in pids.values()
+    assert summary.runner == f"dask ({cluster.scheduler_address})"
+    assert sorted(summary.ingested) == sorted(names)
+    expected = tracks_of(reference[0])
+    expected = expected[expected["scene"].isin(["mixed", "yielding"])].reset_index(drop=True)
+    pd.testing.assert_frame_equal(tracks_of(remote), expected)
+
+
+def test_retrain_lock_times_out_while_another_retrain_holds_it(tmp_path):
+    from filelock import FileLock
+
+    from flows.runners import retrain_lock
+    from prlp.config import OrchestrationParams
+
+    lock = tmp_path / ".prlp" / "retrain.lock"
+    lock.parent.mkdir()
+    with (
+        FileLock(lock),
+        pytest.raises(TimeoutError, match="another retrain"),
+        retrain_lock(tmp_path, OrchestrationParams(lock_timeout_s=0.2)),
+    ):
+        pass
+
+
+def test_runner_choice_from_env_and_errors(monkeypatch):
+    from flows.runners import describe, resolve
+    from prlp.config import OrchestrationParams
+    from prlp.errors import ConfigError
+
+    params = OrchestrationParams()
+    assert describe(resolve(params)) == "threads (2)"
+    monkeypatch.setenv("PRLP_TASK_RUNNER", "dask")
+    monkeypatch.setenv("PRLP_DASK_ADDRESS", "tcp://10.0.0.1:8786")
+    assert describe(resolve(params)) == "dask (tcp://10.0.0.1:8786)"
+    monkeypatch.setenv("PRLP_TASK_RUNNER", "spark")
+    with pytest.raises(ConfigError, match="PRLP_TASK_RUNNER"):
+        resolve(params)
+
+
+def test_transient_errors_are_retried_but_bad_bags_are_not():
+    from prefect.states import Failed
+
+    from flows.ingest import _transient
+    from prlp.errors import BagError
+
+    assert _transient(None, None, Failed(data=OSError("NFS hiccup")))
+    assert not _transient(None, None, Failed(data=BagError("x.bag: truncated")))

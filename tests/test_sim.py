@@ -1,0 +1,224 @@
+"""Synthetic drives: ray-cast LiDAR physics, scenarios, tracks replay, bags + truth, determinism."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from prlp.bags.reader import bag_info
+from prlp.bags.stream import iter_frames
+from prlp.bags.write import FORMATS, bag_target
+from prlp.errors import InputError
+from prlp.schema import validate
+from prlp.sim import lidar
+from prlp.sim.drive import DriveOptions, truth_path, write_drive
+from prlp.sim.world import MANEUVERS, scenario_world, tracks_world
+
+MODEL = lidar.LidarModel()
+DIRS, RING = MODEL.rays()
+
+
+def _points_on(cylinders: np.ndarray, boxes: np.ndarray | None = None) -> np.ndarray:
+    boxes = np.zeros((0, 7)) if boxes is None else boxes
+    _, label = lidar.cast(MODEL, DIRS, cylinders, boxes)
+    return np.bincount(label[label >= 0], minlength=len(cylinders) + len(boxes))
+
+
+def _ped(x: float, y: float, h: float = 1.75) -> list[float]:
+    return [x, y, 0.25, -MODEL.height_m, h - MODEL.height_m]
+
+
+def test_rays_are_a_32_beam_sweep_of_about_60k() -> None:
+    assert DIRS.shape == (57_600, 3) and RING.max() == 31
+    np.testing.assert_allclose(np.linalg.norm(DIRS, axis=1), 1.0)
+
+
+def test_density_falls_with_range() -> None:
+    counts = [_points_on(np.array([_ped(r, 0.0)]))[0] for r in (5.0, 10.0, 20.0, 40.0)]
+    assert counts[0] > counts[1] > counts[2] > counts[3] > 0
+    assert 100 < counts[1] < 600  # a pedestrian at 10 m: a few hundred returns
+
+
+def test_a_near_pedestrian_occludes_a_far_one() -> None:
+    near, far = _points_on(np.array([_ped(8.0, 0.0), _ped(16.0, 0.0)]))
+    alone = _points_on(np.array([_ped(16.0, 0.0)]))[0]
+    assert near > 0 and alone > 0
+    assert far < 0.2 * alone
+    # a parked car (box) hides a pedestrian behind it
+    car = np.array([[6.0, 0.0, 0.0, 4.5, 1.8, -MODEL.height_m, 1.5 - MODEL.height_m]])
+    ped_behind = _points_on(np.array([_ped(10.0, 0.0, 1.3)]), car)[0]
+    assert ped_behind == 0
+
+
+def test_ground_ranges_match_beam_geometry() -> None:
+    dist, label = lidar.cast(MODEL, DIRS, np.zeros((0, 5)), np.zeros((0, 7)))
+    ground = label == lidar.GROUND
+    assert ground.sum() > 40_000
+    z = DIRS[ground, 2] * dist[ground]
+    np.testing.assert_allclose(z, -MODEL.height_m)
+    assert dist[ground].min() == pytest.approx(MODEL.height_m / np.sin(np.radians(30.67)))
+
+
+@pytest.mark.parametrize("scenario", ["crossing", "yielding", "walking_along"])
+@pytest.mark.parametrize("maneuver", MANEUVERS)
+def test_scenarios(scenario: str, maneuver: str) -> None:
+    world = scenario_world(scenario, seed=3, duration_s=10.0, maneuver=maneuver)
+    assert world.peds.shape[1] >= 1 and np.isfinite(world.peds).all()
+    assert world.poles and any(b.kind == "car" for b in world.boxes)
+    heading_change = world.ego[-1, 2] - world.ego[0, 2]
+    if maneuver == "right_turn":  # a yielding ego may still be in the turn at the end
+        assert -np.pi / 2 - 0.05 < heading_change < (-1.0 if scenario == "yielding" else -1.5)
+    else:
+        assert heading_change == pytest.approx(0.0, abs=1e-9)
+    if scenario == "yielding":
+        assert world.ego[:, 3].min() < 0.05  # the ego stops for the pedestrians
+    # no pedestrian ever stands inside the ego vehicle's footprint
+    rel = world.peds - world.ego[:, None, :2]
+    c, s = np.cos(world.ego[:, 2])[:, None], np.sin(world.ego[:, 2])[:, None]
+    fwd, left = c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]
+    inside = (fwd > -1.0) & (fwd < 3.9) & (np.abs(left) < 1.0)
+    assert not inside.any()
+
+
+def test_unknown_scenario_is_an_input_error() -> None:
+    with pytest.raises(InputError, match="unknown scenario 'jaywalking'"):
+        scenario_world("jaywalking", 0, 5.0)
+
+
+def _tracks(n: int = 31) -> pd.DataFrame:
+    """A standing pedestrian 20 m ahead, 3 m left; the ego drives at 5 m/s (10 Hz frames)."""
+    t = np.arange(n) / 10.0
+    return pd.DataFrame(
+        {
+            "dataset": "kitti",
+            "scene": "0001",
+            "track_id": "0001:7",
+            "frame": np.arange(n),
+            "t": t,
+            "x": 20.0 - 5.0 * t,
+            "y": 3.0,
+            "ego_speed": 5.0,
+            "ego_yaw_rate": 0.0,
+            "source": "label",
+        }
+    )
+
+
+def test_tracks_replay_places_pedestrians_in_the_world() -> None:
+    world = tracks_world(_tracks(), seed=0)
+    assert world.peds.shape[1] == 1
+    ped = world.peds[:, 0]
+    np.testing.assert_allclose(ped[np.isfinite(ped[:, 0])], [[20.0, 3.0]] * 301, atol=1e-6)
+    np.testing.assert_allclose(world.ego[-1, :2], [15.0, 0.0], atol=1e-6)
+
+
+def test_replayed_drive_truth_matches_the_input_tracks(tmp_path: Path) -> None:
+    bag = write_drive(tmp_path / "r.mcap", _tracks(), "mcap", seed=0, duration_s=5.0)
+    truth = pd.read_parquet(truth_path(bag))
+    assert len(truth) == 30  # 3 s of 10 Hz sweeps (the scene's span)
+    np.testing.assert_allclose(truth["x"], 20.0 - 5.0 * truth["t"], atol=1e-6)
+    np.testing.assert_allclose(truth["y"], 3.0, atol=1e-6)
+    assert (truth["n_points"] > 20).all()  # never occluded
+    # visible while inside the camera's 65° field of view (camera at x = 1.7 m)
+    in_fov = np.arctan2(3.0, truth["x"] - 1.7) < np.arctan(320 / 500)
+    assert in_fov.sum() >= 25
+    np.testing.assert_array_equal(truth["visible"], in_fov)
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_write_drive_all_formats(tmp_path: Path, fmt: str) -> None:
+    bag = write_drive(bag_target(tmp_path, "drive", fmt), "crossing", fmt, seed=2, duration_s=1.5)
+    info = bag_info(bag)
+    assert info.format == fmt
+    assert info.message_counts["/velodyne_points"] == 15
+    assert info.message_counts["/odom"] == 76
+    assert info.message_counts["/camera/image_raw/compressed"] == 15
+    frames = list(iter_frames(bag))
+    assert len(frames) == 15
+    f = frames[7]
+    assert 35_000 < len(f.points) < 60_000
+    assert f.image.shape == (480, 640, 3) and f.camera.width == 640
+    np.testing.assert_allclose(f.lidar_to_base[:3, 3], [1.5, 0.0, 1.8])
+    truth = validate(pd.read_parquet(truth_path(bag)), "tracks")
+    assert set(truth["frame"]) <= set(range(15))
+    assert {"visible", "n_points", "in_camera", "box_x1"} <= set(truth.columns)
+    assert (truth.loc[truth["visible"], "n_points"] > 0).all()
+    # truth ego speed is what the odometry says at the frame
+    t7 = truth[truth["frame"] == 7]
+    assert t7["ego_speed"].iloc[0] == pytest.approx(f.ego.speed, abs=1e-6)
+
+
+def test_truth_points_are_where_the_lidar_sees_them(tmp_path: Path) -> None:
+    bag = write_drive(tmp_path / "w.bag", "crossing", "ros1", seed=4, duration_s=1.0)
+    truth = pd.read_parquet(truth_path(bag))
+    frame = next(iter_frames(bag))
+    row = truth[(truth["frame"] == 0) & (truth["n_points"] > 30)].iloc[0]
+    base = frame.points[:, :3] @ frame.lidar_to_base[:3, :3].T + frame.lidar_to_base[:3, 3]
+    near = np.hypot(base[:, 0] - row["x"], base[:, 1] - row["y"]) < 0.35
+    near &= (base[:, 2] > 0.2) & (base[:, 2] < 2.0)
+    assert abs(int(near.sum()) - row["n_points"]) <= 0.2 * row["n_points"]
+
+
+def test_synth_is_deterministic_for_a_seed(tmp_path: Path) -> None:
+    a = write_drive(tmp_path / "a" / "d.bag", "mixed", "ros1", seed=11, duration_s=1.0)
+    b = write_drive(tmp_path / "b" / "d.bag", "mixed", "ros1", seed=11, duration_s=1.0)
+    c = write_drive(tmp_path / "c" / "d.bag", "mixed", "ros1", seed=12, duration_s=1.0)
+    assert a.read_bytes() == b.read_bytes()
+    assert a.read_bytes() != c.read_bytes()
+    pd.testing.assert_frame_equal(pd.read_parquet(truth_path(a)), pd.read_parquet(truth_path(b)))
+
+
+def test_drive_without_tf_static_or_camera(tmp_path: Path) -> None:
+    from prlp.sim.drive import synthetic_sensors
+
+    opts = DriveOptions(tf_static=False, image="none")
+    bag = write_drive(
+        tmp_path / "n.mcap", "walking_along", "mcap", seed=1, duration_s=0.5, options=opts
+    )
+    assert "/tf_static" not in bag_info(bag).topics
+    sensors = synthetic_sensors(opts)
+    assert sensors.camera_image is None
+    frames = list(iter_frames(bag, sensors))  # extrinsics from the sensors map
+    np.testing.assert_allclose(frames[0].lidar_to_base[:3, 3], [1.5, 0.0, 1.8])
+    assert frames[0].image is None
+    with pytest.raises(InputError, match="already exists"):
+        write_drive(bag, "walking_along", "mcap", seed=1, duration_s=0.5)
+
+
+def test_cli_synth_writes_bags_truth_and_sensors(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from prlp.bags.sensors import load_sensors
+    from prlp.cli import app
+
+    out = CliRunner().invoke(
+        app,
+        [
+            "synth",
+            "-o",
+            str(tmp_path),
+            "--scenario",
+            "yielding",
+            "--format",
+            "all",
+            "--duration",
+            "0.5",
+            "--seed",
+            "5",
+        ],
+    )
+    assert out.exit_code == 0, out.output
+    for name in ("yielding_000.bag", "yielding_000.sqlite3", "yielding_000.mcap"):
+        assert (tmp_path / name).exists() and truth_path(tmp_path / name).exists()
+    sensors = load_sensors(tmp_path / "sensors.yaml")
+    assert sensors.lidar == "/velodyne_points" and "velodyne" in sensors.extrinsics
+    tracks = tmp_path / "tracks.parquet"
+    _tracks().to_parquet(tracks)
+    out = CliRunner().invoke(
+        app, ["synth", "-o", str(tmp_path / "r"), "--from-tracks", str(tracks), "--duration", "1"]
+    )
+    assert out.exit_code == 0, out.output
+    assert (tmp_path / "r" / "replay_0001.mcap").is_dir()
