@@ -115,18 +115,139 @@ stages:
             x_label: T_pred (frames)
             y_label: ADE (m)
 
+  # Risk levels (paper section 2.3): K sweep, KPCA-KMC / spectral clustering of S_all, S_p, S_v,
+  # S_TTC, levels named from their centroids. Figs. 8-12 under plots/clustering/<ds>/.
+  cluster:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        prlp risk cluster data/processed/${item}/features.parquet --dataset ${item}
+        -o models/${item}/clusters.json --metrics data/metrics/${item}/clustering.json
+        --plots-dir plots/clustering --params params.yaml
+      deps:
+        - data/processed/${item}/features.parquet
+        - prlp/risk
+        - prlp/report/risk_plots.py
+      params:
+        - seed
+        - risk.clustering
+      outs:
+        - models/${item}/clusters.json
+        - models/${item}/clusters.labels.parquet
+        - data/metrics/${item}/clustering.json
+      plots:
+        - plots/clustering/${item}:
+            cache: false
+
+  # Kernel-SVM classifiers Φ_all and Φ_ttc (Tables II/III): CV accuracy and speed per kernel,
+  # the chosen kernels saved with skops.
+  train_svm:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        prlp risk train data/processed/${item}/features.parquet --dataset ${item}
+        --clusters models/${item}/clusters.json -o models/${item}/classifier
+        --metrics data/metrics/${item}/classifier.json --params params.yaml
+      deps:
+        - data/processed/${item}/features.parquet
+        - models/${item}/clusters.json
+        - models/${item}/clusters.labels.parquet
+        - prlp/risk
+      params:
+        - seed
+        - risk.classifier
+      outs:
+        - models/${item}/classifier
+        - data/metrics/${item}/classifier.json
+
+  # End-to-end evaluation of the future risk-level sequences (Figs. 13-14): track-grouped folds,
+  # the trajectory model and the classifiers (chosen kernels) refitted without the test tracks.
+  evaluate:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        prlp risk evaluate data/processed/${item}/features.parquet --dataset ${item}
+        --clusters models/${item}/clusters.json --classifiers models/${item}/classifier
+        --metrics data/metrics/${item}/risk.json --plots-dir plots/risk --params params.yaml
+      deps:
+        - data/processed/${item}/features.parquet
+        - models/${item}/clusters.labels.parquet
+        - models/${item}/classifier/classifier_study.json
+        - prlp/risk
+        - prlp/trajectory
+        - prlp/predictor.py
+        - prlp/report/risk_plots.py
+      params:
+        - seed
+        - trajectory
+        - risk.folds
+        - risk.trajectory
+        - risk.classifier
+        - features.ttc_cap_s
+      outs:
+        - data/metrics/${item}/risk.json
+      plots:
+        - plots/risk/${item}:
+            cache: false
+
+  # The served model: the production LSTM and the classifiers composed into a RiskPredictor
+  # (what the registry logs and `prlp risk predict` runs).
+  assemble:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        prlp risk assemble --classifiers models/${item}/classifier
+        --trajectory-model models/${item}/trajectory.pt -o models/${item}/predictor
+        --params params.yaml
+      deps:
+        - models/${item}/classifier
+        - models/${item}/trajectory.pt
+        - prlp/predictor.py
+      params:
+        - trajectory.min_obs
+        - trajectory.max_obs
+        - features.ttc_cap_s
+      outs:
+        - models/${item}/predictor
+
+  # Headline numbers of each dataset (scalars): these are the DVC metrics, one table row per
+  # dataset in `dvc metrics show`/`diff`. (DVC flattens every leaf of a metrics file into a
+  # column and cannot show lists, so the full files below would be unreadable there.)
+  summary:
+    foreach: ${datasets}
+    do:
+      cmd: >-
+        python -m prlp.dvcutil --params params.yaml summary ${item} data/metrics
+        -o metrics/summary/${item}.json
+      deps:
+        - data/metrics/${item}/trajectory.json
+        - data/metrics/${item}/clustering.json
+        - data/metrics/${item}/classifier.json
+        - data/metrics/${item}/risk.json
+        - prlp/dvcutil.py
+      metrics:
+        - metrics/summary/${item}.json:
+            cache: false
+
   # Per-dataset metrics parts → metrics/<step>.json with one top-level key per dataset (the
-  # metrics contract; `dvc metrics show/diff`). It reads the parts of the datasets listed now, in
-  # their order, so a dataset removed from params.yaml leaves no stale key behind.
+  # metrics contract the registry's gate reads; git-tracked, `dvc metrics show metrics/risk.json`).
+  # It reads the parts of the datasets listed now, in their order, so a dataset removed from
+  # params.yaml leaves no stale key behind.
   metrics:
     cmd: >-
       python -m prlp.dvcutil --params params.yaml merge data/metrics -o metrics
-      trajectory
+      trajectory clustering classifier risk
     deps:
       - data/metrics
       - prlp/dvcutil.py
     params:
       - datasets
-    metrics:
+    outs:
       - metrics/trajectory.json:
+          cache: false
+      - metrics/clustering.json:
+          cache: false
+      - metrics/classifier.json:
+          cache: false
+      - metrics/risk.json:
           cache: false

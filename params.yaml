@@ -102,11 +102,15 @@ ingest:
     ped_max_bottom_m: 0.8     # ... its lowest point at most this high (m)
     ped_min_vertical_extent_m: 0.5 # ... and its points span at least this height (m)
     ped_max_depth_std_m: 0.2  # max std of the points along the viewing ray (a body's visible surface is shallow) (m)
+    ped_min_thickness_m: 0.03 # min std along the thinnest horizontal direction (a body is curved, a wall face flat) (m)
+    ped_flat_test_width_m: 0.45 # ... tested only on clusters this wide (a narrow slice of a body is flat too) (m)
     ped_min_width_m: 0.25     # min width across the viewing ray, sqrt(12)*std (rejects poles, grazing wall slices) (m)
+    ped_max_width_m: 0.9      # max width across the viewing ray (rejects car backs; two people side by side too) (m)
     ped_max_footprint_m: 1.2  # largest x or y extent of a pedestrian cluster (m)
     min_points_at_10m: 20.0   # minimum points of a pedestrian at 10 m, scaled by (10/r)^2, floor 3
     surface_correction: true  # shift the centroid of the visible surface back to the body centre
-    body_radius_m: [0.1, 0.35] # clip range of the body radius estimated from the points' spread (m)
+    body_radius_m: [0.1, 0.35] # clip range of the body half-width estimated from the points' spread (m)
+    body_depth_ratio: 0.65    # body half-depth / half-width (people ~0.6-0.7; a round cylinder 1.0)
   camera:
     min_score: 0.3            # minimum 2D detection score (HOG SVM margin / ONNX confidence)
     nms_iou: 0.5              # non-maximum suppression IoU of 2D boxes
@@ -121,7 +125,7 @@ ingest:
   tracker:
     gate_m: 1.5               # association gate: max distance prediction-detection (m)
     min_hits: 3               # detections before a track is confirmed (its first rows are kept)
-    max_misses: 3             # missed frames before a track ends
+    max_misses: 5             # missed frames before a track ends (0.5 s at 10 Hz: bridges short occlusions)
     process_noise: 1.0        # constant-velocity Kalman process noise, acceleration std (m/s^2)
     measurement_noise_m: 0.1  # position measurement noise std (m)
     initial_speed_sigma: 2.0  # velocity std of a new track (m/s)
@@ -138,12 +142,14 @@ orchestration:
   tracks: data/interim/bags.tracks.parquet      # tracks of every ingested bag (rewritten atomically)
   manifest: data/interim/bags.manifest.parquet  # one row per bag seen: id (sha256), name, status, error
   dvc_add: true               # version the ingested data with `dvc add` (warns and continues outside a DVC repo)
-  dvc_push: true              # push the data version to the DVC remote (skipped with a warning when none is set)
+  dvc_push: true              # push the data version to the DVC remote after an ingest
+  dvc_remote: .prlp/dvc-remote  # folder made the default remote (.dvc/config.local) when the repo has none; null = warn
   git_commit: false           # commit the .dvc files to git after an ingest
   cron: "0 2 * * *"           # nightly schedule of `prlp deploy serve` / `prlp deploy apply`
   timezone: UTC               # timezone of the cron schedule
   work_pool: prlp-process     # Prefect work pool of `prlp deploy apply` (process type)
   retrain_limit: prlp-retrain # Prefect global concurrency limit (1 slot) held while retraining
+  register_dataset: null      # whose models/<ds>/predictor the retrain registers (null = first of datasets)
   lock_timeout_s: 3600.0      # wait at most this long for a running retrain to finish (s)
   retries: 2                  # retries of a task on a transient error (I/O, network), not on a corrupt bag
   retry_delay_s: 2.0          # delay between retries (s)

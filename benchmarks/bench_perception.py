@@ -1,7 +1,7 @@
 """Perception + tracking time per frame on a 32-beam scan (~55k points) with 10 pedestrians.
 
 Scans are ray-cast with the project's simulated HDL-32E (:mod:`prlp.sim.lidar`): ground,
-10 walking pedestrians within 5–24 m, poles and parked cars. Measured on one core:
+10 pedestrians walking along a street within ~20 m, poles and parked cars. Measured on one core:
 
 * ``prlp``: the whole per-frame path of ``perceive`` — ground removal, clustering, pedestrian
   test, tracking (``FramePerception`` + ``PedestrianTracker``);
@@ -10,7 +10,8 @@ Scans are ray-cast with the project's simulated HDL-32E (:mod:`prlp.sim.lidar`):
 * reference: bare decode cost, a copy of the PointCloud2 buffer into float32 x, y, z, i.
 
 Prints median and p99 ms per frame, the real-time factor at the paper's 6.5 fps
-(frame period / median time), and the baseline's ratio. Run:
+(frame period / median time), and the baseline's ratio; ``min`` is the least contended time
+(the machine is shared). Run:
 ``.venv/bin/python benchmarks/bench_perception.py [--frames 200]``.
 """
 
@@ -23,13 +24,13 @@ import time
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from prlp.config import IngestParams  # noqa: E402
-from prlp.perception.pipeline import FramePerception  # noqa: E402
-from prlp.perception.tracking import PedestrianTracker, to_world  # noqa: E402
-from prlp.sim.lidar import LidarModel, scan  # noqa: E402
-from prlp.bags.frames import SensorFrame  # noqa: E402
+from prlp.bags.frames import SensorFrame
+from prlp.config import IngestParams
+from prlp.perception.pipeline import FramePerception
+from prlp.perception.tracking import PedestrianTracker, to_world
+from prlp.sim.lidar import LidarModel, scan
 
 FPS = 6.5
 LIDAR_TO_BASE = np.array([[1, 0, 0, 1.5], [0, 1, 0, 0], [0, 0, 1, 1.8], [0, 0, 0, 1.0]])
@@ -38,25 +39,52 @@ LIDAR_TO_BASE = np.array([[1, 0, 0, 1.5], [0, 1, 0, 0], [0, 0, 1, 1.8], [0, 0, 0
 def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
     """``n`` consecutive sweeps (10 Hz) of 10 walking pedestrians, poles and parked cars."""
     rng = np.random.default_rng(seed)
-    model = LidarModel()
+    model = LidarModel(azimuth_steps=2650)  # 0.136°: ~60k returns a sweep in this street
     dirs, ring = model.rays()
-    r = rng.uniform(5.0, 24.0, 10)
-    a = rng.uniform(-np.pi, np.pi, 10)
-    start = np.column_stack([r * np.cos(a), r * np.sin(a)])
-    heading = rng.uniform(-np.pi, np.pi, 10)
-    vel = 1.3 * np.column_stack([np.cos(heading), np.sin(heading)])
-    poles = np.column_stack([rng.uniform(-20, 20, 6), rng.choice([-6.0, 6.0], 6)])
-    cars = np.array([[x, side * 4.5, 0.0, 4.4, 1.8] for x, side in
-                     [(-12, 1), (-5, 1), (3, -1), (11, -1), (17, 1)]])
+    # Pedestrians on a 12 m wide street (in the open, 1.5 m apart at least), walking along
+    # it; poles and parked cars line the street behind them.
+    start = np.zeros((0, 2))
+    while len(start) < 10:
+        p = np.array([rng.uniform(-18.0, 20.0), rng.uniform(-5.0, 5.0)])
+        if np.hypot(*p) > 5.0 and (len(start) == 0 or np.hypot(*(start - p).T).min() > 1.5):
+            start = np.vstack([start, p])
+    vel = np.column_stack([rng.choice([-1.3, 1.3], 10), np.zeros(10)])
+    poles = np.column_stack([np.linspace(-20, 20, 6), np.tile([-6.5, 6.5], 3)])
+    cars = np.array(
+        [
+            [x, side * 7.5, 0.0, 4.4, 1.8]
+            for x, side in [(-12, 1), (-5, 1), (3, -1), (11, -1), (17, 1)]
+        ]
+    )
     h = model.height_m
     scans = []
     for k in range(n):
         peds = start + vel * 0.1 * k - LIDAR_TO_BASE[:2, 3]
         cyl = np.column_stack([peds, np.full(10, 0.25), np.full(10, -h), np.full(10, 1.75 - h)])
-        cyl = np.vstack([cyl, np.column_stack([poles - LIDAR_TO_BASE[:2, 3], np.full(6, 0.1),
-                                               np.full(6, -h), np.full(6, 5.0 - h)])])
-        boxes = np.column_stack([cars[:, 0] - 1.5, cars[:, 1], cars[:, 2], cars[:, 3], cars[:, 4],
-                                 np.full(len(cars), -h), np.full(len(cars), 1.5 - h)])
+        cyl = np.vstack(
+            [
+                cyl,
+                np.column_stack(
+                    [
+                        poles - LIDAR_TO_BASE[:2, 3],
+                        np.full(6, 0.1),
+                        np.full(6, -h),
+                        np.full(6, 5.0 - h),
+                    ]
+                ),
+            ]
+        )
+        boxes = np.column_stack(
+            [
+                cars[:, 0] - 1.5,
+                cars[:, 1],
+                cars[:, 2],
+                cars[:, 3],
+                cars[:, 4],
+                np.full(len(cars), -h),
+                np.full(len(cars), 1.5 - h),
+            ]
+        )
         inten = np.full(len(cyl) + len(boxes), 0.4)
         pts, _, _ = scan(model, dirs, ring, cyl, boxes, inten, rng)
         scans.append(pts)
@@ -82,8 +110,10 @@ def main() -> None:
     params = IngestParams()
     detect = FramePerception(params)
     tracker = PedestrianTracker(params.tracker)
-    frames = [SensorFrame(index=k, t=0.1 * k, stamp_ns=k, points=s, lidar_to_base=LIDAR_TO_BASE)
-              for k, s in enumerate(scans)]
+    frames = [
+        SensorFrame(index=k, t=0.1 * k, stamp_ns=k, points=s, lidar_to_base=LIDAR_TO_BASE)
+        for k, s in enumerate(scans)
+    ]
     found = []
 
     def ours(frame: SensorFrame) -> None:
@@ -96,13 +126,31 @@ def main() -> None:
 
     raw = []
     for s in scans:
-        rec = np.zeros(len(s), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "<f4"),
-                                      ("ring", "<u2"), ("time", "<f4")])
+        rec = np.zeros(
+            len(s),
+            dtype=[
+                ("x", "<f4"),
+                ("y", "<f4"),
+                ("z", "<f4"),
+                ("i", "<f4"),
+                ("ring", "<u2"),
+                ("time", "<f4"),
+            ],
+        )
         raw.append(rec.view(np.uint8).tobytes())
 
     def decode(buf: bytes) -> None:
-        rec = np.frombuffer(buf, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("i", "<f4"),
-                                        ("ring", "<u2"), ("time", "<f4")])
+        rec = np.frombuffer(
+            buf,
+            dtype=[
+                ("x", "<f4"),
+                ("y", "<f4"),
+                ("z", "<f4"),
+                ("i", "<f4"),
+                ("ring", "<u2"),
+                ("time", "<f4"),
+            ],
+        )
         np.column_stack([rec["x"], rec["y"], rec["z"], rec["i"]])
 
     t_decode = timed(decode, raw)
@@ -117,10 +165,15 @@ def main() -> None:
     t_dbscan = timed(dbscan, scans[: args.baseline_frames])
 
     period = 1.0 / FPS
-    print(f"scan: 32 beams, median {n_pts} points, 10 pedestrians; {args.frames} frames; "
-          f"median {np.median(found):.0f} detections/frame (pedestrians: 10)")
-    print(f"{'method':44s} {'median ms':>10s} {'p99 ms':>8s} {'x real time @6.5fps':>20s} "
-          f"{'vs prlp':>8s}")
+    print(
+        f"scan: 32 beams, median {n_pts} points, 10 pedestrians; {args.frames} frames; "
+        f"median {np.median(found):.0f} detections/frame (pedestrians: 10)"
+    )
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(
+        f"{'method':44s} {'median ms':>10s} {'p99 ms':>8s} {'min ms':>8s} "
+        f"{'x real time @6.5fps':>20s} {'vs prlp':>8s}"
+    )
     med_ours = np.median(t_ours)
     for name, t in [
         ("prlp perception + tracking (per frame)", t_ours),
@@ -128,8 +181,10 @@ def main() -> None:
         ("reference: PointCloud2 buffer decode", t_decode),
     ]:
         med = np.median(t)
-        print(f"{name:44s} {med * 1e3:10.2f} {np.percentile(t, 99) * 1e3:8.2f} "
-              f"{period / med:20.1f} {med / med_ours:8.2f}")
+        print(
+            f"{name:44s} {med * 1e3:10.2f} {np.percentile(t, 99) * 1e3:8.2f} "
+            f"{t.min() * 1e3:8.2f} {period / med:20.1f} {med / med_ours:8.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -1,13 +1,16 @@
 """Trajectory benchmarks: the full cross-validated ADE study per dataset, and inference latency.
 
 Run: ``.venv/bin/python benchmarks/bench_trajectory.py [--datasets kitti vci-dut] [--no-study]
-[--per-horizon]``. Reads ``data/processed/<ds>.features.parquet`` and ``params.yaml``.
+[--per-horizon] [--transfer] [--no-latency]``. Reads ``data/processed/<ds>.features.parquet``
+and ``params.yaml``.
 
 1. Study: ``evaluate_study`` (5-fold CV grouped by track, T_pred = 1..8, LSTM and constant
    velocity on the same windows) per dataset: wall time, and ADE/FDE tables with the LSTM/CV
    ratio and the paper's Fig. 7 values. ``--per-horizon`` also times the paper's protocol (one
    network per T_pred) against the default (one T=8 network per fold, sliced).
-2. Latency: ``predict`` on 1, 20 and 1000 pedestrians per call, one torch thread, median and p99
+2. Transfer (``--transfer``): train on one whole dataset, score on the others (generalisation to
+   other recordings, no fold of the scored data seen).
+3. Latency: ``predict`` on 1, 20 and 1000 pedestrians per call, one torch thread, median and p99
    over repeated calls, LSTM against the constant-velocity baseline in the same run.
 """
 
@@ -24,19 +27,23 @@ import torch
 from prlp.config import load_params
 from prlp.trajectory import ConstantVelocityPredictor, evaluate_study, fit_lstm
 from prlp.trajectory.plots import PAPER_ADE
+from prlp.trajectory.study import displacement_errors
 from prlp.trajectory.training import feature_windows
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def study(name: str, features: pd.DataFrame, params, seed: int) -> dict:
+    wall, cpu = time.perf_counter(), time.process_time()
     result = evaluate_study(features, params, seed, name)
+    result["seconds"] = time.perf_counter() - wall
+    result["cpu_seconds"] = time.process_time() - cpu
     horizons = result["t_pred_study"]
     paper = PAPER_ADE.get(name, ("paper", [float("nan")] * 8))[1]
     print(
         f"\n{name}: {result['n_tracks']} tracks, {result['n_windows'][0]} windows (T=1), "
         f"{result['folds']}-fold x {result['repeats']}, mode {result['study_mode']}: "
-        f"{result['seconds']:.1f} s"
+        f"{result['seconds']:.1f} s wall, {result['cpu_seconds']:.1f} s CPU"
     )
     print(" T | ADE lstm | ADE cv | lstm/cv | FDE lstm | FDE cv | paper ADE")
     for i, t in enumerate(horizons):
@@ -46,6 +53,23 @@ def study(name: str, features: pd.DataFrame, params, seed: int) -> dict:
         cells = f"{a_l:8.4f} | {a_c:6.4f} | {a_l / a_c:7.3f} | {f_l:8.4f} | {f_c:6.4f}"
         print(f"{t:2d} | {cells} | {pv:.4f}")
     return result
+
+
+def transfer(tables: dict[str, pd.DataFrame], params, seed: int) -> None:
+    """Train on all of one dataset, score on every window of each other one (T = t_pred)."""
+    print(f"\ntransfer (train on one dataset, test on another), ADE at T_pred={params.t_pred} (m)")
+    print(" train -> test | LSTM | CV | LSTM/CV")
+    for src, train in tables.items():
+        model = fit_lstm(train, params, seed)
+        for dst, test in tables.items():
+            if dst == src:
+                continue
+            w, fps, cols = feature_windows(test, params, model.t_pred)
+            lstm = displacement_errors(model.predict_padded(w.history, w.lengths), w.future)[0]
+            cv = ConstantVelocityPredictor(model.t_pred, fps, cols).predict(w.histories())
+            base = displacement_errors(cv, w.future)[0]
+            a, b = lstm.mean(), base.mean()
+            print(f" {src} -> {dst} | {a:.4f} | {b:.4f} | {a / b:.3f}")
 
 
 def latency(features: pd.DataFrame, params, seed: int) -> None:
@@ -79,6 +103,8 @@ def main() -> None:
     parser.add_argument("--params", type=Path, default=ROOT / "params.yaml")
     parser.add_argument("--no-study", action="store_true", help="Only measure latency.")
     parser.add_argument("--per-horizon", action="store_true", help="Also time per-T training.")
+    parser.add_argument("--transfer", action="store_true", help="Cross-dataset generalisation.")
+    parser.add_argument("--no-latency", action="store_true", help="Skip the latency table.")
     args = parser.parse_args()
     all_params = load_params(args.params)
     params, seed = all_params.trajectory, all_params.seed
@@ -106,7 +132,9 @@ def main() -> None:
                 print(
                     f"{name}: per-horizon / slice time = {slow['seconds'] / fast['seconds']:.1f}x"
                 )
-    if tables:
+    if args.transfer and len(tables) > 1:
+        transfer(tables, params, seed)
+    if tables and not args.no_latency:
         name = "vci-dut" if "vci-dut" in tables else next(iter(tables))
         print(f"\nlatency model: trained on {name}")
         latency(tables[name], params, seed)

@@ -120,6 +120,15 @@ def discover(landing: Path) -> list[Path]:
     return sorted((p for p in landing.iterdir() if is_bag(p)), key=lambda p: p.name)
 
 
+def companions(bag: Path) -> list[Path]:
+    """Files beside a bag that belong to it: ``<bag name>.<something>`` (e.g. its truth table)."""
+    if not bag.parent.is_dir():
+        return []
+    return sorted(
+        p for p in bag.parent.iterdir() if p.name.startswith(bag.name + ".") and not is_bag(p)
+    )
+
+
 def bag_id(path: Path) -> str:
     """Content hash of a bag, ``sha256:<hex>`` (:func:`prlp.bags.reader.bag_id`)."""
     from prlp.bags.reader import bag_id as content_id
@@ -209,6 +218,21 @@ def move(source: Path, target: Path) -> None:
         os.replace(source, target)
     except OSError:  # another file system
         shutil.move(str(source), str(target))
+
+
+def copy(source: Path, target: Path) -> None:
+    """Copy a bag (file or folder) to ``target`` atomically; a no-op when it is already there."""
+    if target.exists() or not source.exists():
+        return
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = target.with_name(f".{target.name}.part")
+    if tmp.exists():
+        shutil.rmtree(tmp) if tmp.is_dir() else tmp.unlink()
+    if source.is_dir():
+        shutil.copytree(source, tmp)
+    else:
+        shutil.copy2(source, tmp)
+    os.replace(tmp, target)
 
 
 def write_error(quarantine: Path, name: str, bag: str, error: str) -> Path:

@@ -75,11 +75,12 @@ def apply(root: Path, params_file: str | None, *, pool: str | None, cron: str | 
         except ObjectAlreadyExists:
             pass
     params = {"project_dir": str(root), "params_file": params_file}
+    source = Path(__file__).resolve().parent.parent  # the code; the project is a parameter
     for name, entrypoint in ENTRYPOINTS.items():
         schedule = (
             [Cron(cron or orch.cron, timezone=orch.timezone)] if name == "prlp-nightly" else None
         )
-        deployment_id = flow.from_source(source=str(root), entrypoint=entrypoint).deploy(
+        deployment_id = flow.from_source(source=str(source), entrypoint=entrypoint).deploy(
             name=name,
             work_pool_name=pool,
             schedules=schedule,

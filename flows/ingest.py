@@ -105,6 +105,7 @@ def find_bags(layout: Layout, paths: list[str] | None) -> list[BagPlan]:
     for path in found:
         bag = bagstore.bag_id(path)
         plans.append(BagPlan(str(path), path.name, bag, known.get(bag)))
+        known.setdefault(bag, "duplicate")  # a second copy in the same run is not reprocessed
     return plans
 
 
@@ -132,8 +133,7 @@ def ingest_one(path: str, name: str, params: Params, root: str) -> BagTracks:
     from prlp.bags.ingest import ingest_bag
     from prlp.errors import BagError
 
-    sensors = Path(root) / params.ingest.sensors
-    result = ingest_bag(Path(path), sensors if sensors.is_file() else None, params.ingest)
+    result = ingest_bag(Path(path), _sensors(Path(root), params), params.ingest)
     if not result.ok:
         if _TRANSIENT.search(result.row.error):
             raise OSError(result.row.error)
@@ -141,6 +141,19 @@ def ingest_one(path: str, name: str, params: Params, root: str) -> BagTracks:
     row = result.row
     info = {"format": row.format, "duration_s": row.duration_s, "frames": row.n_frames}
     return BagTracks(result.tracks, info)
+
+
+def _sensors(root: Path, params: Params) -> Path | None:
+    """The bags' sensors file, as the DVC import stage finds it (None = autodetect topics)."""
+    orch = params.orchestration
+    for candidate in (
+        root / orch.raw / "sensors.yaml",
+        root / orch.landing / "sensors.yaml",
+        root / params.ingest.sensors,
+    ):
+        if candidate.is_file():
+            return candidate
+    return None
 
 
 @task(name="record bags", cache_policy=NO_CACHE)
@@ -178,23 +191,32 @@ def record(
     for plan in plans:
         if plan.known is not None and plan.bag_id in paths:
             moves.append((Path(plan.path), layout.root / paths[plan.bag_id]))
+    sensors = layout.landing / "sensors.yaml"  # versioned with the bags (as `prlp synth` writes it)
+    if sensors.is_file() and done:
+        moves.append((sensors, layout.raw / "sensors.yaml"))
     tracks = bagstore.rebuild_tracks(layout, manifest)
+    for source, target in list(moves):  # companions (``<bag>.truth.parquet``) go along
+        for extra in bagstore.companions(source):
+            moves.append((extra, target.with_name(target.name + extra.name[len(source.name) :])))
     for source, target in moves:
         if layout.landing in source.parents:
             bagstore.move(source, target)
+        elif target.parent == layout.raw:  # a bag given by path is copied, never moved
+            bagstore.copy(source, target)
     return tracks
 
 
 @task(name="version data", cache_policy=NO_CACHE)
 def version(layout: Layout, params: Params, message: str) -> versioning.VersionReport:
-    """``dvc add`` the raw bags and tables; commit and push as configured."""
+    """``dvc add data/raw`` (the pipeline's ``import@bags`` stage reads it); commit, push."""
     orch = params.orchestration
     return versioning.version_data(
         layout.root,
-        [layout.raw, layout.tracks, layout.manifest],
+        [layout.raw],
         push=orch.dvc_push,
         git_commit=orch.git_commit,
         message=message,
+        fallback_remote=layout.root / orch.dvc_remote if orch.dvc_remote else None,
     )
 
 
@@ -206,6 +228,9 @@ def ingest(
     overrides: dict[str, Any] | None = None,
 ) -> Any:
     """Ingest new bags of the landing zone (or ``paths``) into the tracks table and data version.
+
+    Landing-zone bags are moved to ``data/raw`` or ``data/quarantine``; bags given by ``paths``
+    are copied to ``data/raw`` when good and left in place (with an error file) when bad.
 
     The task runner is built from ``params.orchestration`` and the ``PRLP_*`` environment when
     the run starts (:mod:`flows.runners`), so one deployment serves threads, Dask and Ray.

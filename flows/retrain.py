@@ -11,6 +11,7 @@ metrics and the gate's decision. Two retrains never overlap: see
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,11 +79,32 @@ def repro(root: Path, targets: list[str] | None, force: bool) -> str:
 
 @task(name="register and gate", cache_policy=NO_CACHE, persist_result=False)
 def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
-    """Log the retrain to MLflow, register the models, run the promotion gate."""
-    from prlp.registry import publish
+    """Log the retrain to MLflow, register the models, run the promotion gate.
 
-    tags = {"prefect.flow_run_id": str(flow_run.id or "")}
-    run_id, decision = publish.publish(root, params, bag_ids=bag_ids, extra_tags=tags)
+    Uses :mod:`prlp.registry` exactly as ``prlp registry log --predictor-dir`` does: the run
+    from the project's ``metrics/`` (and ``plots/``), the models from the saved predictor of
+    ``orchestration.register_dataset`` (default: the first of ``datasets``).
+    """
+    from prlp.registry.models import ModelParts
+    from prlp.registry.promotion import register_and_gate
+    from prlp.registry.tracking import log_retrain
+
+    # Embedded stores (MLflow sqlite, artifacts) live in the project's .prlp, as for the stages.
+    os.environ.setdefault("PRLP_HOME", str(root / ".prlp"))
+    dataset = params.orchestration.register_dataset or params.datasets[0]
+    predictor = root / "models" / dataset / "predictor"
+    plots = root / "plots"
+    run = log_retrain(
+        params,
+        root / "metrics",
+        plots_dir=plots if plots.is_dir() else None,
+        repo=root,
+        bag_ids=bag_ids,
+        extra_tags={"prefect.flow_run_id": str(flow_run.id or ""), "prlp.registered": dataset},
+    )
+    decision = register_and_gate(
+        run.run_id, ModelParts.from_predictor_dir(predictor), root / "metrics", params
+    )
     metrics = {
         ds: {
             "accuracy": m.accuracy,
@@ -92,7 +114,7 @@ def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
         for ds, m in decision.candidate.datasets.items()
     }
     return RetrainResult(
-        run_id=run_id,
+        run_id=run.run_id,
         version=decision.version,
         promoted=decision.promote,
         reason=decision.reason,

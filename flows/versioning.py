@@ -95,7 +95,13 @@ def has_remote(root: Path) -> bool:
 
 
 def version_data(
-    root: Path, targets: list[Path], *, push: bool, git_commit: bool, message: str
+    root: Path,
+    targets: list[Path],
+    *,
+    push: bool,
+    git_commit: bool,
+    message: str,
+    fallback_remote: Path | None = None,
 ) -> VersionReport:
     """``dvc add`` the targets, optionally commit the ``.dvc`` files to git, and push.
 
@@ -105,6 +111,8 @@ def version_data(
         push: Push the new data version to the default DVC remote.
         git_commit: Commit the ``.dvc`` files (and their ``.gitignore``) to git.
         message: Git commit message.
+        fallback_remote: Folder made the default remote (in ``.dvc/config.local``, so the
+            shared config is untouched) when the repository has none: the embedded default.
 
     Returns:
         A report; every skipped step has a warning (no DVC repo, no git, no remote).
@@ -124,6 +132,9 @@ def version_data(
     if git_commit:
         report.commit = _git_commit(root, existing, message, report)
     if push:
+        if not has_remote(root) and fallback_remote is not None:
+            fallback_remote.mkdir(parents=True, exist_ok=True)
+            dvc(["remote", "add", "--local", "--default", "embedded", str(fallback_remote)], root)
         if has_remote(root):
             dvc(["push", "--quiet", *report.added], root)
             report.pushed = True

@@ -27,6 +27,7 @@ x-prlp-env: &prlp-env
   DVC_NO_ANALYTICS: "1"
   DO_NOT_TRACK: "1"
   PRLP_HOME: /srv/prlp/.prlp
+  PRLP_PROJECT_DIR: /srv/prlp
   PRLP_TASK_RUNNER: ${PRLP_TASK_RUNNER:-threads}
   PRLP_DASK_ADDRESS: ${PRLP_DASK_ADDRESS:-}
 

@@ -88,14 +88,14 @@ class TrajectoryParams(Section):
     t_pred_study: list[int] = [1, 2, 3, 4, 5, 6, 7, 8]
     min_obs: int = Field(4, ge=2)
     max_obs: int = Field(12, ge=2)
-    hidden_size: int = Field(64, ge=1)
+    hidden_size: int = Field(32, ge=1)
     num_layers: int = Field(1, ge=1)
     target: Literal["absolute", "offset", "residual_cv"] = "residual_cv"
     extra_inputs: bool = False
     ensemble: int = Field(1, ge=1)
-    epochs: int = Field(30, ge=1)
-    min_steps: int = Field(0, ge=0)
-    batch_size: int = Field(256, ge=1)
+    epochs: int = Field(20, ge=1)
+    min_steps: int = Field(1500, ge=0)
+    batch_size: int = Field(128, ge=1)
     learning_rate: float = Field(3e-3, gt=0)
     weight_decay: float = Field(0.0, ge=0)
     folds: int = Field(5, ge=2)
@@ -183,11 +183,15 @@ class LidarParams(Section):
     ped_max_bottom_m: float = Field(0.8, gt=0)
     ped_min_vertical_extent_m: float = Field(0.5, ge=0)
     ped_min_width_m: float = Field(0.25, ge=0)
+    ped_max_width_m: float = Field(0.9, gt=0)
     ped_max_depth_std_m: float = Field(0.2, gt=0)
+    ped_min_thickness_m: float = Field(0.03, ge=0)
+    ped_flat_test_width_m: float = Field(0.45, ge=0)
     ped_max_footprint_m: float = Field(1.2, gt=0)
     min_points_at_10m: float = Field(20.0, ge=0)
     surface_correction: bool = True
     body_radius_m: tuple[float, float] = (0.1, 0.35)
+    body_depth_ratio: float = Field(0.65, gt=0)
 
 
 class CameraParams(Section):
@@ -210,7 +214,7 @@ class TrackerParams(Section):
 
     gate_m: float = Field(1.5, gt=0)
     min_hits: int = Field(3, ge=1)
-    max_misses: int = Field(3, ge=0)
+    max_misses: int = Field(5, ge=0)
     process_noise: float = Field(1.0, gt=0)
     measurement_noise_m: float = Field(0.1, gt=0)
     initial_speed_sigma: float = Field(2.0, gt=0)
@@ -245,11 +249,13 @@ class OrchestrationParams(Section):
     manifest: str = "data/interim/bags.manifest.parquet"
     dvc_add: bool = True
     dvc_push: bool = True
+    dvc_remote: str | None = ".prlp/dvc-remote"
     git_commit: bool = False
     cron: str = "0 2 * * *"
     timezone: str = "UTC"
     work_pool: str = "prlp-process"
     retrain_limit: str = "prlp-retrain"
+    register_dataset: str | None = None
     lock_timeout_s: float = Field(3600.0, gt=0)
     retries: int = Field(2, ge=0)
     retry_delay_s: float = Field(2.0, ge=0)

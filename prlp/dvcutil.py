@@ -411,6 +411,63 @@ def merge_metrics(
     return written
 
 
+def _get(data: Any, *keys: Any) -> Any:
+    """``data[k1][k2]...`` or None when a key or index is missing."""
+    for key in keys:
+        in_dict = isinstance(data, dict) and key in data
+        in_list = isinstance(data, list) and isinstance(key, int) and 0 <= key < len(data)
+        if not (in_dict or in_list):
+            return None
+        data = data[key]
+    return data
+
+
+def summarize(dataset: str, parts: Path) -> dict[str, Any]:
+    """Headline numbers of one dataset, from its metrics parts (scalars only, for DVC tables).
+
+    ``dvc metrics show`` flattens every numeric leaf of every metrics file into a column and
+    cannot show lists (confusion matrices, ADE curves), so the contract files are too wide to
+    read there. This summary, one file per dataset (one table row each), is what the pipeline
+    declares as DVC metrics: ADE/FDE of both models at ``t_pred``, K, method and silhouette of
+    the clustering, accuracy of the chosen SVMs, accuracy and Dangerous/Alert miss rates of the
+    future risk levels. Missing entries are left out.
+
+    Args:
+        dataset: Dataset name.
+        parts: Folder of the parts, ``<parts>/<dataset>/<step>.json``.
+
+    Returns:
+        A flat mapping of scalars.
+    """
+    from prlp.io import read_json
+
+    def part(step: str) -> Any:
+        path = parts / dataset / f"{step}.json"
+        return read_json(path).get(dataset, {}) if path.exists() else {}
+
+    out: dict[str, Any] = {}
+    traj = part("trajectory")
+    horizons = traj.get("t_pred_study") or []
+    if traj.get("t_pred") in horizons:
+        i = horizons.index(traj["t_pred"])
+        for metric in ("ade", "fde"):
+            for model in ("lstm", "cv"):
+                out[f"{metric}_{model}"] = _get(traj, metric, model, i)
+    clus = part("clustering")
+    out["k"] = clus.get("k")
+    out["cluster_method"] = clus.get("method")
+    out["silhouette"] = _get(clus, "silhouette", clus.get("method"))
+    clf = part("classifier")
+    for key in ("all", "ttc"):
+        out[f"svm_{key}_kernel"] = _get(clf, "best", key)
+        out[f"svm_{key}_accuracy"] = _get(clf, key, _get(clf, "best", key), "accuracy")
+    risk = part("risk")
+    out["risk_accuracy"] = risk.get("accuracy")
+    out["dangerous_error"] = _get(risk, "error", "Dangerous")
+    out["alert_error"] = _get(risk, "error", "Alert")
+    return {k: v for k, v in out.items() if v is not None}
+
+
 # --------------------------------------------------------------------------- command line
 
 
@@ -428,6 +485,10 @@ def _parser() -> argparse.ArgumentParser:
     mrg.add_argument("parts", type=Path, help="folder of <dataset>/<step>.json parts")
     mrg.add_argument("-o", "--out", type=Path, required=True, help="folder of merged metrics")
     mrg.add_argument("steps", nargs="+", help=f"metrics steps ({', '.join(METRIC_STEPS)})")
+    smy = sub.add_parser("summary", help="headline metrics of one dataset (DVC metrics)")
+    smy.add_argument("dataset")
+    smy.add_argument("parts", type=Path, help="folder of <dataset>/<step>.json parts")
+    smy.add_argument("-o", "--out", type=Path, required=True, help="summary JSON to write")
     return parser
 
 
@@ -440,8 +501,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             link_source(args.dataset, args.params, root, args.out)
         elif args.command == "import":
             import_dataset(args.dataset, args.params, root, args.out)
-        else:
+        elif args.command == "merge":
             merge_metrics(root / args.params, args.parts, args.out, args.steps)
+        else:
+            from prlp.io import write_json
+
+            _load(root / args.params)
+            write_json(summarize(args.dataset, args.parts), args.out)
     except PRLPError as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"prlp: error: {message}", file=sys.stderr)
@@ -471,4 +537,5 @@ __all__ = [
     "read_lock",
     "run_dvc",
     "source_dir",
+    "summarize",
 ]

@@ -13,7 +13,7 @@ from conftest import shared_subdir
 from prlp.bags import decode
 from prlp.bags.ego import read_ego_motion
 from prlp.bags.fixtures import CAMERA_XYZ, LIDAR_XYZ, START_NS, make_bag
-from prlp.bags.reader import bag_id, bag_info
+from prlp.bags.reader import bag_files, bag_id, bag_info
 from prlp.bags.sensors import Extrinsic, Sensors, autodetect, load_sensors
 from prlp.bags.stream import FrameStats, frame_to_base, iter_frames
 from prlp.bags.write import FORMATS, bag_target
@@ -131,6 +131,19 @@ def test_all_formats_round_trip_with_alignment(tmp_path: Path, fmt: str) -> None
         assert f.detections is not None and f.detections.shape == (1, 5)
         np.testing.assert_allclose(f.detections[0, :4], [100, 50, 120, 110])
         assert f.camera is not None and f.camera.k[0, 0] == 400.0
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_compressed_bags(tmp_path: Path, fmt: str) -> None:
+    plain = _bag(tmp_path / "plain", fmt, sweeps=10, camera_hz=10.0)
+    packed = _bag(tmp_path / "packed", fmt, sweeps=10, camera_hz=10.0, compress=True)
+    size = [sum(f.stat().st_size for f in bag_files(b)) for b in (plain, packed)]
+    assert size[1] < 0.8 * size[0]
+    a, b = list(iter_frames(plain)), list(iter_frames(packed))
+    assert len(a) == len(b) == 10
+    for fa, fb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(fa.points, fb.points)
+        np.testing.assert_array_equal(fa.image, fb.image)
 
 
 def test_compressed_images_and_camera_only_trigger(tmp_path: Path) -> None:

@@ -43,10 +43,23 @@ def _standin(frames, params, *, scene, dataset):
     return pd.DataFrame(rows)
 
 
+_GOOD: list[Path] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _good_bags(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Two good bags shared by the module: every run is good1, the bad bag, good2."""
+    root = tmp_path_factory.mktemp("good")
+    _GOOD[:] = [
+        make_bag(root / "good1.bag", "ros1"),
+        make_bag(root / "good2.mcap", "mcap", sweeps=6),
+    ]
+
+
 def _run(tmp_path: Path, bad: Path, sensors: Sensors | None = None) -> tuple[str, pd.DataFrame]:
     """Ingest a good bag, the bad one and another good bag; return the bad bag's error."""
-    good1 = make_bag(tmp_path / "good1.bag", "ros1")
-    good2 = make_bag(tmp_path / "good2.mcap", "mcap", sweeps=6)
+    good1, good2 = _GOOD
+    tmp_path.mkdir(parents=True, exist_ok=True)
     out = tmp_path / "out"
     if sensors is not None:
         import yaml
@@ -185,7 +198,7 @@ def test_time_going_backwards(tmp_path: Path) -> None:
     stamps[3] = stamps[1] - 1  # sweep 3 claims to be older than sweep 2
     bad = make_bag(tmp_path / "b.bag", "ros1", lidar_stamps=stamps)
     error, _ = _run(tmp_path, bad)
-    assert "time goes backwards on /velodyne_points" in error
+    assert "time goes backwards on /velodyne_points: message 3 has stamp" in error
 
 
 def test_nan_inf_points(tmp_path: Path) -> None:
@@ -241,3 +254,23 @@ def test_cli_ingest_reports_failed_bags_and_goes_on(
     assert f"failed: {bad}: cannot open bag" in result.output
     manifest = pd.read_parquet(tmp_path / "o" / "manifest.parquet")
     assert list(manifest["status"]) == ["ok", "failed"]
+
+
+def test_duplicate_sweep_stamps(tmp_path: Path) -> None:
+    stamps = [START_NS + k * 100_000_000 for k in range(5)]
+    stamps[2] = stamps[1]
+    bad = make_bag(tmp_path / "dup.mcap", "mcap", lidar_stamps=stamps)
+    error, _ = _run(tmp_path, bad)
+    assert "duplicate timestamp on /velodyne_points: message 2" in error
+
+
+def test_all_clouds_empty(tmp_path: Path) -> None:
+    bad = make_bag(tmp_path / "e.bag", "ros1", cloud=lambda k: np.zeros((0, 4), np.float32))
+    error, _ = _run(tmp_path, bad)
+    assert "/velodyne_points: all 5 point clouds are empty" in error
+
+
+def test_image_size_differs_from_camera_info(tmp_path: Path) -> None:
+    bad = make_bag(tmp_path / "s.sqlite3", "sqlite3", camera_hz=10.0, info_size=(640, 480))
+    error, _ = _run(tmp_path, bad)
+    assert "image size 320x240 differs from /camera/camera_info's 640x480" in error

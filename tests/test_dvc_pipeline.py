@@ -1,7 +1,9 @@
-"""The DVC pipeline end to end: real ``dvc`` on a slice of the real public data.
+"""The DVC pipeline end to end: the real ``dvc`` on a slice of the real public data.
 
-One module-scoped project runs ``dvc repro`` once (about a minute); the tests then change
-params, check what reruns, read metrics/params/plots through DVC, and feed it bad params.
+One module-scoped project (a temporary git repository holding the repository's dvc.yaml,
+params.yaml and code, reading two KITTI sequences and one VCI-DUT clip) runs ``dvc repro`` once;
+the tests then rerun it, change params with ``dvc exp run -S``, read metrics/params/plots
+through DVC, push and pull through the default remote, and feed it bad params.
 """
 
 from __future__ import annotations
@@ -13,10 +15,25 @@ import pytest
 import yaml
 from dvc_harness import FAST, Project, make_shared_slice, new_project, ran_stages
 
-pytestmark = [pytest.mark.shared_data, pytest.mark.timeout(900)]
+from prlp.dvcutil import METRIC_STEPS
 
-DATASETS = FAST["datasets"]
-PER_DATASET = ("sources", "import", "features", "train_lstm", "evaluate_lstm")
+pytestmark = [pytest.mark.shared_data, pytest.mark.slow, pytest.mark.timeout(1200)]
+
+DATASETS: list[str] = FAST["datasets"]
+PER_DATASET = (
+    "sources",
+    "import",
+    "features",
+    "train_lstm",
+    "evaluate_lstm",
+    "cluster",
+    "train_svm",
+    "evaluate",
+    "assemble",
+    "summary",
+)
+ALL_STAGES = {f"{stage}@{ds}" for stage in PER_DATASET for ds in DATASETS} | {"metrics"}
+SOURCES = {f"sources@{ds}" for ds in DATASETS}
 
 
 @pytest.fixture(scope="module")
@@ -24,61 +41,112 @@ def project(tmp_path_factory: pytest.TempPathFactory, shared_data: Path) -> Proj
     base = tmp_path_factory.mktemp("dvc")
     shared = make_shared_slice(shared_data, base / "shared")
     proj = new_project(base / "repo", shared)
-    out = proj.dvc("repro").stdout
-    proj.first_output = out  # type: ignore[attr-defined]
+    proj.first_output = proj.dvc("repro").stdout  # type: ignore[attr-defined]
     proj.commit("first run")
     return proj
 
 
+def restore(project: Project) -> None:
+    """Back to the committed first run: params, lock and metrics from git, outputs from cache."""
+    project.git("reset", "-q", "--hard")
+    project.dvc("checkout", "--force")
+
+
+def metrics(project: Project, step: str) -> dict:
+    return json.loads((project.root / "metrics" / f"{step}.json").read_text())
+
+
 def test_repro_runs_every_stage_once_per_dataset(project: Project) -> None:
-    ran = ran_stages(project.first_output)  # type: ignore[attr-defined]
-    expected = {f"{stage}@{ds}" for stage in PER_DATASET for ds in DATASETS}
-    assert expected <= ran
-    lock = project.lock()
-    assert expected <= set(lock)
+    assert ran_stages(project.first_output) == ALL_STAGES  # type: ignore[attr-defined]
+    assert set(project.lock()) == ALL_STAGES
     for ds in DATASETS:
+        assert (project.root / "data" / "external" / ds).is_symlink()
         assert (project.root / "data" / "interim" / ds / "tracks.parquet").is_file()
         assert (project.root / "data" / "processed" / ds / "features.parquet").is_file()
-        link = project.root / "data" / "external" / ds
-        assert link.is_symlink()
-        assert (
-            json.loads((project.root / "data" / "external" / f"{ds}.json").read_text())["dataset"]
-            == ds
-        )
+        assert (project.root / "models" / ds / "predictor" / "predictor.json").is_file()
+
+
+def test_metrics_files_have_one_key_per_dataset(project: Project) -> None:
+    for step in METRIC_STEPS:
+        assert list(metrics(project, step)) == DATASETS, step
+    traj = metrics(project, "trajectory")["kitti"]
+    assert len(traj["ade"]["lstm"]) == len(FAST["trajectory.t_pred_study"])
+    risk = metrics(project, "risk")["vci-dut"]
+    assert 0.0 <= risk["accuracy"] <= 1.0
 
 
 def test_lock_names_machine_independent_paths(project: Project) -> None:
     text = (project.root / "dvc.lock").read_text()
     assert str(project.root) not in text
-    assert "/shared" not in text  # the public data is reached through data/external/<ds>
+    assert str(project.root.parent / "shared") not in text  # reached through data/external/<ds>
 
 
 def test_second_repro_only_reruns_the_source_check(project: Project) -> None:
     out = project.dvc("repro").stdout
-    assert ran_stages(out) == {f"sources@{ds}" for ds in DATASETS}
-    status = project.dvc("status", "--json").stdout
-    changed = json.loads(status)
-    assert set(changed) == {f"sources@{ds}" for ds in DATASETS}
-    assert all(v == ["always changed"] for v in changed.values())
+    assert ran_stages(out) == SOURCES
+    changed = json.loads(project.dvc("status", "--json").stdout)
+    assert changed == {key: ["always changed"] for key in SOURCES}
+    assert project.git("status", "--porcelain").strip() == ""  # outputs byte-identical
 
 
-def test_feature_param_reruns_features_not_imports(project: Project) -> None:
-    before = project.lock()
-    fps = project.params()["features"]["fps"]
+def test_metrics_show_and_plots_show_json(project: Project) -> None:
+    table = project.dvc("metrics", "show").stdout
+    header, *rows = [line for line in table.splitlines() if line.strip()]
+    assert header.split()[:1] == ["Path"]
+    assert {"ade_lstm", "ade_cv", "k", "risk_accuracy", "dangerous_error"} <= set(header.split())
+    assert [row.split()[0] for row in rows] == [f"metrics/summary/{ds}.json" for ds in DATASETS]
+    assert "failed" not in table.lower()
+    plots = json.loads(project.dvc("plots", "show", "--json").stdout)["data"]
+    for ds in DATASETS:
+        ade = plots[f"plots/trajectory_{ds}.csv"]
+        assert ade and ade[0]["type"] == "vega"
+        values = ade[0]["content"]["data"]["values"]
+        assert {"t_pred", "ade"} <= set(values[0])
+        assert len(values) >= len(FAST["trajectory.t_pred_study"])
+        assert plots[f"plots/trajectory_{ds}.png"][0]["type"] == "image"
+        assert any(p.startswith(f"plots/clustering/{ds}/") for p in plots)
+        assert any(p.startswith(f"plots/risk/{ds}/") for p in plots)
+
+
+def test_exp_run_reruns_only_the_stages_of_the_changed_param(project: Project) -> None:
+    before = {step: metrics(project, step) for step in METRIC_STEPS}
+    lock_before = project.lock()
+    epochs = project.params()["trajectory"]["epochs"]
     try:
-        project.write_params({"features.fps": fps + 1.5})
-        out = project.dvc("repro").stdout
-        ran = ran_stages(out)
-        assert {f"features@{ds}" for ds in DATASETS} <= ran
-        assert not any(name.startswith("import@") for name in ran)
-        after = project.lock()
+        out = project.dvc("exp", "run", "-S", f"trajectory.epochs={epochs + 2}").stdout
+        rerun = {"train_lstm", "evaluate_lstm", "evaluate", "assemble", "summary"}
+        expected = SOURCES | {f"{s}@{ds}" for s in rerun for ds in DATASETS} | {"metrics"}
+        assert ran_stages(out) == expected
+        lock = project.lock()
+        for stage in ("import", "features", "cluster", "train_svm"):
+            for ds in DATASETS:
+                assert lock[f"{stage}@{ds}"] == lock_before[f"{stage}@{ds}"]
+        after = {step: metrics(project, step) for step in METRIC_STEPS}
+        assert after["clustering"] == before["clustering"]
         for ds in DATASETS:
-            assert after[f"import@{ds}"] == before[f"import@{ds}"]
-            assert after[f"features@{ds}"]["outs"] != before[f"features@{ds}"]["outs"]
+            new, old = after["trajectory"][ds]["ade"], before["trajectory"][ds]["ade"]
+            assert new["cv"] == old["cv"]  # the baseline does not train
+            assert new["lstm"] != old["lstm"]
+        diff = project.dvc("params", "diff").stdout
+        assert diff.split()[:4] == ["Path", "Param", "HEAD", "workspace"]
+        assert f"trajectory.epochs  {epochs}" in diff and str(epochs + 2) in diff
+        mdiff = project.dvc("metrics", "diff").stdout
+        assert "ade_lstm" in mdiff and "Change" in mdiff.splitlines()[0]
+        assert "cluster_method" not in mdiff  # unchanged metrics are not listed
     finally:
-        project.git("checkout", "--", "params.yaml")
-        project.dvc("repro")
-    assert project.lock() == before
+        restore(project)
+    assert project.lock() == lock_before
+
+
+def test_push_then_pull_into_a_fresh_clone_needs_no_rerun(project: Project) -> None:
+    project.dvc("push")
+    clone = Project(project.root.parent / "clone", project.env)
+    project.run("git", "clone", "-q", str(project.root), str(clone.root))
+    clone.dvc("pull")
+    assert (clone.root / "models" / "kitti" / "trajectory.pt").is_file()
+    out = clone.dvc("repro").stdout
+    assert ran_stages(out) == SOURCES
+    assert clone.lock() == project.lock()
 
 
 @pytest.mark.parametrize(
@@ -99,27 +167,23 @@ def test_bad_params_stop_the_first_stage(
         project.write_params(override)
         proc = project.dvc("repro", check=False)
         assert proc.returncode != 0
-        out = proc.stdout
-        assert message in out
-        assert "prlp: error: " in out
-        assert "failed to reproduce 'sources@" in out
-        assert not any(not s.startswith("sources@") for s in ran_stages(out))
+        assert message in proc.stdout
+        assert "prlp: error: params.yaml: " in proc.stdout
+        assert "failed to reproduce 'sources@" in proc.stdout
+        ran = ran_stages(proc.stdout)
+        assert len(ran) == 1 and ran <= {"sources@kitti", "sources@nuscenes"}
     finally:
         project.git("checkout", "--", "params.yaml")
     assert (project.root / "dvc.lock").read_text() == before
 
 
-def test_params_yaml_of_the_repo_is_valid_for_the_pipeline() -> None:
+def test_dvc_yaml_runs_every_step_per_dataset() -> None:
     from prlp.config import load_params
-    from prlp.dvcutil import SOURCES
+    from prlp.dvcutil import SOURCES as KNOWN
     from prlp.paths import REPO_ROOT
 
     params = load_params(REPO_ROOT / "params.yaml")
-    assert params.datasets, "params.yaml lists no dataset"
-    assert set(params.datasets) <= set(SOURCES)
+    assert params.datasets and set(params.datasets) <= set(KNOWN)
     stages = yaml.safe_load((REPO_ROOT / "dvc.yaml").read_text())["stages"]
-    assert all(
-        stage.get("foreach") == "${datasets}"
-        for name, stage in stages.items()
-        if name in PER_DATASET
-    )
+    assert set(stages) == {*PER_DATASET, "metrics"}
+    assert all(stages[name]["foreach"] == "${datasets}" for name in PER_DATASET)

@@ -232,3 +232,48 @@ def test_transient_errors_are_retried_but_bad_bags_are_not():
 
     assert _transient(None, None, Failed(data=OSError("NFS hiccup")))
     assert not _transient(None, None, Failed(data=BagError("x.bag: truncated")))
+
+
+def test_retrain_reproduces_registers_and_gates_a_model(
+    harness, shared_data, tmp_path, monkeypatch
+):
+    """`dvc repro` of the real pipeline on a small KITTI slice, MLflow run, registry, gate."""
+    from dvc_harness import FAST, make_shared_slice, new_project
+    from mlflow import MlflowClient
+    from prefect.artifacts import Artifact
+
+    from flows.retrain import retrain
+
+    shared = make_shared_slice(shared_data, tmp_path / "shared")
+    project = new_project(tmp_path / "proj", shared, {**FAST, "datasets": ["kitti"]})
+    for key in ("PRLP_SHARED_DATA", "PRLP_HOME", "DVC_SITE_CACHE_DIR", "GIT_AUTHOR_NAME"):
+        monkeypatch.setenv(key, project.env[key])
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    result = retrain(str(project.root))
+    assert result.version == "1" and result.reason
+    assert set(result.metrics) == {"kitti"} and 0 <= result.metrics["kitti"]["accuracy"] <= 1
+    uri = f"sqlite:///{project.root / '.prlp' / 'mlflow.db'}"
+    client = MlflowClient(tracking_uri=uri, registry_uri=uri)
+    alias = "champion" if result.promoted else "challenger"
+    assert client.get_model_version_by_alias("prlp-risk", alias).version == "1"
+    assert client.get_run(result.run_id).data.tags["prlp.registered"] == "kitti"
+    artifact = Artifact.get("prlp-retrain")
+    assert artifact is not None and "prlp-risk v1" in str(artifact.data)
+    assert (project.root / "dvc.lock").exists()
+
+
+def test_cli_ingests_a_bag_given_by_path_by_copying_it(harness, bag_dir, tmp_path):
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    project = tmp_path / "proj"
+    project.mkdir()
+    bag = bag_dir / "yielding.bag"
+    result = CliRunner().invoke(
+        app, ["flow", "ingest", str(bag), "--project", str(project), "--runner", "sequential"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "ingest: 1 ingested, 0 quarantined" in result.output
+    assert bag.exists() and (project / "data" / "raw" / "yielding.bag").exists()
+    assert "not a DVC repository" in result.output

@@ -109,8 +109,11 @@ def test_onnx_detector_parses_yolo_outputs_and_undoes_the_letterbox(
     tmp_path: Path, layout: str
 ) -> None:
     # Model input 64×64; a 128×64 (w×h) image is letterboxed with gain 0.5 and 16 px top pad.
-    model = _yolo_onnx(tmp_path / "tiny.onnx", layout,
-                       [[32, 32, 8, 20, 0.9], [10, 40, 4, 8, 0.2], [32.5, 32, 8, 20, 0.8]])
+    model = _yolo_onnx(
+        tmp_path / "tiny.onnx",
+        layout,
+        [[32, 32, 8, 20, 0.9], [10, 40, 4, 8, 0.2], [32.5, 32, 8, 20, 0.8]],
+    )
     det = detect2d.OnnxDetector(model, min_score=0.3)
     assert det.input_hw == (64, 64)
     boxes = det(np.zeros((64, 128, 3), np.uint8))
@@ -123,8 +126,9 @@ def test_onnx_detector_parses_yolo_outputs_and_undoes_the_letterbox(
 def test_onnx_path_in_the_pipeline_and_its_errors(tmp_path: Path) -> None:
     model = _yolo_onnx(tmp_path / "tiny.onnx", "v8", [[32, 40, 6, 16, 0.9]])
     cam = camera()
-    frame = SensorFrame(index=0, t=0.0, stamp_ns=0, image=np.zeros((480, 640, 3), np.uint8),
-                        camera=cam)
+    frame = SensorFrame(
+        index=0, t=0.0, stamp_ns=0, image=np.zeros((480, 640, 3), np.uint8), camera=cam
+    )
     params = IngestParams(detector="onnx", onnx_model=str(model))
     det = FramePerception(params)(frame)
     assert len(det) == 1 and det.source[0] == "camera"
@@ -141,8 +145,15 @@ def test_onnx_path_in_the_pipeline_and_its_errors(tmp_path: Path) -> None:
 
 
 def test_nms_and_recorded_box_filtering() -> None:
-    boxes = np.array([[0, 0, 10, 20, 0.9], [1, 0, 11, 20, 0.8], [30, 0, 40, 20, 0.7],
-                      [50, 0, 40, 20, 0.9], [60, 0, 70, 20, 0.1]])
+    boxes = np.array(
+        [
+            [0, 0, 10, 20, 0.9],
+            [1, 0, 11, 20, 0.8],
+            [30, 0, 40, 20, 0.7],
+            [50, 0, 40, 20, 0.9],
+            [60, 0, 70, 20, 0.1],
+        ]
+    )
     kept = detect2d.filter_boxes(boxes, min_score=0.3, iou=0.5)
     assert kept[:, 0].tolist() == [0, 30]  # duplicate suppressed, inverted and weak dropped
     assert detect2d.filter_boxes(None, 0.3, 0.5).shape == (0, 5)
@@ -150,8 +161,8 @@ def test_nms_and_recorded_box_filtering() -> None:
 
 def test_hog_finds_people_on_a_real_street_frame(shared_data: Path) -> None:
     import cv2
-
     from conftest import shared_subdir
+
     from prlp.perception.evaluate import box_matches
 
     seq = shared_subdir(shared_data, "sensors/mot17-mini-boxmot") / "train/MOT17-05-FRCNN"

@@ -66,21 +66,38 @@ def write_kitti_bag(
     """One bag: /tf_static, then per frame PointCloud2 + Image + CameraInfo at 10 Hz."""
     with BagWriter(path, "mcap") as bag:
         tfs = [
-            ("base_link", "velodyne", tuple(calib["lidar_to_base"][:3, 3]),
-             rpy(calib["lidar_to_base"])),
-            ("base_link", "camera", tuple(calib["camera_to_base"][:3, 3]),
-             rpy(calib["camera_to_base"])),
+            (
+                "base_link",
+                "velodyne",
+                tuple(calib["lidar_to_base"][:3, 3]),
+                rpy(calib["lidar_to_base"]),
+            ),
+            (
+                "base_link",
+                "camera",
+                tuple(calib["camera_to_base"][:3, 3]),
+                rpy(calib["camera_to_base"]),
+            ),
         ]
         bag.write("/tf_static", msgs.TFMESSAGE, 1, bag.tf_message(1, tfs))
         for i, (scan, image) in enumerate(zip(scans, images, strict=True)):
             stamp = 1_000_000_000 + i * 100_000_000
             h, w = image.shape[:2]
-            bag.write("/kitti/velo", msgs.POINTCLOUD2, stamp,
-                      bag.pointcloud2(stamp, "velodyne", scan, "/kitti/velo"))
-            bag.write("/kitti/image", msgs.IMAGE, stamp,
-                      bag.image(stamp, "camera", image, "/kitti/image"))
-            bag.write("/kitti/camera_info", msgs.CAMERA_INFO, stamp,
-                      bag.camera_info(stamp, "camera", calib["k"], w, h, "/kitti/camera_info"))
+            bag.write(
+                "/kitti/velo",
+                msgs.POINTCLOUD2,
+                stamp,
+                bag.pointcloud2(stamp, "velodyne", scan, "/kitti/velo"),
+            )
+            bag.write(
+                "/kitti/image", msgs.IMAGE, stamp, bag.image(stamp, "camera", image, "/kitti/image")
+            )
+            bag.write(
+                "/kitti/camera_info",
+                msgs.CAMERA_INFO,
+                stamp,
+                bag.camera_info(stamp, "camera", calib["k"], w, h, "/kitti/camera_info"),
+            )
     return path
 
 
@@ -124,8 +141,13 @@ def test_hog_fusion_confirms_the_near_pedestrian(shared_data: Path, tmp_path: Pa
     scan, image, calib, peds = _object_frame(root, 0)
     bag = write_kitti_bag(tmp_path / "kitti0.mcap", [scan], [image], calib)
     (frame,) = list(iter_frames(bag))
-    camera = CameraParams(hog_min_image_height=375, hog_stride=4, hog_scale=1.03,
-                          hog_hit_threshold=-0.5, min_score=0.0)
+    camera = CameraParams(
+        hog_min_image_height=375,
+        hog_stride=4,
+        hog_scale=1.03,
+        hog_hit_threshold=-0.5,
+        min_score=0.0,
+    )
     params = IngestParams(detector="hog", max_range_m=30.0, camera=camera)
     dets = FramePerception(params)(frame)
     fused = dets.xy[dets.source == "fusion"]
@@ -142,8 +164,9 @@ def test_raw_drive_without_pedestrians_has_few_false_positives(
     calib = read_calib(root / "calib_2011_09_26_kitti_object_format.txt")
     scans, images = [], []
     for i in range(10):
-        scans.append(np.fromfile(root / f"velodyne_points/data/{i:010d}.bin",
-                                 np.float32).reshape(-1, 4))
+        scans.append(
+            np.fromfile(root / f"velodyne_points/data/{i:010d}.bin", np.float32).reshape(-1, 4)
+        )
         images.append(cv2.imread(str(root / f"image_02/data/{i:010d}.png")))
     bag = write_kitti_bag(tmp_path / "raw.mcap", scans, images, calib)
     frames = list(iter_frames(bag))

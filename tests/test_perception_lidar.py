@@ -74,8 +74,18 @@ def raycast(
     return pts
 
 
-PEOPLE = [(6.0, 2.0), (8.0, -3.0), (12.0, 0.5), (15.0, -1.0), (18.0, -5.0), (22.0, 2.0),
-          (-7.0, 3.0), (3.0, -9.0), (10.0, 10.0), (20.0, -10.0)]
+PEOPLE = [
+    (6.0, 2.0),
+    (8.0, -3.0),
+    (12.0, 0.5),
+    (15.0, -1.0),
+    (18.0, -5.0),
+    (22.0, 2.0),
+    (-7.0, 3.0),
+    (3.0, -9.0),
+    (10.0, 10.0),
+    (20.0, -10.0),
+]
 
 
 def _nearest(found: np.ndarray, truth: list[tuple[float, float]]) -> np.ndarray:
@@ -97,11 +107,16 @@ def test_ten_pedestrians_found_at_their_centres() -> None:
 def test_surface_correction_removes_the_near_surface_bias() -> None:
     pts = raycast(PEOPLE)
     raw = segment(pts, LIDAR_TO_BASE, LidarParams(surface_correction=False), max_range=25.0)
-    fixed = segment(pts, LIDAR_TO_BASE, LidarParams(), max_range=25.0)
+    round_body = LidarParams(body_depth_ratio=1.0)  # the cylinders here are round
+    fixed = segment(pts, LIDAR_TO_BASE, round_body, max_range=25.0)
+    default = segment(pts, LIDAR_TO_BASE, LidarParams(), max_range=25.0)
     raw_err = _nearest(raw.candidates.xy, PEOPLE)
     fixed_err = _nearest(fixed.candidates.xy, PEOPLE)
+    default_err = _nearest(default.candidates.xy, PEOPLE)
     assert raw_err.mean() > 0.12  # centroid of the visible half-cylinder: π/4·R ≈ 0.17 m short
-    assert fixed_err.mean() < 0.06
+    assert fixed_err.mean() < 0.04
+    # The default assumes a body shallower than wide (0.65): it undershoots round cylinders.
+    assert fixed_err.mean() < default_err.mean() < 0.5 * raw_err.mean()
 
 
 @pytest.mark.parametrize("slope", [0.06, -0.1])

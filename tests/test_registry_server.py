@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import re
 import subprocess
 import sys
 import threading
@@ -205,13 +206,10 @@ def test_retrain_run_records_params_metrics_lineage_and_nested_runs(sqlite_serve
 
 
 SUBPROCESS_LOAD = """
-import sys, mlflow, mlflow.pyfunc, mlflow.sklearn, pandas as pd
+import sys, mlflow, mlflow.pyfunc, pandas as pd
 mlflow.set_tracking_uri(sys.argv[1])
 features = pd.read_parquet(sys.argv[2])
 mlflow.pyfunc.load_model("models:/prlp-risk@champion").predict(features).to_parquet(sys.argv[3])
-traj = mlflow.pyfunc.load_model("models:/prlp-trajectory@champion").predict(features)
-clf = mlflow.sklearn.load_model("models:/prlp-risk-classifier@champion")
-print(len(traj), type(clf).__name__)
 """
 
 
@@ -238,6 +236,21 @@ def test_register_gate_and_load_champion_in_a_fresh_process(backend, request, pr
     for name in (TRAJECTORY, CLASSIFIER):
         mv = version_by_alias(client, name, CHAMPION)
         assert mv is not None and mv.run_id == run.run_id
+    if backend == "sqlite":  # the component models load with their flavors
+        import mlflow.artifacts
+        import mlflow.pyfunc
+        import mlflow.sklearn
+
+        def local(name: str) -> str:  # no global URIs: mlflow.set_tracking_uri sets the env var
+            source = version_by_alias(client, name, CHAMPION).source
+            dst = str(tmp_path / name)
+            return mlflow.artifacts.download_artifacts(source, dst_path=dst, tracking_uri=url)
+
+        traj = mlflow.pyfunc.load_model(local(TRAJECTORY)).predict(features)
+        assert list(traj.columns) == ["track_id", "frame", "k", "x", "y"] and len(traj) > 0
+        clf = mlflow.sklearn.load_model(local(CLASSIFIER))
+        states = pred.predict(features)[["x", "y", "vx", "vy", "ttc"]].to_numpy()
+        assert (clf.predict(states) == pred.phi_all.pipeline.predict(states)).all()
     run_tags = client.get_run(run.run_id).data.tags
     assert run_tags["prlp.gate.decision"] == "promoted"
     summary = client.download_artifacts(
@@ -258,7 +271,6 @@ def test_register_gate_and_load_champion_in_a_fresh_process(backend, request, pr
     )
     print(f"{backend}: fresh-process load + predict {time.monotonic() - t0:.1f} s")
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert proc.stdout.split()[-1] == "Pipeline"
     expected = pred.predict(features)
     got = pd.read_parquet(out)
     assert list(got.columns) == list(expected.columns) and len(got) == len(expected)
@@ -323,7 +335,9 @@ def test_concurrent_promotions_leave_exactly_one_champion_the_better_one(logged,
             time.sleep(0.8)  # widen the read-decide-write window
             busy.release()
 
-        results[version] = gate_version(make_client(FAST), version, GATE, FAST, critical_hook=hook)
+        results[version] = gate_version(
+            make_client(params_for(sqlite_server).mlflow), version, GATE, FAST, critical_hook=hook
+        )
 
     threads = [threading.Thread(target=gate, args=(v,)) for v in (good, best)]
     for t in threads:
@@ -355,7 +369,17 @@ def test_two_processes_promoting_at_once_leave_one_champion(logged, sqlite_serve
     params_file.write_text("mlflow:\n  retries: 2\n  backoff_s: 0.2\n")
     procs = [
         subprocess.Popen(
-            [sys.executable, "-m", "prlp.cli", "registry", "promote", "--version", v, "--params", str(params_file)],
+            [
+                sys.executable,
+                "-m",
+                "prlp.cli",
+                "registry",
+                "promote",
+                "--version",
+                v,
+                "--params",
+                str(params_file),
+            ],
             cwd=REPO,
             env=env,
             stdout=subprocess.PIPE,
@@ -375,19 +399,29 @@ def test_two_processes_promoting_at_once_leave_one_champion(logged, sqlite_serve
     )
 
 
-def test_cli_show_lists_champion_and_decisions(logged, sqlite_server):
+def test_cli_log_then_show(logged, sqlite_server, tmp_path):
     env = {**server_env(), "MLFLOW_TRACKING_URI": sqlite_server, "COLUMNS": "200"}
-    proc = subprocess.run(
-        [sys.executable, "-m", "prlp.cli", "registry", "show"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    params = tmp_path / "params.yaml"
+    params.write_text("mlflow:\n  retries: 1\n")
+    metrics = write_metrics_dir(tmp_path / "metrics", risk_metrics(0.02, 0.1, 0.9))
+
+    def prlp(*args: str) -> subprocess.CompletedProcess:
+        cmd = [sys.executable, "-m", "prlp.cli", "registry", *args, "--params", str(params)]
+        return subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+
+    logged_run = prlp("log", "--metrics-dir", str(metrics), "--bag", "b-7")
+    assert logged_run.returncode == 0, logged_run.stderr
+    run_id = re.search(r"^run ([0-9a-f]{32})", logged_run.stdout, re.M).group(1)
+    assert (
+        make_client(params_for(sqlite_server).mlflow).get_run(run_id).data.tags["prlp.bags"]
+        == "b-7"
     )
-    assert proc.returncode == 0, proc.stderr
-    assert "champion" in proc.stdout and "prlp-risk" in proc.stdout
-    assert "rejected" in proc.stdout or "promoted" in proc.stdout
+    shown = prlp("show")
+    assert shown.returncode == 0, shown.stderr
+    assert "champion" in shown.stdout and "prlp-risk" in shown.stdout
+    assert "rejected" in shown.stdout or "promoted" in shown.stdout
+    missing = prlp("promote", "--run-id", run_id)
+    assert missing.returncode == 1 and "has no registered prlp-risk version" in missing.stderr
 
 
 def test_mlflow_models_serve_answers_invocations(logged, sqlite_server, predictor, tmp_path):
@@ -421,7 +455,10 @@ def test_mlflow_models_serve_answers_invocations(logged, sqlite_server, predicto
         start_new_session=True,
     )
     try:
-        wait_http(f"http://127.0.0.1:{port}/ping", proc, timeout=120)
+        try:
+            wait_http(f"http://127.0.0.1:{port}/ping", proc, timeout=120)
+        except (RuntimeError, TimeoutError) as exc:
+            raise AssertionError((tmp_path / "serve.log").read_text()[-3000:]) from exc
         print(f"mlflow models serve up in {time.monotonic() - t0:.1f} s")
         track = features[features["track_id"] == features["track_id"].iloc[0]]
         body = json.dumps(

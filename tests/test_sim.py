@@ -75,12 +75,14 @@ def test_scenarios(scenario: str, maneuver: str) -> None:
         assert heading_change == pytest.approx(0.0, abs=1e-9)
     if scenario == "yielding":
         assert world.ego[:, 3].min() < 0.05  # the ego stops for the pedestrians
-    # no pedestrian ever stands inside the ego vehicle's footprint
-    rel = world.peds - world.ego[:, None, :2]
-    c, s = np.cos(world.ego[:, 2])[:, None], np.sin(world.ego[:, 2])[:, None]
-    fwd, left = c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]
-    inside = (fwd > -1.0) & (fwd < 3.9) & (np.abs(left) < 1.0)
-    assert not inside.any()
+    # no pedestrian is ever inside (or within 0.3 m of) the ego vehicle, whatever the seed
+    for seed in range(8):
+        w = scenario_world(scenario, seed=seed, duration_s=10.0, maneuver=maneuver)
+        rel = w.peds - w.ego[:, None, :2]
+        c, s = np.cos(w.ego[:, 2])[:, None], np.sin(w.ego[:, 2])[:, None]
+        fwd, left = c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]
+        inside = (fwd > -1.3) & (fwd < 4.2) & (np.abs(left) < 1.3)
+        assert not inside.any(), (seed, np.argwhere(inside)[:3])
 
 
 def test_unknown_scenario_is_an_input_error() -> None:
@@ -169,6 +171,15 @@ def test_synth_is_deterministic_for_a_seed(tmp_path: Path) -> None:
     assert a.read_bytes() == b.read_bytes()
     assert a.read_bytes() != c.read_bytes()
     pd.testing.assert_frame_equal(pd.read_parquet(truth_path(a)), pd.read_parquet(truth_path(b)))
+    from prlp.bags.reader import bag_id
+
+    opts = DriveOptions(image="none")
+    for fmt in ("sqlite3", "mcap"):  # ROS 2 bags are byte-identical too (no wall-clock inside)
+        ids = {
+            bag_id(write_drive(tmp_path / d / f"d.{fmt}", "crossing", fmt, 3, 0.5, options=opts))
+            for d in ("x", "y")
+        }
+        assert len(ids) == 1
 
 
 def test_drive_without_tf_static_or_camera(tmp_path: Path) -> None:
@@ -222,3 +233,30 @@ def test_cli_synth_writes_bags_truth_and_sensors(tmp_path: Path) -> None:
     )
     assert out.exit_code == 0, out.output
     assert (tmp_path / "r" / "replay_0001.mcap").is_dir()
+
+
+@pytest.mark.shared_data
+def test_replay_of_real_kitti_tracks(shared_data: Path, tmp_path: Path) -> None:
+    from conftest import shared_subdir
+
+    from prlp.config import ImportParams
+    from prlp.datasets import load_kitti
+    from prlp.sim.camera import CameraSpec
+
+    tracks = load_kitti(shared_subdir(shared_data, "kitti-tracking"), ImportParams())
+    scene = "0011"  # 5 pedestrians within 5.6 s
+    src = tracks[tracks["scene"] == scene]
+    if src.empty:
+        pytest.skip(f"KITTI scene {scene} not imported")
+    opts = DriveOptions(camera=CameraSpec.kitti(), detections=False)
+    bag = write_drive(
+        tmp_path / "k.mcap", tracks, "mcap", seed=0, duration_s=2.0, scene=scene, options=opts
+    )
+    truth = pd.read_parquet(truth_path(bag))
+    assert truth["track_id"].str.startswith("k/").all()
+    src = src.assign(t=(src["t"] - src["t"].min()).round(6), track_id="k/" + src["track_id"])
+    both = truth.merge(src, on=["track_id", "t"], suffixes=("", "_src"))
+    assert len(both) >= 0.9 * len(truth) > 20
+    np.testing.assert_allclose(both["x"], both["x_src"], atol=1e-6)
+    np.testing.assert_allclose(both["y"], both["y_src"], atol=1e-6)
+    assert both["visible"].mean() > 0.5  # KITTI labels only pedestrians in the camera view

@@ -84,16 +84,28 @@ def _frames_from_points(world_xy: list[np.ndarray], poses: list[tuple[float, flo
         for px, py in local:
             ang = np.linspace(-np.pi / 2, np.pi / 2, 15) + np.arctan2(py, px) + np.pi
             for z in np.linspace(0.3, 1.7, 8):  # near surface of a 0.2 m radius body
-                pts.append(np.column_stack([px + 0.2 * np.cos(ang), py + 0.2 * np.sin(ang),
-                                            np.full(15, z), np.zeros(15)]))
+                pts.append(
+                    np.column_stack(
+                        [
+                            px + 0.2 * np.cos(ang),
+                            py + 0.2 * np.sin(ang),
+                            np.full(15, z),
+                            np.zeros(15),
+                        ]
+                    )
+                )
         # Ground ring points so that the ground grid has ground.
         gx, gy = np.meshgrid(np.arange(-26.0, 26.0, 0.5), np.arange(-26.0, 26.0, 0.5))
         ground = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size), np.zeros(gx.size)])
         cloud = np.vstack([ground, *pts]).astype(np.float32)
         speed = 1.0
         yield SensorFrame(
-            index=k, t=k * DT, stamp_ns=int(k * DT * 1e9), points=cloud,
-            lidar_to_base=np.eye(4), ego=EgoState(*pose, speed=speed, yaw_rate=0.2),
+            index=k,
+            t=k * DT,
+            stamp_ns=int(k * DT * 1e9),
+            points=cloud,
+            lidar_to_base=np.eye(4),
+            ego=EgoState(*pose, speed=speed, yaw_rate=0.2),
         )
 
 
@@ -102,7 +114,15 @@ def test_perceive_returns_validated_tracks_in_the_vehicle_frame() -> None:
     poses = [(1.0 * k * DT, 0.2 * k * DT, 0.05 * k * DT) for k in range(30)]
     out = perceive(_frames_from_points(world, poses), IngestParams(), scene="s1")
     assert list(out.columns[:10]) == [
-        "dataset", "scene", "track_id", "frame", "t", "x", "y", "ego_speed", "ego_yaw_rate",
+        "dataset",
+        "scene",
+        "track_id",
+        "frame",
+        "t",
+        "x",
+        "y",
+        "ego_speed",
+        "ego_yaw_rate",
         "source",
     ]
     assert out["track_id"].nunique() == 2 and set(out["source"]) == {"lidar"}
@@ -127,12 +147,21 @@ def test_perceive_rejects_frames_without_sensors() -> None:
 
 def test_evaluation_counts_switches_false_positives_and_hidden_truth() -> None:
     truth = pd.DataFrame(
-        {"frame": [0, 1, 2, 3, 0, 1, 2, 3], "track_id": ["a"] * 4 + ["b"] * 4,
-         "x": [5.0] * 4 + [30.0] * 4, "y": [0.0] * 8, "visibility": [1, 1, 1, 1, 1, 1, 1, 1]}
+        {
+            "frame": [0, 1, 2, 3, 0, 1, 2, 3],
+            "track_id": ["a"] * 4 + ["b"] * 4,
+            "x": [5.0] * 4 + [30.0] * 4,
+            "y": [0.0] * 8,
+            "visibility": [1, 1, 1, 1, 1, 1, 1, 1],
+        }
     )
     pred = pd.DataFrame(
-        {"frame": [0, 1, 2, 3, 2, 1], "track_id": ["p", "p", "q", "q", "r", "s"],
-         "x": [5.1, 5.0, 5.0, 5.0, 12.0, 30.2], "y": [0.0] * 6}
+        {
+            "frame": [0, 1, 2, 3, 2, 1],
+            "track_id": ["p", "p", "q", "q", "r", "s"],
+            "x": [5.1, 5.0, 5.0, 5.0, 12.0, 30.2],
+            "y": [0.0] * 6,
+        }
     )
     m = evaluate_tracks(pred, truth, max_distance=0.5, max_range=25.0)
     # b is beyond range: not counted, and s (on b) is no false positive. r is one.

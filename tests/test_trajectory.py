@@ -25,7 +25,7 @@ from prlp.trajectory.study import displacement_errors
 from prlp.trajectory.training import feature_windows
 
 TINY = TrajectoryParams(
-    hidden_size=16, epochs=3, batch_size=64, t_pred_study=[1, 3], folds=3, max_obs=8
+    hidden_size=16, epochs=3, min_steps=0, batch_size=64, t_pred_study=[1, 3], folds=3, max_obs=8
 )
 
 
@@ -74,6 +74,8 @@ def test_save_load_roundtrip_with_weights_only(model: LSTMPredictor, tmp_path) -
     path = save_model(model, tmp_path / "m" / "traj.pt")
     payload = torch.load(path, weights_only=True)
     assert payload["config"]["t_pred"] == 4
+    recorded = payload["config"]["params"]
+    assert recorded["hidden_size"] == 16 and "folds" not in recorded  # only what training reads
     assert json.loads((tmp_path / "m" / "traj.pt.json").read_text())["target"] == model.target
     loaded = load_model(path)
     h = [np.cumsum(np.ones((6, 2)), axis=0)]
@@ -125,14 +127,14 @@ def test_tiny_real_run_beats_zero_motion(shared_data) -> None:
     test_ids = set(tracks_ids[::4])
     train = features[~features["track_id"].isin(test_ids)]
     test = features[features["track_id"].isin(test_ids)]
-    tp = TrajectoryParams(hidden_size=32, epochs=4, batch_size=64)
+    tp = TrajectoryParams(hidden_size=32, epochs=4, min_steps=0, batch_size=64)
     model = fit_lstm(train, tp, seed=0, t_pred=5)
     windows, _, _ = feature_windows(test, tp, 5)
     ade = displacement_errors(
         model.predict_padded(windows.history, windows.lengths), windows.future
     )[0]
     cv = ConstantVelocityPredictor(5).predict(windows.histories())
-    assert ade.mean() < 0.5 * _zero_motion_ade(windows)
+    assert ade.mean() < 0.2 * _zero_motion_ade(windows)  # measured: 0.041 vs 0.79 m
     assert ade.mean() < 1.5 * displacement_errors(cv, windows.future)[0].mean()
 
 
@@ -144,7 +146,7 @@ def test_cli_train_and_evaluate(synthetic: pd.DataFrame, tmp_path) -> None:
     feats = write_parquet(validate(synthetic, "features"), tmp_path / "f.parquet")
     params = tmp_path / "params.yaml"
     params.write_text(
-        "trajectory:\n  hidden_size: 8\n  epochs: 1\n  t_pred: 3\n  folds: 3\n"
+        "trajectory:\n  hidden_size: 8\n  epochs: 1\n  min_steps: 0\n  t_pred: 3\n  folds: 3\n"
         "  t_pred_study: [1, 2, 3]\n"
     )
     runner = CliRunner()
@@ -166,7 +168,9 @@ def test_cli_train_and_evaluate(synthetic: pd.DataFrame, tmp_path) -> None:
     assert set(data) == {"other", "synthetic"}
     assert len(data["synthetic"]["ade"]["lstm"]) == 3 and data["synthetic"]["t_pred"] == 3
     csv = pd.read_csv(tmp_path / "plots" / "trajectory_synthetic.csv")
-    assert list(csv.columns[:3]) == ["t_pred", "model", "ade"] and len(csv) == 6
+    assert list(csv.columns) == ["t_pred", "ade_lstm", "ade_cv", "fde_lstm", "fde_cv"]
+    assert csv["t_pred"].tolist() == [1, 2, 3]
+    assert csv["ade_cv"].tolist() == pytest.approx(data["synthetic"]["ade"]["cv"], abs=1e-6)
     assert (tmp_path / "plots" / "trajectory_synthetic.png").stat().st_size > 1000
     out = runner.invoke(app, ["trajectory", "train", str(tmp_path / "missing.parquet")])
     assert out.exit_code != 0

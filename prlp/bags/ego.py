@@ -189,6 +189,7 @@ class EgoInterpolator:
             "yaw_rate": table["yaw_rate"].to_numpy(float),
         }
         self.max_gap_ns = int(max_gap_s * 1e9)
+        self._rel = (self.stamps - self.stamps[0]).astype(float)
 
     def at(self, stamp_ns: int) -> EgoState | None:
         """The interpolated ego state at ``stamp_ns``, or None outside the recorded span."""
@@ -197,8 +198,7 @@ class EgoInterpolator:
             or stamp_ns > self.stamps[-1] + self.max_gap_ns
         ):
             return None
-        rel = (self.stamps - self.stamps[0]).astype(float)
         q = float(stamp_ns - self.stamps[0])
-        v = {k: float(np.interp(q, rel, arr)) for k, arr in self.values.items()}
+        v = {k: float(np.interp(q, self._rel, arr)) for k, arr in self.values.items()}
         yaw = float(np.arctan2(np.sin(v["yaw"]), np.cos(v["yaw"])))
         return EgoState(x=v["x"], y=v["y"], yaw=yaw, speed=v["speed"], yaw_rate=v["yaw_rate"])

@@ -53,6 +53,8 @@ def make_bag(
     cloud: Callable[[int], np.ndarray] = default_cloud,
     lidar_stamps: Sequence[int] | None = None,
     lidar_msgtype: str | None = None,
+    compress: bool = False,
+    info_size: tuple[int, int] = (320, 240),
 ) -> Path:
     """Write a small bag with known content.
 
@@ -73,6 +75,8 @@ def make_bag(
         cloud: Sweep index → ``(N, 4)`` points.
         lidar_stamps: Explicit header stamps of the sweeps (ns; default regular).
         lidar_msgtype: Write the LiDAR topic with this (custom, empty-bodied) type instead.
+        compress: Write a compressed bag (lz4 / zstd).
+        info_size: Width and height the camera_info declares (the images are 320×240).
 
     Returns:
         The bag path.
@@ -102,7 +106,7 @@ def make_bag(
             (START_NS + round(k * 1e9 / camera_hz + camera_offset_s * 1e9), 2, k) for k in range(n)
         ]
     events.sort()
-    with BagWriter(path, fmt) as bag:
+    with BagWriter(path, fmt, compress=compress) as bag:
         if lidar_msgtype is not None:
             from rosbags.typesys import get_types_from_msg
 
@@ -159,8 +163,7 @@ def make_bag(
                     log_ns,
                     "camera_optical",
                     K if camera_k is None else camera_k,
-                    320,
-                    240,
+                    *info_size,
                     "/camera/camera_info",
                 )
                 bag.write("/camera/camera_info", msgs.CAMERA_INFO, log_ns, info)

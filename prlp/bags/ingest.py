@@ -140,7 +140,9 @@ def _resolve_sensors(sensors: Sensors | str | Path | None) -> Sensors | None:
     return sensors
 
 
-def _counting(frames: Iterator[SensorFrame], on_frame: Callable[[int], None] | None):
+def _counting(
+    frames: Iterator[SensorFrame], on_frame: Callable[[int], None] | None
+) -> Iterator[SensorFrame]:
     for frame in frames:
         if on_frame is not None:
             on_frame(frame.index)

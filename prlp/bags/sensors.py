@@ -9,11 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from prlp.errors import ConfigError, located
+
+if TYPE_CHECKING:
+    import numpy as np
 
 ROLES = ("camera_image", "camera_info", "lidar", "odometry", "gps", "imu", "detections")
 
@@ -33,7 +37,7 @@ class Extrinsic(BaseModel):
             raise ValueError("give either rpy or quaternion, not both")
         return self
 
-    def matrix(self):  # -> np.ndarray (numpy imported lazily)
+    def matrix(self) -> np.ndarray:
         """4×4 transform sensor frame → base frame."""
         from prlp.bags.decode import homogeneous, quaternion_matrix, rpy_matrix
 

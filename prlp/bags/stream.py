@@ -9,9 +9,11 @@ detections that holds only a few messages at a time.
 
 Bad input policy (each raises :class:`~prlp.errors.BagError` naming the bag and the problem):
 missing topic, wrong message type, no LiDAR or camera topic, header time going backwards on a
-sensor or ego topic, a camera_info with a zero/negative/non-finite focal length, an undecodable
-cloud or image, a missing extrinsic, and a cloud whose points are *all* NaN/inf. Individual
-NaN/inf points are dropped and counted (:attr:`FrameStats.dropped_points`).
+sensor or ego topic, two sweeps (frames) with the same header stamp, every point cloud empty, an
+image whose size differs from its camera_info, a camera_info with a zero/negative/non-finite
+focal length, an undecodable cloud or image, a missing extrinsic, and a cloud whose points are
+*all* NaN/inf. Individual NaN/inf points are dropped and counted
+(:attr:`FrameStats.dropped_points`).
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from prlp.bags import decode, msgs
-from prlp.bags.ego import EgoInterpolator, check_increasing, ego_from_reader, require_topic
+from prlp.bags.ego import EgoInterpolator, ego_from_reader, require_topic
 from prlp.bags.frames import CameraModel, SensorFrame
 from prlp.bags.reader import open_bag, read_messages, topic_types
 from prlp.bags.sensors import Extrinsic, Sensors, autodetect
@@ -153,9 +155,9 @@ class _Nearest:
         self.count += 1
         self.items.append((stamp, payload))
 
-    def passed(self, stamp: int, tol_ns: int, ended: bool) -> bool:
-        """Whether no later message can be closer to ``stamp`` than the ones seen."""
-        return self.topic is None or ended or self.last >= stamp + tol_ns or self.last > stamp
+    def passed(self, stamp: int, ended: bool) -> bool:
+        """Whether no later message can be closer to ``stamp`` than the ones seen (time order)."""
+        return self.topic is None or ended or self.last > stamp
 
     def nearest(self, stamp: int, tol_ns: int) -> tuple[int, Any] | None:
         best = min(self.items, key=lambda it: abs(it[0] - stamp), default=None)
@@ -233,6 +235,7 @@ def iter_frames(
         lidar_to_base: np.ndarray | None = None
         last_trigger = -(2**63)
         n_trigger = 0
+        empty_sweeps = 0
         state = {"index": 0, "t0": None}
 
         def emit(stamp: int, points: np.ndarray | None, image_msg: Any) -> SensorFrame:
@@ -250,6 +253,15 @@ def iter_frames(
                     image = decode.image_bgr(image_msg, compressed)
                 except ValueError as exc:
                     raise BagError(located(bag, f"{sensors.camera_image}: {exc}")) from exc
+                if camera is not None and image.shape[:2] != (camera.height, camera.width):
+                    raise BagError(
+                        located(
+                            bag,
+                            f"{sensors.camera_image}: image size {image.shape[1]}x"
+                            f"{image.shape[0]} differs from {sensors.camera_info}'s "
+                            f"{camera.width}x{camera.height}",
+                        )
+                    )
             det = dets.nearest(stamp, tol) if sensors.detections else None
             if state["t0"] is None:
                 state["t0"] = stamp
@@ -272,7 +284,7 @@ def iter_frames(
         def ready(ended: bool) -> Iterator[SensorFrame]:
             while pending:
                 stamp = pending[0][0]
-                caught_up = images.passed(stamp, tol, False) and dets.passed(stamp, tol, False)
+                caught_up = images.passed(stamp, ended) and dets.passed(stamp, ended)
                 if not ended and not caught_up and len(pending) <= _BUFFER:
                     return
                 yield emit(*pending.popleft())
@@ -289,11 +301,26 @@ def iter_frames(
                 images.push(stamp, message, bag)
             if topic == trigger:
                 if stamp < last_trigger:
-                    check_increasing(np.array([last_trigger, stamp]), bag, topic)
+                    raise BagError(
+                        located(
+                            bag,
+                            f"time goes backwards on {topic}: message {n_trigger} has stamp "
+                            f"{stamp} ns, earlier than the previous {last_trigger} ns",
+                        )
+                    )
+                if stamp == last_trigger:
+                    raise BagError(
+                        located(
+                            bag,
+                            f"duplicate timestamp on {topic}: message {n_trigger} has the same "
+                            f"stamp {stamp} ns as the previous one",
+                        )
+                    )
                 last_trigger = stamp
                 points = None
                 if topic == sensors.lidar:
                     points = _points(message, bag, topic, n_trigger, stats)
+                    empty_sweeps += len(points) == 0
                     if lidar_to_base is None:
                         lidar_to_base = _resolve(
                             message.header.frame_id, bag, sensors, tree, "LiDAR"
@@ -304,6 +331,8 @@ def iter_frames(
         yield from ready(ended=True)
         if stats.n_frames == 0:
             raise BagError(located(bag, f"{trigger} has no messages: no frames to perceive"))
+        if sensors.lidar is not None and empty_sweeps == n_trigger:
+            raise BagError(located(bag, f"{sensors.lidar}: all {n_trigger} point clouds are empty"))
 
 
 def _points(message: Any, bag: Path, topic: str, index: int, stats: FrameStats) -> np.ndarray:

@@ -40,9 +40,10 @@ class BagWriter:
     Args:
         path: Target file (ROS 1) or directory (ROS 2); must not exist.
         fmt: ``ros1``, ``sqlite3`` or ``mcap``.
+        compress: Compress: lz4 chunks (ROS 1), zstd chunks (mcap), zstd messages (sqlite3).
     """
 
-    def __init__(self, path: str | Path, fmt: Format) -> None:
+    def __init__(self, path: str | Path, fmt: Format, compress: bool = False) -> None:
         if fmt not in FORMATS:
             raise ValueError(f"unknown bag format {fmt!r}; expected one of {FORMATS}")
         self.path = Path(path)
@@ -56,12 +57,17 @@ class BagWriter:
             from rosbags.rosbag1 import Writer as Writer1
 
             self._writer: Any = Writer1(self.path)
+            if compress:
+                self._writer.set_compression(Writer1.CompressionFormat.LZ4)
         else:
-            from rosbags.rosbag2 import StoragePlugin
+            from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin
             from rosbags.rosbag2 import Writer as Writer2
 
             plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
             self._writer = Writer2(self.path, version=9, storage_plugin=plugin)
+            if compress:  # zstd chunks (mcap) or zstd messages (sqlite3)
+                mode = CompressionMode.STORAGE if fmt == "mcap" else CompressionMode.MESSAGE
+                self._writer.set_compression(mode, CompressionFormat.ZSTD)
 
     def __enter__(self) -> Self:
         self._writer.open()

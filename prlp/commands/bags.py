@@ -87,6 +87,12 @@ def synth(
         float, typer.Option("--duration", min=0.5, help="Drive length (s).")
     ] = 15.0,
     image: Annotated[str, typer.Option("--image", help="jpeg | raw | none.")] = "jpeg",
+    camera: Annotated[
+        str, typer.Option("--camera", help="vga (640×480, 65°) | kitti (1242×375, 81°).")
+    ] = "vga",
+    compress: Annotated[
+        bool, typer.Option("--compress", help="Compress the bags (lz4 / zstd).")
+    ] = False,
     params: ParamsOpt = None,
 ) -> None:
     """Write synthetic drives (bags + <bag>.truth.parquet) and a sensors.yaml beside them."""
@@ -94,6 +100,7 @@ def synth(
     from prlp.bags.write import FORMATS, bag_target
     from prlp.config import load_params
     from prlp.errors import InputError
+    from prlp.sim.camera import CameraSpec
     from prlp.sim.drive import DriveOptions, synthetic_sensors, write_drive
 
     formats = list(FORMATS) if fmt == "all" else [fmt]
@@ -102,7 +109,10 @@ def synth(
     if image not in ("jpeg", "raw", "none"):
         raise InputError(f"unknown --image {image!r}; expected jpeg, raw or none")
     base_seed = load_params(params).seed if seed is None else seed
-    options = DriveOptions(image=image)  # type: ignore[arg-type]
+    if camera not in ("vga", "kitti"):
+        raise InputError(f"unknown --camera {camera!r}; expected vga or kitti")
+    spec = CameraSpec.kitti() if camera == "kitti" else CameraSpec()
+    options = DriveOptions(image=image, camera=spec, compress=compress)  # type: ignore[arg-type]
     jobs: list[tuple[str, object, int, str | None]] = []
     if from_tracks is not None:
         from prlp.io import read_parquet

@@ -59,6 +59,13 @@ def _labels_path(clusters: Path) -> Path:
     return clusters.with_name(clusters.stem + ".labels.parquet")
 
 
+def _one_blas_thread() -> Any:
+    """Limit BLAS to one thread: on a shared machine OpenBLAS threads spin and run 10× slower."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def _say(message: str) -> None:
     from rich.console import Console
 
@@ -90,7 +97,8 @@ def cluster(
     df, dataset = _features(features, dataset)
     ref = read_json(reference) if reference is not None else None
     _say(f"clustering {len(df)} states of {dataset}")
-    found = discover_levels(df, cfg.risk.clustering, cfg.seed, reference=ref)
+    with _one_blas_thread():
+        found = discover_levels(df, cfg.risk.clustering, cfg.seed, reference=ref)
     description = found.describe()
     description["dataset"] = dataset
     write_parquet(found.labels, _labels_path(output))
@@ -142,10 +150,11 @@ def train(
         ("all", states, data["level"], STATE_COLUMNS),
         ("ttc", states[:, 4:5], data["level_ttc"], ("ttc",)),
     ):
-        results, best, clf = classifier_study(
-            x, y.to_numpy().astype(str), cfg.risk.classifier, cfg.seed, tuple(names),
-            progress=lambda k, key=key: _say(f"{dataset} Φ_{key}: {k} kernel"),
-        )  # fmt: skip
+        with _one_blas_thread():
+            results, best, clf = classifier_study(
+                x, y.to_numpy().astype(str), cfg.risk.classifier, cfg.seed, tuple(names),
+                progress=lambda k, key=key: _say(f"{dataset} Φ_{key}: {k} kernel"),
+            )  # fmt: skip
         clf.save(output, f"phi_{key}")
         study[key] = {k: asdict(r) for k, r in results.items()}
         study["best"][key] = best
@@ -188,10 +197,11 @@ def evaluate(
     kind = trajectory or cfg.risk.trajectory
     if kind not in ("lstm", "cv"):
         raise InputError(f"--trajectory must be lstm or cv, got {kind!r}")
-    result, timeline = evaluate_risk(
-        df, labels, cfg, study["best"]["all"], study["best"].get("ttc"), kind,
-        progress=lambda m: _say(f"{dataset} {m}"),
-    )  # fmt: skip
+    with _one_blas_thread():
+        result, timeline = evaluate_risk(
+            df, labels, cfg, study["best"]["all"], study["best"].get("ttc"), kind,
+            progress=lambda m: _say(f"{dataset} {m}"),
+        )  # fmt: skip
     if metrics is not None:
         update_json(metrics, dataset, result)
     if plots_dir is not None:

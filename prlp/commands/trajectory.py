@@ -5,6 +5,7 @@ Heavy imports (pandas, torch) happen inside the commands so that ``prlp --help``
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -28,7 +29,7 @@ ParamsFile = Annotated[
 def _load(
     features: Path, params_path: Path | None, dataset: str | None = None
 ) -> tuple[Params, pd.DataFrame]:
-    """Params and the validated features table (only ``dataset``'s rows when it has several)."""
+    """Params and the validated features table (only ``dataset``'s rows when it holds several)."""
     from prlp.config import load_params
     from prlp.errors import InputError, located
     from prlp.io import read_parquet
@@ -38,7 +39,12 @@ def _load(
     if not features.exists():
         raise InputError(located(features, "no such features file"))
     table = validate(read_parquet(features), "features", features)
-    if dataset is not None and dataset in set(table["dataset"]):
+    names = set(table["dataset"])
+    if dataset is not None and len(names) > 1:
+        if dataset not in names:
+            raise InputError(
+                located(features, f"no rows of dataset {dataset!r} (has {sorted(names)})")
+            )
         table = table[table["dataset"] == dataset].reset_index(drop=True)
     return params, table
 
@@ -64,6 +70,7 @@ def evaluate(
 
     console = Console(stderr=True)
     params, table = _load(features, params_path, dataset)
+    start = time.perf_counter()
     with console.status(f"{dataset}: cross-validating") as status:
         result = evaluate_study(
             table, params.trajectory, params.seed, dataset, progress=lambda m: status.update(m)
@@ -75,7 +82,8 @@ def evaluate(
     k = horizons.index(result["t_pred"]) if result["t_pred"] in horizons else len(horizons) - 1
     console.print(
         f"{dataset}: ADE at T_pred={horizons[k]}: LSTM {result['ade']['lstm'][k]:.3f} m, "
-        f"constant velocity {result['ade']['cv'][k]:.3f} m ({result['seconds']} s) → {output}"
+        f"constant velocity {result['ade']['cv'][k]:.3f} m ({time.perf_counter() - start:.0f} s)"
+        f" → {output}"
     )
 
 

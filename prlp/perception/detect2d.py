@@ -71,8 +71,9 @@ def filter_boxes(boxes: np.ndarray | None, min_score: float, iou: float) -> np.n
     if boxes is None or len(boxes) == 0:
         return np.zeros((0, 5))
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 5)
-    boxes = boxes[(boxes[:, 4] >= min_score) & (boxes[:, 2] > boxes[:, 0])
-                  & (boxes[:, 3] > boxes[:, 1])]
+    boxes = boxes[
+        (boxes[:, 4] >= min_score) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+    ]
     return nms(boxes, iou)
 
 
@@ -113,8 +114,10 @@ class HogDetector:
         import cv2
 
         factor = max(1.0, self.min_image_height / image.shape[0])
-        work = image if factor == 1.0 else cv2.resize(
-            image, None, fx=factor, fy=factor, interpolation=cv2.INTER_LINEAR
+        work = (
+            image
+            if factor == 1.0
+            else cv2.resize(image, None, fx=factor, fy=factor, interpolation=cv2.INTER_LINEAR)
         )
         rects, weights = self._hog.detectMultiScale(
             work,
@@ -239,7 +242,5 @@ def parse_yolo(out: np.ndarray, person_class: int, min_score: float) -> np.ndarr
         scores = out[:, 4] * out[:, 5 + person_class]
         cx, cy, w, h = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
     keep = scores >= min_score
-    boxes = np.column_stack(
-        [cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2, scores]
-    )[keep]
+    boxes = np.column_stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2, scores])[keep]
     return boxes

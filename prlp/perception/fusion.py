@@ -166,7 +166,9 @@ def fuse(
         inset = 0.15 * (x2 - x1)  # boxes are wider than the body: use their central part
         margin = 0.05 * (y2 - y1)  # a ring at head height may graze the top edge
         inside = (
-            (uv[:, 0] >= x1 + inset) & (uv[:, 0] <= x2 - inset) & (uv[:, 1] >= y1 - margin)
+            (uv[:, 0] >= x1 + inset)
+            & (uv[:, 0] <= x2 - inset)
+            & (uv[:, 1] >= y1 - margin)
             & (uv[:, 1] <= y2 + margin)
         )
         votes[b] = np.bincount(col[inside], minlength=pool)
@@ -176,8 +178,11 @@ def fuse(
         row = np.where(taken | (votes[b] < min_box_points), 0, votes[b])
         if row.max() <= 0:
             continue
-        k = int(np.argmax(row[:n_strong])) if row[:n_strong].max(initial=0) > 0 else \
-            n_strong + int(np.argmax(row[n_strong:]))
+        k = (
+            int(np.argmax(row[:n_strong]))
+            if row[:n_strong].max(initial=0) > 0
+            else n_strong + int(np.argmax(row[n_strong:]))
+        )
         taken[k] = True
         if k < n_strong:
             used[k] = True

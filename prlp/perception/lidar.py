@@ -15,18 +15,23 @@ milliseconds:
 4. **clusters** are 8-connected components of the obstacle occupancy grid (``cluster_cell_m``);
 5. a cluster is a **pedestrian** when its top is ``ped_min_height_m``–``ped_max_height_m`` above
    ground, its bottom at most ``ped_max_bottom_m``, its vertical extent at least
-   ``ped_min_vertical_extent_m`` (not a slice of a car roof or a single ring), its footprint
-   at most ``ped_max_footprint_m``, its width across the viewing ray (√12·σ of the points
-   across the ray) at least ``ped_min_width_m`` (not a pole, nor a sliver of a wall or car
-   side seen at a grazing angle), its depth spread along the ray (σ) at most
-   ``ped_max_depth_std_m`` (a body's visible surface is shallow; a car corner is not) and it
-   has enough points for its range
-   (``min_points_at_10m`` × (10 m / r)², floor 3).
+   ``ped_min_vertical_extent_m`` (not a slice of a car roof or a single ring), its footprint at
+   most ``ped_max_footprint_m``, its width across the viewing ray (√12·σ of the points across the
+   ray) ``ped_min_width_m``–``ped_max_width_m`` (not a pole, nor a sliver of a wall or car side
+   seen at a grazing angle, nor the back of a car), its depth spread along the ray (σ) at most
+   ``ped_max_depth_std_m`` (a body's visible surface is shallow; a car corner is not), its
+   thickness (σ along its thinnest horizontal direction) at least ``ped_min_thickness_m`` when it
+   is at least ``ped_flat_test_width_m`` wide (a body is curved, a wall or car face is flat; a
+   narrow slice of either is flat) and it has enough points for its range (``min_points_at_10m`` ×
+   (10 m / r)², floor 3).
 
 The LiDAR sees only the near surface of a body, so the centroid of its points lies in front of
 the body's centre: for a round cross-section of radius R sampled uniformly across the viewing
-ray, the mean is π/4·R closer to the sensor. R is estimated from the spread of the points
-across the ray (uniform spread: R = √3·σ) and the position is shifted back along the ray.
+ray, the mean is π/4·R closer to the sensor; for an elliptical one (half-width R, half-depth
+d) it is π/4·d. R is estimated from the spread of the points across the ray (uniform spread:
+R = √3·σ), d = ``body_depth_ratio``·R, and the position is shifted back along the ray by π/4·d.
+People are shallower than they are wide (chest depth ≈ 0.6–0.7 × shoulder width), hence the
+default ratio 0.65; a round body (e.g. a cylinder model) has ratio 1.
 """
 
 from __future__ import annotations
@@ -162,7 +167,8 @@ def _lower_plane(ground: np.ndarray, extent: float, cell: float) -> np.ndarray |
     for _ in range(4):
         if keep.sum() < 10:
             break
-        coef = np.linalg.lstsq(a[keep], z[keep], rcond=None)[0]
+        ak = a[keep]
+        coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(3), ak.T @ z[keep])  # normal equations
         keep = z - a @ coef < 0.2
     return (coef[0] + coef[1] * gx + coef[2] * gy).astype(np.float32)
 
@@ -310,15 +316,23 @@ def _pedestrians(
     # a car corner or a wall seen edge-on runs along the ray.
     var_along = np.maximum(u[:, 0] ** 2 * sxx + u[:, 1] ** 2 * syy + 2 * u[:, 0] * u[:, 1] * sxy, 0)
     shallow = np.sqrt(var_along) <= params.ped_max_depth_std_m
+    # Thickness: σ along the thinnest horizontal direction. The visible arc of a body as wide
+    # as a person is curved (σ ≳ 0.04 m); a wall or car face is flat down to the range noise.
+    # A narrow slice of a body (partly occluded) is flat too, so only wide clusters are tested.
+    trace, det = sxx + syy, sxx * syy - sxy**2
+    thinnest = np.sqrt(np.maximum(trace / 2 - np.sqrt(np.maximum(trace**2 / 4 - det, 0)), 0))
+    curved = (thinnest >= params.ped_min_thickness_m) | (width < params.ped_flat_test_width_m)
     if params.surface_correction:
         radius = np.clip(np.sqrt(3.0 * var_lat), *params.body_radius_m)
-        centre = centre + u * (np.pi / 4.0 * radius)[:, None]
+        depth = params.body_depth_ratio * radius  # half-depth of the body along the ray
+        centre = centre + u * (np.pi / 4.0 * depth)[:, None]
     in_range = np.hypot(centre[:, 0], centre[:, 1]) <= max_range
     expected = min_points(rng[sel], params.min_points_at_10m)
     shape = 1.0 - np.clip(np.abs(top[sel] - 1.7) / 1.0, 0.0, 0.8)
     score = np.clip(shape * np.sqrt(np.minimum(1.0, cnt / (3.0 * expected))), 0.05, 1.0)
-    is_strong = strong[sel] & (width >= params.ped_min_width_m) & shallow & in_range
-    is_partial = ~is_strong & (width >= 0.5 * params.ped_min_width_m) & shallow & in_range
+    narrow = (width <= params.ped_max_width_m) & curved
+    is_strong = strong[sel] & (width >= params.ped_min_width_m) & narrow & shallow & in_range
+    is_partial = ~is_strong & (width >= 0.5 * params.ped_min_width_m) & narrow & shallow & in_range
     ids_sel = ids[sel].astype(np.int32)
     return (
         Candidates(centre[is_strong], score[is_strong], ids_sel[is_strong]),

@@ -55,7 +55,8 @@ class FramePerception:
         has_image = frame.image is not None and frame.camera is not None
         has_topic = frame.detections is not None and frame.camera is not None
         self.seen_.update(
-            name for name, ok in (("lidar", has_lidar), ("image", has_image), ("topic", has_topic))
+            name
+            for name, ok in (("lidar", has_lidar), ("image", has_image), ("topic", has_topic))
             if ok
         )
         scan = None
@@ -71,8 +72,11 @@ class FramePerception:
         if boxes is None or frame.camera is None:
             return lidar_only
         fused, used = fusion.fuse(
-            boxes, scan, frame.camera,
-            min_box_points=p.camera.min_box_points, max_range=p.max_range_m,
+            boxes,
+            scan,
+            frame.camera,
+            min_box_points=p.camera.min_box_points,
+            max_range=p.max_range_m,
         )
         rest = Detections(lidar_only.xy[~used], lidar_only.score[~used], lidar_only.source[~used])
         return Detections.concat([fused, rest])
@@ -95,21 +99,31 @@ class FramePerception:
         if kind == "fusion":
             kind = "topic" if has_topic else ("onnx" if p.onnx_model else "hog")
         if kind == "topic":
-            return detect2d.filter_boxes(frame.detections, cam.min_score, cam.nms_iou) \
-                if has_topic else None
+            return (
+                detect2d.filter_boxes(frame.detections, cam.min_score, cam.nms_iou)
+                if has_topic
+                else None
+            )
         if not has_image:
             return None
         if kind == "onnx":
             if self._onnx is None:
                 self._onnx = detect2d.OnnxDetector(
-                    p.onnx_model or "", cam.onnx_input_size, cam.onnx_person_class,
-                    cam.min_score, cam.nms_iou,
+                    p.onnx_model or "",
+                    cam.onnx_input_size,
+                    cam.onnx_person_class,
+                    cam.min_score,
+                    cam.nms_iou,
                 )
             return self._onnx(frame.image)
         if self._hog is None:
             self._hog = detect2d.HogDetector(
-                cam.hog_scale, cam.hog_min_image_height, cam.min_score, cam.nms_iou,
-                cam.hog_stride, cam.hog_hit_threshold,
+                cam.hog_scale,
+                cam.hog_min_image_height,
+                cam.min_score,
+                cam.nms_iou,
+                cam.hog_stride,
+                cam.hog_hit_threshold,
             )
         return self._hog(frame.image)
 
@@ -192,8 +206,12 @@ def _check_inputs(seen: set[str], detector: str, n_frames: int, scene: str) -> N
         raise BagError(
             f"{scene}: no LiDAR or camera topic (frames carry no PointCloud2, Image or detections)"
         )
-    needs = {"lidar": {"lidar"}, "hog": {"image", "lidar"}, "onnx": {"image", "lidar"},
-             "topic": {"topic", "lidar"}}.get(detector)
+    needs = {
+        "lidar": {"lidar"},
+        "hog": {"image", "lidar"},
+        "onnx": {"image", "lidar"},
+        "topic": {"topic", "lidar"},
+    }.get(detector)
     if detector == "lidar" and "lidar" not in seen:
         raise BagError(f"{scene}: detector 'lidar' but the frames carry no LiDAR topic")
     if needs and not (seen & needs):

@@ -163,9 +163,7 @@ class PedestrianTracker:
         f[0, 2] = f[1, 3] = dt
         q = self.params.process_noise**2
         q11, q12, q22 = dt**4 / 4 * q, dt**3 / 2 * q, dt**2 * q
-        qm = np.array(
-            [[q11, 0, q12, 0], [0, q11, 0, q12], [q12, 0, q22, 0], [0, q12, 0, q22]]
-        )
+        qm = np.array([[q11, 0, q12, 0], [0, q11, 0, q12], [q12, 0, q22, 0], [0, q12, 0, q22]])
         track.state = f @ track.state
         track.cov = f @ track.cov @ f.T + qm
 

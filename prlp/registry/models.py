@@ -334,35 +334,35 @@ def register_bundle(
     created: dict[str, ModelVersion] = {}
     base = {**tags, "prlp.bundle": bundle, "prlp.status": "pending", "prlp.run_id": run_id}
     try:
-        for name in MODEL_NAMES:
+        for name in MODEL_NAMES:  # components first; prlp-risk last, carrying the links
             if name not in logged:
                 continue
             ensure_registered_model(client, name, params)
+            links = {f"prlp.version.{n}": v.version for n, v in created.items()}
             # The artifact location, not "models:/<id>": a direct-database store resolves the
             # latter through the *global* tracking URI, not this client's.
             created[name] = with_retries(
-                lambda n=name: client.create_model_version(
+                lambda n=name, t={**base, **links}: client.create_model_version(
                     n,
                     source=logged[n].artifact_location,
                     run_id=run_id,
-                    tags=base,
+                    tags=t,
                     model_id=logged[n].model_id,
+                    await_creation_for=0,
                 ),
                 f"register a version of {name}",
                 params,
                 client.tracking_uri,
             )
-        links = {f"prlp.version.{n}": v.version for n, v in created.items()}
         for name, mv in created.items():
-            for key, value in {**links, "prlp.status": "registered"}.items():
-                with_retries(
-                    lambda n=name, v=mv.version, k=key, val=value: client.set_model_version_tag(
-                        n, v, k, val
-                    ),
-                    f"tag {name} version {mv.version}",
-                    params,
-                    client.tracking_uri,
-                )
+            with_retries(
+                lambda n=name, v=mv.version: client.set_model_version_tag(
+                    n, v, "prlp.status", "registered"
+                ),
+                f"tag {name} version {mv.version}",
+                params,
+                client.tracking_uri,
+            )
     except Exception as exc:
         for name, mv in created.items():
             _quietly(lambda n=name, v=mv.version: client.delete_model_version(n, v))

@@ -287,7 +287,7 @@ def gate_version(
 
 def register_and_gate(
     run_id: str,
-    parts: ModelParts,
+    parts: ModelParts | Path,
     metrics: Mapping[str, Any] | Path,
     params: Params,
     *,
@@ -300,7 +300,7 @@ def register_and_gate(
 
     Args:
         run_id: The retrain (parent) run from :func:`prlp.registry.tracking.log_retrain`.
-        parts: The models on disk.
+        parts: The models on disk, or the directory written by ``RiskPredictor.save``.
         metrics: Content of ``metrics/risk.json`` (or its path, or the metrics directory).
         params: The validated params (``gate`` and ``mlflow`` sections are read).
         example: Input example for ``prlp-risk`` (default: a small synthetic track).
@@ -320,6 +320,8 @@ def register_and_gate(
     mp = params.mlflow
     client = client or make_client(mp)
     risk = _risk_metrics(metrics)
+    if not isinstance(parts, ModelParts):
+        parts = ModelParts.from_predictor_dir(parts)
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
@@ -354,10 +356,8 @@ def _reevaluate_champion(
 
     with tempfile.TemporaryDirectory(prefix="prlp-champion-") as tmp:
         local = with_retries(
-            lambda: mlflow.artifacts.download_artifacts(
-                artifact_uri=f"models:/{RISK}/{champ.version}",
-                dst_path=tmp,
-                tracking_uri=client.tracking_uri,
+            lambda: mlflow.artifacts.download_artifacts(  # source, not models:/ (global URI)
+                artifact_uri=champ.source, dst_path=tmp, tracking_uri=client.tracking_uri
             ),
             "download the champion",
             mp,

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Sequence
@@ -55,7 +56,8 @@ TRUSTED_TYPES: tuple[str, ...] = (
     "builtins.tuple",
     "builtins.slice",
 )
-"""The only types a saved classifier may contain (checked before loading)."""
+"""The only types a saved classifier may contain: every type named in the file is checked against
+this list before loading (skops itself trusts any scikit-learn type by default)."""
 
 
 def make_svm(kernel: str, c: float, n_features: int, seed: int) -> Pipeline:
@@ -375,13 +377,35 @@ class LevelClassifier:
         path = Path(directory) / f"{name}.skops"
         if not path.exists():
             raise InputError(located(path, "no such classifier file"))
-        found = sorted(set(sio.get_untrusted_types(file=path)))
+        found = sorted(stored_types(path) | set(sio.get_untrusted_types(file=path)))
         untrusted = [t for t in found if t not in TRUSTED_TYPES]
         if untrusted:
             raise InputError(located(path, f"refusing untrusted type(s) {', '.join(untrusted)}"))
         pipeline = sio.load(path, trusted=found)
         meta = read_json(Path(directory) / f"{name}.json")
         return cls(pipeline, meta["kernel"], meta["features"], meta["prob_a"], meta["prob_b"])
+
+
+def stored_types(path: Path) -> set[str]:
+    """Every ``module.Class`` named in a skops file's schema (the allow-list is checked on all)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as zf:
+            schema = json.loads(zf.read("schema.json"))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise InputError(located(path, f"not a skops file ({exc})")) from exc
+    found: set[str] = set()
+    stack: list[object] = [schema]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, dict):
+            if "__class__" in node:
+                found.add(f"{node.get('__module__', '')}.{node['__class__']}")
+            stack.extend(node.values())
+        elif isinstance(node, list):
+            stack.extend(node)
+    return found
 
 
 def prediction_speed(predict: object, x: np.ndarray, rows: int, seed: int, repeats: int = 3) -> float:

@@ -23,7 +23,7 @@ import numpy as np
 from scipy import sparse
 from sklearn.decomposition import PCA, KernelPCA
 from sklearn.kernel_approximation import Nystroem
-from sklearn.manifold import spectral_embedding
+from scipy.linalg import eigh
 from sklearn.neighbors import NearestNeighbors
 
 CHUNK_ROWS = 50_000
@@ -119,6 +119,24 @@ def gaussian_knn_graph(z: np.ndarray, n_neighbors: int) -> tuple[sparse.csr_matr
     return w.maximum(w.T).tocsr(), sigma
 
 
+def laplacian_eigenmap(graph: sparse.csr_matrix, n_components: int) -> np.ndarray:
+    """First ``n_components`` eigenvectors of the normalised Laplacian, scaled by ``1/√degree``.
+
+    The same embedding as ``sklearn.manifold.spectral_embedding(..., drop_first=False)``, but from
+    a dense symmetric eigensolver: trajectory states form near-disconnected chains in a kNN graph,
+    whose almost-degenerate eigenvalues make ARPACK take minutes where ``eigh`` takes seconds.
+    Signs are fixed so that each vector's largest-magnitude entry is positive.
+    """
+    degree = np.asarray(graph.sum(axis=1)).ravel()
+    inv_sqrt = 1.0 / np.sqrt(np.maximum(degree, 1e-12))
+    adjacency = graph.multiply(inv_sqrt[:, None]).multiply(inv_sqrt[None, :]).toarray()
+    n = len(adjacency)
+    _, vectors = eigh(adjacency, subset_by_index=[n - n_components, n - 1])
+    vectors = vectors[:, ::-1] * inv_sqrt[:, None]
+    signs = np.sign(vectors[np.argmax(np.abs(vectors), axis=0), np.arange(n_components)])
+    return vectors * np.where(signs == 0, 1.0, signs)
+
+
 @dataclass
 class SpectralEmbedding:
     """Laplacian eigenmap of a Gaussian kNN graph, exact or on a sample plus extension.
@@ -151,13 +169,7 @@ class SpectralEmbedding:
         )
         anchors = z[take]
         graph, self._sigma = gaussian_knn_graph(anchors, self.n_neighbors)
-        embedding = spectral_embedding(
-            graph,
-            n_components=min(self.n_components, len(anchors) - 1),
-            eigen_solver="arpack",
-            random_state=self.random_state,
-            drop_first=False,
-        )
+        embedding = laplacian_eigenmap(graph, min(self.n_components, len(anchors) - 1))
         self._anchors, self._anchor_embedding = anchors, embedding
         self._nn = NearestNeighbors(n_neighbors=min(self.n_neighbors, len(anchors))).fit(anchors)
         if not self.approximate:

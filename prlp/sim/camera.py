@@ -26,7 +26,8 @@ class CameraSpec:
     Attributes:
         width: Image width (px).
         height: Image height (px).
-        k: 3×3 intrinsics (default f = 500 px: a 65° horizontal field of view at 640 px).
+        k: 3×3 intrinsics (default f = 500 px: a 65° horizontal field of view at 640 px;
+            :meth:`kitti` gives KITTI's 1242×375 at 81°, better for replayed KITTI tracks).
         position: Optical centre in ``base_link`` (m).
     """
 
@@ -34,6 +35,12 @@ class CameraSpec:
     height: int = 480
     k: np.ndarray = field(default_factory=_default_k)
     position: tuple[float, float, float] = (1.7, 0.0, 1.5)
+
+    @classmethod
+    def kitti(cls) -> CameraSpec:
+        """A KITTI-like camera: 1242×375, f = 721 px (81° horizontal field of view)."""
+        k = np.array([[721.5, 0.0, 621.0], [0.0, 721.5, 187.5], [0.0, 0.0, 1.0]])
+        return cls(width=1242, height=375, k=k)
 
     def to_optical(self, base_xyz: np.ndarray) -> np.ndarray:
         """``(N, 3)`` base-frame points → camera optical frame (x right, y down, z forward)."""

@@ -2,22 +2,22 @@
 
 Sensor set-up (all in ``base_link``: origin rear-axle midpoint, x forward, y left, z up):
 
-====================  ==============================================  ========================
-topic                 message                                         rate
-====================  ==============================================  ========================
-``/velodyne_points``  PointCloud2, frame ``velodyne`` at (1.5, 0, 1.8)  10 Hz (32 beams, 0.2°)
-``/camera/image_raw``  Image bgr8, or ``/camera/image_raw/compressed``  10 Hz, +12 ms after the
-                      (JPEG) — frame ``camera_optical``                 sweep
-``/camera/camera_info``  CameraInfo 640×480, f = 500 px                  with every image
-``/odom``             Odometry ``odom`` → ``base_link``                  50 Hz
-``/detections``       vision_msgs/Detection2DArray (ground-truth boxes   with every image
-                      of visible pedestrians, jittered, 10 % missed)
-``/tf_static``        base_link → velodyne, base_link → camera_link      once
-                      (1.7, 0, 1.5) → camera_optical (rpy −90°, 0, −90°)
-====================  ==============================================  ========================
+* ``/velodyne_points``: PointCloud2, frame ``velodyne`` at (1.5, 0, 1.8) m, no rotation; 10 Hz,
+  32 beams (−30.67°…+10.67°), 0.2° azimuth steps (57,600 rays, ~50k returns), 80 m range,
+  σ = 2 cm range noise, 2 % dropout; points packed as x, y, z, intensity, ring, time (22 bytes).
+* ``/camera/image_raw/compressed`` (JPEG; ``image="raw"``: ``/camera/image_raw``, bgr8): 10 Hz,
+  stamped 12 ms after the sweep, frame ``camera_optical``; ``/camera/camera_info`` with every
+  image: 640×480, f = 500 px (65° horizontal field of view), or KITTI's 1242×375, f = 721 px
+  (:meth:`CameraSpec.kitti`).
+* ``/odom``: Odometry ``odom`` → ``base_link`` at 50 Hz (pose, forward speed, yaw rate).
+* ``/detections``: vision_msgs/Detection2DArray with every image: the true boxes of the
+  pedestrians in view within ``truth_range_m``, ±2 px jitter, 10 % missed, score 0.6–0.95.
+* ``/tf_static`` (once): base_link → velodyne, base_link → camera_link at (1.7, 0, 1.5) m,
+  camera_link → camera_optical (rpy −90°, 0, −90°).
 
 Ground truth is written beside the bag as ``<bag>.truth.parquet`` in the TRACKS schema: one row
-per pedestrian and LiDAR sweep (``frame`` = sweep index = :attr:`SensorFrame.index`), ``x, y`` in
+per pedestrian and LiDAR sweep (``frame`` = sweep index = :attr:`SensorFrame.index`; ``scene`` =
+:func:`prlp.bags.ingest.scene_name` of the bag, as ingest names it), ``x, y`` in
 ``base_link``, plus ``range_m``, ``n_points`` (LiDAR returns on the pedestrian), ``in_camera``,
 the image box ``box_x1..box_y2`` (NaN when out of view) and ``visible`` = within
 ``truth_range_m``, inside the camera's field of view and hit by at least one LiDAR ray (not fully
@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from prlp.bags import msgs
+from prlp.bags.ingest import scene_name
 from prlp.bags.sensors import Extrinsic, Sensors
 from prlp.bags.write import FORMATS, BagWriter, Format
 from prlp.errors import InputError, located
@@ -72,6 +73,7 @@ class DriveOptions:
         detections: Record a ``Detection2DArray`` topic.
         tf_static: Record ``/tf_static`` (off: extrinsics come from the sensors file).
         truth_range_m: Farthest pedestrian counted as visible in the truth (m).
+        compress: Compress the bag (lz4 / zstd; about a third smaller).
         lidar: The LiDAR model.
         camera: The camera.
     """
@@ -83,6 +85,7 @@ class DriveOptions:
     detections: bool = True
     tf_static: bool = True
     truth_range_m: float = 40.0
+    compress: bool = False
     lidar: lidar_sim.LidarModel = field(default_factory=lidar_sim.LidarModel)
     camera: CameraSpec = field(default_factory=CameraSpec)
 
@@ -237,7 +240,7 @@ def write_drive(
     tmp = out.with_name(f".{out.name}.tmp{os.getpid()}" + (".bag" if fmt == "ros1" else ""))
     _remove(tmp)
     try:
-        truth = _record(world, tmp, fmt, seed, duration, opt, scene_name=out.name.split(".")[0])
+        truth = _record(world, tmp, fmt, seed, duration, opt, scene_name=scene_name(out))
         _remove(out)
         os.replace(tmp, out)
     finally:
@@ -284,7 +287,7 @@ def _record(
     events.sort()
     truth_rows: list[dict[str, object]] = []
     k_cam = opt.camera.k
-    with BagWriter(path, fmt) as bag:
+    with BagWriter(path, fmt, compress=opt.compress) as bag:
         if opt.tf_static:
             bag.write(
                 TOPICS["tf_static"],

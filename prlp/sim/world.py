@@ -233,7 +233,8 @@ def scenario_world(
     if scenario in ("crossing", "walking_along"):
         n_walkers = 1 if scenario == "crossing" else int(rng.integers(2, 5))
         for _ in range(n_walkers):
-            side = rng.choice([-1.0, 1.0])
+            # a right-turning ego crosses the right sidewalk at the side road: walkers keep left
+            side = 1.0 if maneuver == "right_turn" else rng.choice([-1.0, 1.0])
             ws = rng.uniform(1.0, 1.6) * rng.choice([-1.0, 1.0])
             x0 = rng.uniform(0.15, 0.9) * (s_event + 25.0)
             y0 = side * rng.uniform(6.5, 8.0)

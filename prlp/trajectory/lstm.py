@@ -6,8 +6,10 @@ from a literal reading of the paper, and why (measured in ``benchmarks/bench_tra
 * **Inputs** are built per observed step ``j`` from the history: the position relative to the last
   observed point (translation normalisation), the step displacement ``p_j − p_{j−1}`` (eqs. 2–3
   times Δt) and the absolute vehicle-frame position (which carries the ego-motion geometry), plus
-  ego speed and yaw rate when ``extra_inputs`` is on. Every channel is standardised with the
-  training set's mean and standard deviation.
+  ego speed and yaw rate when ``extra_inputs`` is on (missing values → 0). Every channel is
+  standardised with the training set's mean and standard deviation. Histories shorter than
+  ``max_obs`` are padded at the front and flagged by a validity channel, so one unpacked LSTM
+  call serves a whole batch (packed sequences measured 1.2–1.8× slower to train).
 * **Target** (``trajectory.target``): ``absolute`` positions (the paper), the ``offset`` from the
   last observed point, or the ``residual_cv`` over the constant-velocity extrapolation (default).
   The network output is scaled by the training targets' standard deviation, so the loss stays the
@@ -51,6 +53,25 @@ def step_features(history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     )
 
 
+def reference(target: str, history: np.ndarray, t_pred: int) -> np.ndarray:
+    """What the network's output is added to: 0, the last point, or constant velocity.
+
+    Args:
+        target: ``absolute``, ``offset`` or ``residual_cv``.
+        history: ``(n, L, c)`` right-aligned histories (at least two valid rows each).
+        t_pred: Horizon (frames).
+
+    Returns:
+        ``(n, t_pred, 2)`` reference positions.
+    """
+    last = history[:, -1, :2]
+    if target == "absolute":
+        return np.zeros((len(history), t_pred, 2))
+    if target == "offset":
+        return np.repeat(last[:, None, :], t_pred, axis=1)
+    return constant_velocity(last, last - history[:, -2, :2], t_pred)
+
+
 def pad_histories(
     histories: Sequence[np.ndarray], max_obs: int, channels: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -71,6 +92,7 @@ def pad_histories(
         out[i, max_obs - k :] = h
         out[i, : max_obs - k] = h[0]
         lengths[i] = k
+    np.nan_to_num(out[:, :, 2:], copy=False)  # missing ego speed / yaw rate
     return out, lengths
 
 
@@ -160,20 +182,11 @@ class LSTMPredictor:
         std = self.nets_[0].in_std.numpy()
         return torch.from_numpy(((feats - mean) / std).astype(np.float32))
 
-    def reference(self, history: np.ndarray) -> np.ndarray:
-        """What the target is relative to: 0, the last point, or the constant-velocity guess."""
-        last = history[:, -1, :2]
-        if self.target == "absolute":
-            return np.zeros((len(history), self.t_pred, 2))
-        if self.target == "offset":
-            return np.repeat(last[:, None, :], self.t_pred, axis=1)
-        return constant_velocity(last, last - history[:, -2, :2], self.t_pred)
-
     def decode(self, out: np.ndarray, history: np.ndarray) -> np.ndarray:
         """Positions from normalised network outputs."""
         mean = self.nets_[0].out_mean.numpy()
         std = self.nets_[0].out_std.numpy()
-        return self.reference(history) + out * std + mean
+        return reference(self.target, history, self.t_pred) + out * std + mean
 
     def __repr__(self) -> str:
         return (

@@ -22,13 +22,11 @@ MODELS = {"lstm": "LSTM", "cv": "constant velocity"}
 
 
 def write_plot_csv(result: dict[str, Any], path: str | Path) -> Path:
-    """Write ``t_pred,model,ade,fde`` rows (one per horizon and model) for ``dvc plots``."""
-    lines = ["t_pred,model,ade,fde"]
-    for model in MODELS:
-        for t, ade, fde in zip(
-            result["t_pred_study"], result["ade"][model], result["fde"][model], strict=True
-        ):
-            lines.append(f"{t},{model},{ade:.6f},{fde:.6f}")
+    """Write ``t_pred,ade_lstm,ade_cv,fde_lstm,fde_cv``, one row per horizon, for ``dvc plots``."""
+    lines = ["t_pred," + ",".join(f"{m}_{k}" for m in ("ade", "fde") for k in MODELS)]
+    for i, t in enumerate(result["t_pred_study"]):
+        cells = [f"{result[m][k][i]:.6f}" for m in ("ade", "fde") for k in MODELS]
+        lines.append(f"{t}," + ",".join(cells))
     path = Path(path)
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")

@@ -8,7 +8,6 @@ network is trained for each ``T``.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -51,10 +50,9 @@ def evaluate_study(
 
     Returns:
         ``{"t_pred", "t_pred_study", "ade": {"lstm", "cv"}, "fde": {"lstm", "cv"}, "n_windows",
-        "n_tracks", "folds", "repeats", "study_mode", "seconds"}``; lists follow
-        ``t_pred_study``.
+        "n_tracks", "folds", "repeats", "study_mode"}``; lists follow ``t_pred_study``. No timings:
+        the result is a DVC metrics entry and must be byte-identical run after run.
     """
-    start = time.perf_counter()
     horizons = sorted(params.t_pred_study)
     t_max = horizons[-1]
     by_t = {t: feature_windows(features, params, t) for t in horizons}
@@ -111,7 +109,6 @@ def evaluate_study(
         "folds": params.folds,
         "repeats": params.repeats,
         "study_mode": params.study_mode,
-        "seconds": round(time.perf_counter() - start, 1),
     }
 
 

@@ -11,8 +11,26 @@ import torch
 
 from prlp.config import TrajectoryParams
 from prlp.errors import InputError
-from prlp.trajectory.lstm import LSTMPredictor, TrajectoryNet, step_features
+from prlp.trajectory.lstm import LSTMPredictor, TrajectoryNet, reference, step_features
 from prlp.trajectory.windows import Windows, infer_fps, input_columns, make_windows, track_arrays
+
+# The params keys training reads: the model records exactly these (the study-only keys would make
+# the model's bytes depend on settings that do not change it).
+TRAINING_KEYS = (
+    "min_obs",
+    "max_obs",
+    "hidden_size",
+    "num_layers",
+    "target",
+    "extra_inputs",
+    "ensemble",
+    "epochs",
+    "min_steps",
+    "batch_size",
+    "learning_rate",
+    "weight_decay",
+    "threads",
+)
 
 
 @contextlib.contextmanager
@@ -88,15 +106,7 @@ def fit_windows(
     in_mean = feats[valid].mean(axis=0)
     in_std = np.maximum(feats[valid].std(axis=0), 1e-6)
     in_mean[-1], in_std[-1] = 0.0, 1.0  # the validity flag stays 0/1
-    template = LSTMPredictor(
-        [TrajectoryNet(feats.shape[2], 1, 1, t_pred)],
-        t_pred=t_pred,
-        input_columns=columns,
-        fps=fps,
-        max_obs=params.max_obs,
-        target=params.target,
-    )
-    residual = windows.future - template.reference(windows.history)
+    residual = windows.future - reference(params.target, windows.history, t_pred)
     out_mean = residual.reshape(-1, 2).mean(axis=0)
     out_std = max(float(residual.std()), 1e-6)
     x = torch.from_numpy(((feats - in_mean) / in_std).astype(np.float32))
@@ -122,7 +132,7 @@ def fit_windows(
         fps=fps,
         max_obs=params.max_obs,
         target=params.target,
-        config=params.model_dump(),
+        config={key: getattr(params, key) for key in TRAINING_KEYS} | {"t_pred": t_pred},
     )
 
 

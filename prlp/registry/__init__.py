@@ -1,0 +1,14 @@
+"""MLflow side of PRLP: run logging, model registration, the pyfunc risk model, promotion gate.
+
+Modules (import them directly; this package imports nothing heavy):
+
+* :mod:`prlp.registry.client`: client factory (tracking URI order, artifacts under the work
+  dir), retry policy, :class:`~prlp.registry.client.RegistryUnavailableError`.
+* :mod:`prlp.registry.tracking`: :func:`~prlp.registry.tracking.log_retrain` (parent run +
+  child per dataset, params, metrics, figures, lineage).
+* :mod:`prlp.registry.models`: the three registered models and their all-or-nothing
+  registration.
+* :mod:`prlp.registry.gate`: the pure promotion rule (:func:`~prlp.registry.gate.decide`).
+* :mod:`prlp.registry.promotion`: aliases, the registry lock,
+  :func:`~prlp.registry.promotion.register_and_gate`.
+"""

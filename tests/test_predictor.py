@@ -1,0 +1,113 @@
+"""RiskPredictor: eq. 20 sequences, the risk schema, save/load round trips, a real-data check."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from prlp import LEVELS
+from prlp.config import ClassifierParams, ClusteringParams, TrajectoryParams
+from prlp.features.kinematics import time_to_collision
+from prlp.predictor import RiskPredictor
+from prlp.risk.levels import discover_levels
+from prlp.risk.naming import STATE_COLUMNS
+from prlp.risk.synthetic import crossing_features
+from prlp.risk.training import fit_classifier
+from prlp.schema import probability_column, validate
+from prlp.trajectory import ConstantVelocityPredictor
+
+FAST_CLUSTERING = ClusteringParams(k_min=4, k_max=4, method="kpca_kmc", silhouette_sample=500)
+
+
+@pytest.fixture(scope="module")
+def setup() -> tuple[pd.DataFrame, RiskPredictor]:
+    features = crossing_features(40, frames=20, seed=3)
+    found = discover_levels(features, FAST_CLUSTERING, seed=0)
+    states = features[list(STATE_COLUMNS)].to_numpy()
+    phi = fit_classifier(
+        states, found.labels["level"].to_numpy(), "cubic", ClassifierParams(folds=3), 0,
+        STATE_COLUMNS, platt=True,
+    )  # fmt: skip
+    phi_ttc = fit_classifier(
+        states[:, 4:5], found.labels["level_ttc"].to_numpy(), "linear", ClassifierParams(), 0, ("ttc",)
+    )
+    predictor = RiskPredictor(ConstantVelocityPredictor(t_pred=5, fps=6.5), phi, phi_ttc)
+    return features, predictor
+
+
+def test_predict_gives_the_risk_table(setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
+    features, predictor = setup
+    risk = predictor.predict(features)
+    validate(risk, "risk")
+    # 40 tracks of 20 frames: origins at positions 3..19 (min_obs 4), 5 horizons each
+    assert len(risk) == 40 * 17 * 5
+    assert set(risk.k) == {1, 2, 3, 4, 5}
+    assert set(risk.level) <= set(LEVELS)
+    proba = risk[[probability_column(level) for level in LEVELS]].to_numpy()
+    np.testing.assert_allclose(proba.sum(axis=1), 1.0, atol=1e-9)
+    assert "level_ttc" in risk
+
+
+def test_predicted_states_follow_eqs_2_to_4(setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
+    features, predictor = setup
+    track = features[features.track_id == features.track_id.iloc[0]].reset_index(drop=True)
+    risk = predictor.predict(track)
+    row = risk[(risk.frame == 10) & (risk.k == 1)].iloc[0]
+    obs = track.set_index("frame")
+    # constant velocity: first predicted step repeats the last observed step
+    step = obs.loc[10, ["x", "y"]].to_numpy(float) - obs.loc[9, ["x", "y"]].to_numpy(float)
+    np.testing.assert_allclose([row.x, row.y], obs.loc[10, ["x", "y"]].to_numpy(float) + step)
+    np.testing.assert_allclose([row.vx, row.vy], step * 6.5)
+    assert row.ttc == pytest.approx(float(time_to_collision(row.x, row.y, row.vx, row.vy)))
+
+
+def test_save_load_round_trip_cv(tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
+    features, predictor = setup
+    predictor.save(tmp_path / "p")
+    loaded = RiskPredictor.load(tmp_path / "p")
+    pd.testing.assert_frame_equal(loaded.predict(features), predictor.predict(features))
+
+
+def test_save_load_round_trip_lstm(tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
+    from prlp.trajectory import fit_lstm
+
+    features, predictor = setup
+    lstm = fit_lstm(features, TrajectoryParams(epochs=1, hidden_size=8), seed=0)
+    composed = RiskPredictor(lstm, predictor.phi_all)
+    composed.save(tmp_path / "p")
+    assert not any(p.suffix == ".pkl" for p in (tmp_path / "p").iterdir())
+    loaded = RiskPredictor.load(tmp_path / "p")
+    pd.testing.assert_frame_equal(loaded.predict(features), composed.predict(features))
+
+
+def test_short_tracks_give_no_rows(setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
+    features, predictor = setup
+    short = features.groupby("track_id").head(3)
+    assert len(predictor.predict(short)) == 0
+
+
+@pytest.mark.shared_data
+def test_real_kitti_levels(shared_data: Path) -> None:
+    from prlp.config import FeatureParams, ImportParams
+    from prlp.datasets.kitti import load_kitti
+    from prlp.features import compute_features
+    from tests.conftest import shared_subdir
+
+    tracks = load_kitti(shared_subdir(shared_data, "kitti-tracking"), ImportParams())
+    features = compute_features(tracks, FeatureParams())
+    found = discover_levels(features, FAST_CLUSTERING, seed=0)
+    levels = found.labels["level"]
+    assert set(levels) == set(LEVELS)
+    c = found.describe()["levels"]
+    # the naming rule's meaning holds on real data
+    assert max(c["Dangerous"]["ttc"], c["Alert"]["ttc"]) < min(
+        c["Jointly Safe"]["ttc"], c["Independently Safe"]["ttc"]
+    )
+    states = features[list(STATE_COLUMNS)].to_numpy()
+    phi = fit_classifier(states, levels.to_numpy(), "cubic", ClassifierParams(), 0, STATE_COLUMNS)
+    assert np.mean(phi.predict(states) == levels.to_numpy()) > 0.95
+    risk = RiskPredictor(ConstantVelocityPredictor(), phi).predict(features)
+    assert len(risk) > 1000
