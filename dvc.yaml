@@ -109,8 +109,9 @@ stages:
             cache: false
         - plots/trajectory_${item}.csv:
             cache: false
+            template: ade          # .dvc/plots/ade.json: LSTM and CV curves from one CSV
             x: t_pred
-            y: ade
+            y: ade_lstm
             title: ADE against the prediction horizon (${item})
             x_label: T_pred (frames)
             y_label: ADE (m)

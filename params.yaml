@@ -64,6 +64,7 @@ risk:
     exact_max_states: 4000    # above this many states: Nystroem KPCA / sampled spectral + extension
     nystrom_components: 300   # Nystroem landmark count of the approximation
     silhouette_sample: 2000   # states sampled to compute silhouettes (standard error ~0.01)
+    min_cluster_share: 0.02   # a partition with a smaller cluster is degenerate (loses method choice)
   classifier:
     kernels: [linear, quadratic, cubic, gaussian]  # SVM kernels compared; paper: the same four
     c: 10.0                   # SVM box constraint C
@@ -129,6 +130,7 @@ ingest:
     process_noise: 1.0        # constant-velocity Kalman process noise, acceleration std (m/s^2)
     measurement_noise_m: 0.1  # position measurement noise std (m)
     initial_speed_sigma: 2.0  # velocity std of a new track (m/s)
+    fill_gaps: true           # fill gaps of <= max_misses frames a track survives with predictions (source "coasted")
 
 orchestration:
   task_runner: threads        # threads | dask | ray | sequential (env PRLP_TASK_RUNNER overrides)

@@ -25,6 +25,7 @@ from flows import runners, versioning
 from flows.bagstore import INGESTED, Layout, read_manifest
 from flows.project import project_params
 from prlp.config import Params
+from prlp.io import read_parquet
 
 
 @dataclass
@@ -167,5 +168,15 @@ def retrain(
 
 
 def _bag_ids(root: Path, params: Params) -> list[str]:
+    """Bags behind the training data (none unless ``bags`` is one of the datasets).
+
+    The pipeline's own bag manifest (``import@bags``) when present, else the ingest flow's.
+    """
+    if "bags" not in params.datasets:
+        return []
+    pipeline = root / "data" / "interim" / "bags" / "manifest.parquet"
+    if pipeline.exists():
+        table = read_parquet(pipeline)
+        return sorted(table.loc[table["status"] == "ok", "bag_id"])
     manifest = read_manifest(Layout.from_params(root, params.orchestration).manifest)
     return sorted(manifest.loc[manifest["status"] == INGESTED, "bag_id"])

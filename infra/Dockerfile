@@ -26,12 +26,11 @@ RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0
 COPY pyproject.toml README.md ./
 COPY prlp ./prlp
 COPY flows ./flows
-RUN pip install . boto3==1.44.5 dvc-s3==3.3.0
+RUN pip install . boto3==1.44.5 dvc-s3==3.3.0 Flask-WTF==1.3.0
 
-COPY params.yaml prefect.yaml ./
+COPY params.yaml prefect.yaml dvc.yaml .dvcignore ./
+COPY .dvc/config ./.dvc/config
 COPY infra ./infra
-COPY data/sensors.yaml* ./data/
-COPY dvc.yaml* ./
 
 RUN useradd --create-home --uid 10001 prlp \
     && mkdir -p /srv/prlp \

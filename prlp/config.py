@@ -126,6 +126,7 @@ class ClusteringParams(Section):
     exact_max_states: int = Field(4000, ge=100)
     nystrom_components: int = Field(300, ge=10)
     silhouette_sample: int = Field(2000, ge=100)
+    min_cluster_share: float = Field(0.02, ge=0, lt=0.5)
 
     @model_validator(mode="after")
     def _k_range(self) -> ClusteringParams:
@@ -218,6 +219,7 @@ class TrackerParams(Section):
     process_noise: float = Field(1.0, gt=0)
     measurement_noise_m: float = Field(0.1, gt=0)
     initial_speed_sigma: float = Field(2.0, gt=0)
+    fill_gaps: bool = True
 
 
 class IngestParams(Section):

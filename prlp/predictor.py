@@ -1,5 +1,7 @@
-"""The composed risk predictor (paper eq. 20): trajectory model → features of predicted states →
-risk-level classifier → future risk-level sequence.
+"""The composed risk predictor of paper eq. 20: trajectory → predicted states → levels.
+
+Trajectory model → features of predicted states → risk-level classifier → future risk-level
+sequence.
 
 :class:`RiskPredictor` is the one object shared by evaluation (``prlp risk evaluate``), the MLflow
 pyfunc model and ``prlp predict``. For every observed state with at least ``min_obs`` frames of

@@ -277,3 +277,16 @@ def test_cli_ingests_a_bag_given_by_path_by_copying_it(harness, bag_dir, tmp_pat
     assert "ingest: 1 ingested, 0 quarantined" in result.output
     assert bag.exists() and (project / "data" / "raw" / "yielding.bag").exists()
     assert "not a DVC repository" in result.output
+
+
+def test_ray_runner_without_prefect_ray_is_a_clear_config_error(monkeypatch):
+    import importlib.util
+
+    from flows.runners import resolve, task_runner
+    from prlp.config import OrchestrationParams
+    from prlp.errors import ConfigError
+
+    if importlib.util.find_spec("prefect_ray") is not None:
+        pytest.skip("prefect-ray is installed")
+    with pytest.raises(ConfigError, match="pip install prefect-ray"):
+        task_runner(resolve(OrchestrationParams(task_runner="ray")))

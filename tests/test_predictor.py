@@ -32,7 +32,12 @@ def setup() -> tuple[pd.DataFrame, RiskPredictor]:
         STATE_COLUMNS, platt=True,
     )  # fmt: skip
     phi_ttc = fit_classifier(
-        states[:, 4:5], found.labels["level_ttc"].to_numpy(), "linear", ClassifierParams(), 0, ("ttc",)
+        states[:, 4:5],
+        found.labels["level_ttc"].to_numpy(),
+        "linear",
+        ClassifierParams(),
+        0,
+        ("ttc",),
     )
     predictor = RiskPredictor(ConstantVelocityPredictor(t_pred=5, fps=6.5), phi, phi_ttc)
     return features, predictor
@@ -71,7 +76,9 @@ def test_save_load_round_trip_cv(tmp_path: Path, setup: tuple[pd.DataFrame, Risk
     pd.testing.assert_frame_equal(loaded.predict(features), predictor.predict(features))
 
 
-def test_save_load_round_trip_lstm(tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
+def test_save_load_round_trip_lstm(
+    tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor]
+) -> None:
     from prlp.trajectory import fit_lstm
 
     features, predictor = setup

@@ -24,9 +24,9 @@ from test_registry_support import (
     REPO,
     free_port,
     make_predictor,
-    mlflow_server,
     risk_metrics,
     server_env,
+    start_server,
     stop,
     wait_http,
     write_metrics_dir,
@@ -78,38 +78,58 @@ def monkeypatch_module():
 
 
 @pytest.fixture(scope="module")
-def sqlite_server(tmp_path_factory):
-    root = tmp_path_factory.mktemp("mlflow-sqlite")
+def servers(tmp_path_factory):
+    """Both servers, started in parallel (start-up dominates): ``{"sqlite": url, "postgres": ...}``.
+
+    PostgreSQL gets a fresh database, dropped afterwards; without PostgreSQL its entry is the
+    reason to skip.
+    """
+    root = tmp_path_factory.mktemp("mlflow")
     t0 = time.monotonic()
-    with mlflow_server(f"sqlite:///{root}/mlflow.db", root) as url:
-        print(f"sqlite mlflow server up in {time.monotonic() - t0:.1f} s")
-        yield url
+    procs = {"sqlite": start_server(f"sqlite:///{root}/mlflow.db", root)}
+    admin, db, out = None, None, {}
+    try:
+        import psycopg2
+
+        admin = psycopg2.connect(f"{PG_ADMIN}/postgres", connect_timeout=3)
+        admin.autocommit = True
+        db = f"prlp_test_{uuid.uuid4().hex[:10]}"
+        with admin.cursor() as cur:
+            cur.execute(f'CREATE DATABASE "{db}"')
+        (root / "pg").mkdir()
+        procs["postgres"] = start_server(f"{PG}/{db}", root / "pg")
+    except Exception as exc:  # no driver or no server
+        out["postgres"] = f"PostgreSQL not reachable at {PG_ADMIN} ({str(exc).strip()})"
+    try:
+        for name, (proc, url) in procs.items():
+            wait_http(f"{url}/health", proc)
+            out[name] = url
+        print(f"mlflow servers {sorted(procs)} up in {time.monotonic() - t0:.1f} s")
+        yield out
+    finally:
+        for proc, _ in procs.values():
+            stop(proc)
+        if admin is not None:
+            with admin.cursor() as cur:
+                if db:
+                    cur.execute(
+                        "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = %s",
+                        (db,),
+                    )
+                    cur.execute(f'DROP DATABASE IF EXISTS "{db}"')
+            admin.close()
 
 
 @pytest.fixture(scope="module")
-def postgres_server(tmp_path_factory):
-    psycopg2 = pytest.importorskip("psycopg2")
-    try:
-        admin = psycopg2.connect(f"{PG_ADMIN}/postgres", connect_timeout=3)
-    except psycopg2.OperationalError as exc:
-        pytest.skip(f"PostgreSQL not reachable at {PG_ADMIN} ({str(exc).strip()})")
-    admin.autocommit = True
-    db = f"prlp_test_{uuid.uuid4().hex[:10]}"
-    with admin.cursor() as cur:
-        cur.execute(f'CREATE DATABASE "{db}"')
-    root = tmp_path_factory.mktemp("mlflow-pg")
-    try:
-        t0 = time.monotonic()
-        with mlflow_server(f"{PG}/{db}", root) as url:
-            print(f"postgres mlflow server up in {time.monotonic() - t0:.1f} s")
-            yield url
-    finally:
-        with admin.cursor() as cur:
-            cur.execute(
-                "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = %s", (db,)
-            )
-            cur.execute(f'DROP DATABASE IF EXISTS "{db}"')
-        admin.close()
+def sqlite_server(servers):
+    return servers["sqlite"]
+
+
+@pytest.fixture(scope="module")
+def postgres_server(servers):
+    if not servers["postgres"].startswith("http"):
+        pytest.skip(servers["postgres"])
+    return servers["postgres"]
 
 
 @pytest.fixture(scope="module")
@@ -416,10 +436,13 @@ def test_cli_log_then_show(logged, sqlite_server, tmp_path):
         make_client(params_for(sqlite_server).mlflow).get_run(run_id).data.tags["prlp.bags"]
         == "b-7"
     )
+    bad = candidate(logged, 0.08, 0.05, 0.99)
+    gated = prlp("promote", "--version", bad)
+    assert gated.returncode == 2 and f"prlp-risk version {bad}: rejected" in gated.stdout
     shown = prlp("show")
     assert shown.returncode == 0, shown.stderr
     assert "champion" in shown.stdout and "prlp-risk" in shown.stdout
-    assert "rejected" in shown.stdout or "promoted" in shown.stdout
+    assert "rejected" in shown.stdout
     missing = prlp("promote", "--run-id", run_id)
     assert missing.returncode == 1 and "has no registered prlp-risk version" in missing.stderr
 

@@ -66,44 +66,35 @@ def server_env() -> dict[str, str]:
         MLFLOW_SERVER_ENABLE_JOB_EXECUTION="false",
         MLFLOW_DISABLE_TELEMETRY="true",
         PYTHONPATH=f"{TESTS}{os.pathsep}{env.get('PYTHONPATH', '')}",
+        PATH=f"{VENV_BIN}{os.pathsep}{env.get('PATH', '')}",  # mlflow serve execs `uvicorn`
     )
     env.pop("MLFLOW_TRACKING_URI", None)
     return env
 
 
+def start_server(backend_uri: str, root: Path) -> tuple[subprocess.Popen, str]:
+    """Launch ``mlflow server`` on a free 127.0.0.1 port (not waiting); returns (process, URL)."""
+    port = free_port()
+    with (root / f"server-{port}.log").open("wb") as log:
+        proc = subprocess.Popen(
+            [str(VENV_BIN / "mlflow"), "server", "--backend-store-uri", backend_uri,
+             "--artifacts-destination", str(root / "mlartifacts"), "--host", "127.0.0.1",
+             "--port", str(port), "--workers", "1"],
+            stdout=log, stderr=subprocess.STDOUT, env=server_env(), cwd=root,
+            start_new_session=True,
+        )  # fmt: skip
+    return proc, f"http://127.0.0.1:{port}"
+
+
 @contextlib.contextmanager
 def mlflow_server(backend_uri: str, root: Path) -> Iterator[str]:
     """An ``mlflow server`` on a free 127.0.0.1 port; yields its URL."""
-    port = free_port()
-    log = (root / f"server-{port}.log").open("wb")
-    proc = subprocess.Popen(
-        [
-            str(VENV_BIN / "mlflow"),
-            "server",
-            "--backend-store-uri",
-            backend_uri,
-            "--artifacts-destination",
-            str(root / "mlartifacts"),
-            "--host",
-            "127.0.0.1",
-            "--port",
-            str(port),
-            "--workers",
-            "1",
-        ],
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env=server_env(),
-        cwd=root,
-        start_new_session=True,
-    )
-    url = f"http://127.0.0.1:{port}"
+    proc, url = start_server(backend_uri, root)
     try:
         wait_http(f"{url}/health", proc)
         yield url
     finally:
         stop(proc)
-        log.close()
 
 
 def risk_metrics(dangerous: float, alert: float, accuracy: float, datasets=("kitti",)) -> dict:

@@ -53,7 +53,7 @@ def test_gaussian_has_no_closed_form(data: tuple[np.ndarray, np.ndarray]) -> Non
 
 def test_vote_ties_go_to_lowest_class() -> None:
     table = vote_table(3)
-    # pattern 0b001: (0,1)→0, (0,2)→2, (1,2)→2 ⇒ class 2; 0b101: 0 wins (0,1), 2 wins (0,2), 1 wins (1,2): tie → 0
+    # 0b001: (0,1)→0, (0,2)→2, (1,2)→2 ⇒ 2.  0b101: (0,1)→0, (0,2)→2, (1,2)→1: a tie ⇒ 0
     assert table[0b001] == 2
     assert table[0b101] == 0
     dec = np.array([[1.0, -1.0, 1.0]])
@@ -96,7 +96,7 @@ def test_load_refuses_untrusted_types(tmp_path: Path, data: tuple[np.ndarray, np
         LevelClassifier.load(tmp_path, "phi")
 
 
-def _params():  # noqa: ANN202
+def _params():
     from prlp.config import ClassifierParams
 
     return ClassifierParams()

@@ -26,7 +26,9 @@ def test_paper_clusters_get_paper_names_in_any_order(seed: int) -> None:
 
 def test_rule_uses_ttc_first_then_range() -> None:
     # A far cluster with low TTC is risky (Alert), a near one with high TTC is Jointly Safe.
-    c = np.array([[30.0, 0, -20, 0, 1.5], [3.0, 0, 0, 0, 10], [2.0, 0, -1, 0, 2], [25.0, 0, 0, 0, 10]])
+    c = np.array(
+        [[30.0, 0, -20, 0, 1.5], [3.0, 0, 0, 0, 10], [2.0, 0, -1, 0, 2], [25.0, 0, 0, 0, 10]]
+    )
     assert name_levels(c) == ["Alert", "Jointly Safe", "Dangerous", "Independently Safe"]
 
 

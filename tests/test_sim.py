@@ -199,12 +199,15 @@ def test_drive_without_tf_static_or_camera(tmp_path: Path) -> None:
         write_drive(bag, "walking_along", "mcap", seed=1, duration_s=0.5)
 
 
-def test_cli_synth_writes_bags_truth_and_sensors(tmp_path: Path) -> None:
+def test_cli_synth_writes_bags_truth_and_sensors(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from typer.testing import CliRunner
 
     from prlp.bags.sensors import load_sensors
     from prlp.cli import app
 
+    monkeypatch.chdir(tmp_path)  # the seed default comes from the built-in params
     out = CliRunner().invoke(
         app,
         [

@@ -48,11 +48,16 @@ def test_birth_needs_min_hits_and_death_after_max_misses() -> None:
     assert _run(PedestrianTracker(params), clutter).empty
     seq = [one] * 4 + [none] * 2 + [one] * 2 + [none] * 3 + [one] * 3
     out = _run(PedestrianTracker(params), seq)
-    # Frames 0-7 one track (2 misses tolerated), then a gap of 3 ends it; a new one starts.
+    # Frames 0-7 one track (its 2-frame gap filled by prediction), then 3 misses end it and a
+    # new one starts; the trailing misses of the first are not emitted.
     assert out.groupby("track")["frame"].apply(list).tolist() == [
-        [0, 1, 2, 3, 6, 7],
+        [0, 1, 2, 3, 4, 5, 6, 7],
         [11, 12, 13],
     ]
+    assert out.loc[out["frame"].isin([4, 5]), "source"].eq("coasted").all()
+    assert out.loc[~out["frame"].isin([4, 5]), "source"].eq("lidar").all()
+    no_fill = _run(PedestrianTracker(params.model_copy(update={"fill_gaps": False})), seq)
+    assert no_fill.groupby("track")["frame"].apply(list).tolist()[0] == [0, 1, 2, 3, 6, 7]
 
 
 def test_static_pedestrian_stays_static_in_the_world_while_ego_turns() -> None:
@@ -125,7 +130,7 @@ def test_perceive_returns_validated_tracks_in_the_vehicle_frame() -> None:
         "ego_yaw_rate",
         "source",
     ]
-    assert out["track_id"].nunique() == 2 and set(out["source"]) == {"lidar"}
+    assert out["track_id"].nunique() == 2 and set(out["source"]) <= {"lidar", "coasted"}
     assert out["track_id"].str.startswith("s1:").all()
     truth = []
     for k, (xy, pose) in enumerate(zip(world, poses, strict=True)):

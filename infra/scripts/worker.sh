@@ -6,9 +6,10 @@ if [ ! -f /srv/prlp/params.yaml ]; then
   cp -r /opt/prlp/. /srv/prlp/
   cd /srv/prlp
   git init -q && git config user.email prlp@localhost && git config user.name prlp
-  dvc init -q
-  dvc remote add -d minio s3://dvc/prlp
+  [ -f .dvc/.gitignore ] || dvc init -q --force
+  dvc remote add --force --default minio s3://dvc/prlp
   dvc remote modify minio endpointurl "$AWS_ENDPOINT_URL"
+  git add -A && git commit -q -m "project seeded from the PRLP image"
 fi
 cd /srv/prlp
 prlp deploy apply --project /srv/prlp

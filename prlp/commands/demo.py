@@ -1,9 +1,88 @@
-"""CLI commands: demo (placeholder, filled in by its issue)."""
+"""CLI commands: ``prlp predict`` (risk of new recordings) and ``prlp demo`` (the main job)."""
 
 from __future__ import annotations
 
+import re
+from pathlib import Path
+from typing import Annotated
+
 import typer
+
+PARAMS_HELP = "Params file (default: ./params.yaml, else built-in defaults)."
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to the root app."""
+    """Add ``predict`` and ``demo`` to the root app."""
+    app.command("predict")(predict)
+    app.command("demo")(demo)
+
+
+def predict(
+    source: Annotated[Path, typer.Argument(help="A drive bag, a tracks or a features table.")],
+    model: Annotated[
+        str, typer.Option("--model", "-m", help="MLflow model URI or a saved predictor folder.")
+    ] = "models:/prlp-risk@champion",
+    out: Annotated[Path, typer.Option("--out", "-o", help="Risk table (Parquet).")] = Path(
+        "risk.parquet"
+    ),
+    figures: Annotated[
+        Path | None, typer.Option(help="Folder for one risk-timeline PNG per pedestrian.")
+    ] = None,
+    max_figures: Annotated[int, typer.Option(help="Most timeline figures to draw.")] = 20,
+    sensors: Annotated[Path | None, typer.Option(help="Sensors file for a bag.")] = None,
+    params_file: Annotated[Path | None, typer.Option("--params", help=PARAMS_HELP)] = None,
+) -> None:
+    """Predict the future risk-level sequence of every pedestrian and frame of SOURCE."""
+    from rich.console import Console
+
+    from prlp.config import load_params
+    from prlp.io import write_parquet
+    from prlp.predict import input_features, load_model, predict_risk
+
+    console = Console(stderr=True)
+    params = load_params(params_file)
+    with console.status(f"loading {model}"):
+        risk_model = load_model(model)
+    with console.status(f"reading {source}"):
+        features, n_tracks = input_features(source, params, sensors)
+    with console.status(f"predicting {len(features)} states of {n_tracks} pedestrians"):
+        risk = predict_risk(risk_model, features)
+    write_parquet(risk, out)
+    console.print(
+        f"[green]wrote[/] {out}: {len(risk)} rows "
+        f"({risk['track_id'].nunique() if len(risk) else 0} pedestrians)"
+    )
+    if len(risk):
+        counts = risk[risk["k"] == risk["k"].max()]["level"].value_counts()
+        console.print(
+            "levels at the last horizon: "
+            + ", ".join(f"{name} {count}" for name, count in counts.items())
+        )
+    if figures is not None and len(risk):
+        from prlp.report.timeline import plot_prediction_timeline
+
+        tracks = risk.groupby("track_id").size().sort_values(ascending=False).index[:max_figures]
+        for track_id in tracks:
+            safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(track_id))
+            plot_prediction_timeline(risk, str(track_id), figures / f"timeline_{safe}.png")
+        console.print(f"[green]wrote[/] {len(tracks)} timeline figures to {figures}")
+
+
+def demo(
+    data: Annotated[
+        str | None, typer.Option(help="Use a public dataset instead of synthetic bags: kitti|vci.")
+    ] = None,
+    path: Annotated[
+        Path | None, typer.Argument(help="Folder of the public dataset (with --data).")
+    ] = None,
+    workdir: Annotated[Path, typer.Option(help="Demo project folder (recreated).")] = Path(
+        ".prlp/demo"
+    ),
+    bags: Annotated[int, typer.Option(min=1, help="Synthetic drives to generate.")] = 4,
+    duration: Annotated[float, typer.Option(min=2.0, help="Length of each drive (s).")] = 20.0,
+    seed: Annotated[int, typer.Option(help="Seed of the synthetic drives.")] = 42,
+) -> None:
+    """Run the main job end to end: synthetic drives → nightly flow → report and summary."""
+    from prlp.demo import run_demo
+
+    run_demo(workdir=workdir, data=data, data_path=path, bags=bags, duration_s=duration, seed=seed)

@@ -1,26 +1,24 @@
-"""CLI commands ``prlp risk ...``: discover risk levels, train the SVMs, evaluate, assemble, predict.
+"""CLI commands ``prlp risk ...``: discover levels, train SVMs, evaluate, assemble, predict.
 
-Typical pipeline for one dataset (``<ds>`` = kitti, vci-dut, ...)::
+Typical pipeline for one dataset ``DS`` (features ``F = data/processed/DS.features.parquet``)::
 
-    prlp risk cluster  data/processed/<ds>.features.parquet -o models/risk/<ds>/clusters.json \\
-        --metrics metrics/clustering.json --plots-dir plots
-    prlp risk train    data/processed/<ds>.features.parquet --clusters models/risk/<ds>/clusters.json \\
-        -o models/risk/<ds> --metrics metrics/classifier.json
-    prlp risk evaluate data/processed/<ds>.features.parquet --clusters models/risk/<ds>/clusters.json \\
-        --classifiers models/risk/<ds> --metrics metrics/risk.json --plots-dir plots
-    prlp risk assemble --trajectory-model models/trajectory/<ds>/lstm.pt \\
-        --classifiers models/risk/<ds> -o models/predictor/<ds>
-    prlp risk predict  data/processed/<ds>.features.parquet --model models/predictor/<ds> -o risk.parquet
+    prlp risk cluster F -o models/risk/DS/clusters.json --metrics metrics/clustering.json
+    prlp risk train F --clusters models/risk/DS/clusters.json -o models/risk/DS
+    prlp risk evaluate F --clusters models/risk/DS/clusters.json --classifiers models/risk/DS
+    prlp risk assemble --trajectory-model models/trajectory/DS/lstm.pt
+        --classifiers models/risk/DS -o models/predictor/DS
+    prlp risk predict F --model models/predictor/DS -o risk.parquet
 
-Every command reads only the ``risk`` section of ``--params`` (plus ``seed``, and ``trajectory`` /
-``features.ttc_cap_s`` where a trajectory model is involved). Heavy libraries are imported inside
-the command functions.
+(``train`` takes ``--metrics metrics/classifier.json``, ``evaluate`` ``--metrics
+metrics/risk.json --plots-dir plots``.) Every command reads only the ``risk`` section of
+``--params`` (plus ``seed``, and ``trajectory`` / ``features.ttc_cap_s`` where a trajectory model
+is involved). Heavy libraries are imported inside the command functions.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 
@@ -31,10 +29,15 @@ app = typer.Typer(
     no_args_is_help=True,
 )
 
-PARAMS = typer.Option(None, "--params", help="params.yaml to read (default ./params.yaml).")
-DATASET = typer.Option(
-    None, "--dataset", "-d", help="Dataset key (metrics key, row filter); default: the table's."
-)
+ParamsOpt = Annotated[
+    Path | None, typer.Option("--params", help="params.yaml to read (default ./params.yaml).")
+]
+DatasetOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--dataset", "-d", help="Dataset key (metrics key, row filter); default: the table's."
+    ),
+]
 
 
 def _features(path: Path, dataset: str | None) -> tuple[Any, str]:
@@ -74,15 +77,22 @@ def _say(message: str) -> None:
 
 @app.command("cluster")
 def cluster(
-    features: Path = typer.Argument(..., help="Features table (Parquet)."),
-    output: Path = typer.Option(..., "-o", "--output", help="clusters.json to write."),
-    dataset: str | None = DATASET,
-    metrics: Path | None = typer.Option(None, "--metrics", help="metrics/clustering.json to update."),
-    plots_dir: Path | None = typer.Option(None, "--plots-dir", help="Write Figs. 8–12 here."),
-    reference: Path | None = typer.Option(
-        None, "--reference", help="A previous clusters.json whose level names to keep (Hungarian)."
-    ),
-    params: Path | None = PARAMS,
+    features: Annotated[Path, typer.Argument(help="Features table (Parquet).")],
+    output: Annotated[Path, typer.Option("-o", "--output", help="clusters.json to write.")],
+    dataset: DatasetOpt = None,
+    metrics: Annotated[
+        Path | None, typer.Option("--metrics", help="metrics/clustering.json to update.")
+    ] = None,
+    plots_dir: Annotated[
+        Path | None, typer.Option("--plots-dir", help="Write Figs. 8–12 here.")
+    ] = None,
+    reference: Annotated[
+        Path | None,
+        typer.Option(
+            "--reference", help="A previous clusters.json whose level names to keep (Hungarian)."
+        ),
+    ] = None,
+    params: ParamsOpt = None,
 ) -> None:
     """Sweep K for KPCA-KMC and SC, choose K/method, cluster S_all/S_p/S_v/S_TTC, name levels.
 
@@ -119,12 +129,16 @@ def cluster(
 
 @app.command("train")
 def train(
-    features: Path = typer.Argument(..., help="Features table (Parquet)."),
-    clusters: Path = typer.Option(..., "--clusters", help="clusters.json of `prlp risk cluster`."),
-    output: Path = typer.Option(..., "-o", "--output", help="Directory for phi_all/phi_ttc."),
-    dataset: str | None = DATASET,
-    metrics: Path | None = typer.Option(None, "--metrics", help="metrics/classifier.json to update."),
-    params: Path | None = PARAMS,
+    features: Annotated[Path, typer.Argument(help="Features table (Parquet).")],
+    clusters: Annotated[
+        Path, typer.Option("--clusters", help="clusters.json of `prlp risk cluster`.")
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for phi_all/phi_ttc.")],
+    dataset: DatasetOpt = None,
+    metrics: Annotated[
+        Path | None, typer.Option("--metrics", help="metrics/classifier.json to update.")
+    ] = None,
+    params: ParamsOpt = None,
 ) -> None:
     """Tables II/III: 5-fold CV accuracy and speed of each SVM kernel for Φ_all and Φ_ttc.
 
@@ -167,18 +181,28 @@ def train(
 
 @app.command("evaluate")
 def evaluate(
-    features: Path = typer.Argument(..., help="Features table (Parquet)."),
-    clusters: Path = typer.Option(..., "--clusters", help="clusters.json of `prlp risk cluster`."),
-    classifiers: Path = typer.Option(
-        ..., "--classifiers", help="Directory of `prlp risk train` (for the chosen kernels)."
-    ),
-    dataset: str | None = DATASET,
-    trajectory: str | None = typer.Option(
-        None, "--trajectory", help="lstm (fit per fold) or cv; default risk.trajectory."
-    ),
-    metrics: Path | None = typer.Option(None, "--metrics", help="metrics/risk.json to update."),
-    plots_dir: Path | None = typer.Option(None, "--plots-dir", help="Write Figs. 13–14 here."),
-    params: Path | None = PARAMS,
+    features: Annotated[Path, typer.Argument(help="Features table (Parquet).")],
+    clusters: Annotated[
+        Path, typer.Option("--clusters", help="clusters.json of `prlp risk cluster`.")
+    ],
+    classifiers: Annotated[
+        Path,
+        typer.Option(
+            "--classifiers", help="Directory of `prlp risk train` (for the chosen kernels)."
+        ),
+    ],
+    dataset: DatasetOpt = None,
+    trajectory: Annotated[
+        str | None,
+        typer.Option("--trajectory", help="lstm (fit per fold) or cv; default risk.trajectory."),
+    ] = None,
+    metrics: Annotated[
+        Path | None, typer.Option("--metrics", help="metrics/risk.json to update.")
+    ] = None,
+    plots_dir: Annotated[
+        Path | None, typer.Option("--plots-dir", help="Write Figs. 13–14 here.")
+    ] = None,
+    params: ParamsOpt = None,
 ) -> None:
     """Track-grouped k-fold evaluation of future risk sequences against the true future levels.
 
@@ -218,12 +242,14 @@ def evaluate(
 
 @app.command("assemble")
 def assemble(
-    classifiers: Path = typer.Option(..., "--classifiers", help="Directory of `prlp risk train`."),
-    output: Path = typer.Option(..., "-o", "--output", help="Predictor directory to write."),
-    trajectory_model: str = typer.Option(
-        "cv", "--trajectory-model", help="Trajectory model file (save_model), or `cv`."
-    ),
-    params: Path | None = PARAMS,
+    classifiers: Annotated[
+        Path, typer.Option("--classifiers", help="Directory of `prlp risk train`.")
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Predictor directory to write.")],
+    trajectory_model: Annotated[
+        str, typer.Option("--trajectory-model", help="Trajectory model file (save_model), or `cv`.")
+    ] = "cv",
+    params: ParamsOpt = None,
 ) -> None:
     """Compose a trajectory model and Φ_all/Φ_ttc into a saved :class:`RiskPredictor`."""
     from prlp.config import load_params
@@ -258,9 +284,11 @@ def assemble(
 
 @app.command("predict")
 def predict(
-    features: Path = typer.Argument(..., help="Features table (Parquet)."),
-    model: Path = typer.Option(..., "--model", help="Predictor directory (`prlp risk assemble`)."),
-    output: Path = typer.Option(..., "-o", "--output", help="Risk table (Parquet) to write."),
+    features: Annotated[Path, typer.Argument(help="Features table (Parquet).")],
+    model: Annotated[
+        Path, typer.Option("--model", help="Predictor directory (`prlp risk assemble`).")
+    ],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Risk table (Parquet) to write.")],
 ) -> None:
     """Future risk-level sequences of every observed state (the ``risk`` table)."""
     from prlp.io import read_parquet, write_parquet

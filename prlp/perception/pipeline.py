@@ -11,7 +11,8 @@ Detector choice (``ingest.detector``):
 * ``fusion``: like the above with the 2D source chosen as topic → onnx → HOG.
 
 Each row's ``source`` says how that position was measured: ``"fusion"`` (box + LiDAR depth),
-``"lidar"`` (LiDAR cluster alone) or ``"camera"`` (box on the ground plane).
+``"lidar"`` (LiDAR cluster alone), ``"camera"`` (box on the ground plane) or ``"coasted"``
+(a short gap of the track filled with its prediction).
 """
 
 from __future__ import annotations

@@ -8,8 +8,11 @@ Without odometry the world frame is the vehicle frame.
 A detection that matches no track starts a *tentative* track; it is *confirmed* after
 ``min_hits`` matched frames (its tentative rows are then emitted too, so the first frames of a
 pedestrian are not lost) and dropped at its first miss while tentative. A confirmed track ends
-after more than ``max_misses`` consecutive misses. Rows are emitted only for frames where the
-track was matched, with the filtered (posterior) position.
+after more than ``max_misses`` consecutive misses. Rows carry the filtered (posterior)
+position of every frame where the track was matched; a gap of at most ``max_misses`` frames
+that the track survives (a brief occlusion, two people merging into one cluster) is filled
+with the predicted positions, source ``"coasted"`` (when ``fill_gaps``), so tracks come at
+the sensor rate. A track's trailing misses are never emitted.
 """
 
 from __future__ import annotations
@@ -54,6 +57,7 @@ class _Track:
     misses: int = 0
     confirmed: bool = False
     pending: list[TrackRow] = field(default_factory=list)
+    gap: list[TrackRow] = field(default_factory=list)
 
 
 def to_world(xy: np.ndarray, pose: tuple[float, float, float]) -> np.ndarray:
@@ -120,6 +124,9 @@ class PedestrianTracker:
             track.misses = 0
             row = TrackRow(track.number, frame, t, *map(float, track.state[:2]), str(sources[di]))
             if track.confirmed:
+                if self.params.fill_gaps:
+                    out.extend(track.gap)
+                track.gap = []
                 out.append(row)
             else:
                 track.pending.append(row)
@@ -133,6 +140,8 @@ class PedestrianTracker:
                 track.misses += 1
                 if not track.confirmed or track.misses > self.params.max_misses:
                     continue
+                x, y = map(float, track.state[:2])
+                track.gap.append(TrackRow(track.number, frame, t, x, y, "coasted"))
             survivors.append(track)
         self._tracks = survivors
         for di in unmatched:

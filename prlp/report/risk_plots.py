@@ -1,7 +1,7 @@
-"""Figures of the risk module (paper Figs. 8–14) as PNG plus CSV/JSON data for ``dvc plots``.
+"""Figures of the risk module (paper Figs. 8–14): PNG plus CSV/JSON data for ``dvc plots``.
 
 * ``aic_bic.png`` / ``aic_bic.csv`` (Fig. 8): both AIC/BIC forms per method and K.
-* ``silhouettes.png`` / ``silhouettes.csv`` (Fig. 9): per-point silhouettes by cluster, both methods.
+* ``silhouettes.png`` / ``silhouettes.csv`` (Fig. 9): per-point silhouettes, both methods.
 * ``feature_sets.png`` (Fig. 10): S_p, S_v, S_TTC and S_all clusterings in the x–y plane.
 * ``clusters.png`` (Figs. 11–12): levels in px–py–TTC and vx–vy–TTC.
 * ``timeline.png`` / ``timeline.csv`` (Fig. 13): one track's predicted risk sequence.
@@ -102,7 +102,8 @@ def plot_feature_sets(features: pd.DataFrame, found: LevelDiscovery, out: Path) 
     fig, axes = plt.subplots(1, 4, figsize=(16, 4), sharex=True, sharey=True)
     column = {"p": "cluster_p", "v": "cluster_v", "ttc": "cluster_ttc", "all": "cluster"}
     for ax, (key, title) in zip(
-        axes, (("p", "location"), ("v", "velocity"), ("ttc", "TTC"), ("all", "all features")),
+        axes,
+        (("p", "location"), ("v", "velocity"), ("ttc", "TTC"), ("all", "all features")),
         strict=True,
     ):
         labels = found.labels[column[key]].to_numpy()
@@ -126,7 +127,9 @@ def plot_clusters(features: pd.DataFrame, levels: np.ndarray, out: Path) -> Path
         ax = fig.add_subplot(1, 2, i + 1, projection="3d")
         for level in LEVELS:
             m = levels == level
-            ax.scatter(features[a][m], features[b][m], features.ttc[m], s=2, c=COLORS[level], label=level)
+            ax.scatter(
+                features[a][m], features[b][m], features.ttc[m], s=2, c=COLORS[level], label=level
+            )
         ax.scatter([0], [0], [0], marker="^", c="red", s=60)
         ax.set_xlabel(a)
         ax.set_ylabel(b)
@@ -135,7 +138,9 @@ def plot_clusters(features: pd.DataFrame, levels: np.ndarray, out: Path) -> Path
     return _save(fig, out)
 
 
-def clustering_figures(features: pd.DataFrame, found: LevelDiscovery, directory: Path) -> list[Path]:
+def clustering_figures(
+    features: pd.DataFrame, found: LevelDiscovery, directory: Path
+) -> list[Path]:
     """Figs. 8–12 for one dataset into ``directory``."""
     directory = Path(directory)
     return [
@@ -147,8 +152,10 @@ def clustering_figures(features: pd.DataFrame, found: LevelDiscovery, directory:
 
 
 def plot_timeline(timeline: pd.DataFrame, out: Path) -> Path:
-    """Fig. 13: a track's path (grey) with its predicted positions coloured by predicted level;
-    below, the true level and the k = 1 and k = T predictions (and Φ_ttc's) over time."""
+    """Fig. 13: one track's path (grey) with predicted positions coloured by predicted level.
+
+    Below: the true level and the k = 1 and k = T predictions (and Φ_ttc's) over time.
+    """
     plt = _plt()
     _csv(timeline, out.with_suffix(".csv"))
     t_pred = sum(c.startswith("level_") and c[6:].isdigit() for c in timeline.columns)
@@ -166,8 +173,14 @@ def plot_timeline(timeline: pd.DataFrame, out: Path) -> Path:
     rows.append((f"k={t_pred}", timeline[f"level_{t_pred}"]))
     if f"level_ttc_{t_pred}" in timeline:
         rows.append((f"Φ_ttc k={t_pred}", timeline[f"level_ttc_{t_pred}"]))
-    for i, (name, levels) in enumerate(rows):
-        bx.scatter(timeline.frame, np.full(len(timeline), -i), c=[COLORS[v] for v in levels], s=25, marker="s")
+    for i, (_, levels) in enumerate(rows):
+        bx.scatter(
+            timeline.frame,
+            np.full(len(timeline), -i),
+            c=[COLORS[v] for v in levels],
+            s=25,
+            marker="s",
+        )
     bx.set_yticks([-i for i in range(len(rows))], [r[0] for r in rows])
     bx.set_xlabel("observed frame")
     handles = [plt.Line2D([], [], marker="s", ls="", color=c, label=n) for n, c in COLORS.items()]
@@ -188,7 +201,9 @@ def plot_confusion(metrics: dict[str, Any], out: Path) -> Path:
         ax.imshow(c / np.maximum(c.sum(axis=1, keepdims=True), 1), cmap="Blues", vmin=0, vmax=1)
         for i in range(len(c)):
             for j in range(len(c)):
-                ax.text(j, i, f"{int(c[i, j])}\n{share[i, j]:.1%}", ha="center", va="center", fontsize=7)
+                ax.text(
+                    j, i, f"{int(c[i, j])}\n{share[i, j]:.1%}", ha="center", va="center", fontsize=7
+                )
         short = [lab.replace(" ", "\n") for lab in m["labels"]]
         ax.set_xticks(range(len(c)), short, fontsize=7)
         ax.set_yticks(range(len(c)), short, fontsize=7)
@@ -198,7 +213,9 @@ def plot_confusion(metrics: dict[str, Any], out: Path) -> Path:
     return _save(fig, out)
 
 
-def evaluation_figures(metrics: dict[str, Any], timeline: pd.DataFrame, directory: Path) -> list[Path]:
+def evaluation_figures(
+    metrics: dict[str, Any], timeline: pd.DataFrame, directory: Path
+) -> list[Path]:
     """Figs. 13–14 for one dataset into ``directory``."""
     directory = Path(directory)
     return [

@@ -1,0 +1,8 @@
+"""Risk-level identification (paper section 2.3): clustering, naming, SVMs, evaluation.
+
+Modules: :mod:`~prlp.risk.embedding` (KPCA / spectral embeddings, exact and approximate),
+:mod:`~prlp.risk.clustering` (RiskClusterer, K sweep, selection rule), :mod:`~prlp.risk.naming`
+(level names, alignment), :mod:`~prlp.risk.levels` (the ``prlp risk cluster`` step),
+:mod:`~prlp.risk.classifier` (SVMs, closed-form polynomial evaluator, skops I/O),
+:mod:`~prlp.risk.training` (Tables II/III study), :mod:`~prlp.risk.evaluation` (end-to-end).
+"""

@@ -87,7 +87,9 @@ def make_svm(kernel: str, c: float, n_features: int, seed: int) -> Pipeline:
 
 def _monomials(n_features: int, degree: int) -> list[tuple[int, ...]]:
     return [
-        combo for d in range(degree + 1) for combo in combinations_with_replacement(range(n_features), d)
+        combo
+        for d in range(degree + 1)
+        for combo in combinations_with_replacement(range(n_features), d)
     ]
 
 
@@ -180,7 +182,7 @@ class PolynomialSVM:
 
 
 def ovo(decision: np.ndarray, n_classes: int) -> np.ndarray:
-    """sklearn decision values → (n, n_pairs) in libsvm's sign convention (binary: negated)."""
+    """Sklearn decision values → (n, n_pairs) in libsvm's sign convention (binary: negated)."""
     dec = np.asarray(decision, dtype=float)
     return -dec.reshape(-1, 1) if n_classes == 2 else dec.reshape(len(dec), -1)
 
@@ -408,7 +410,9 @@ def stored_types(path: Path) -> set[str]:
     return found
 
 
-def prediction_speed(predict: object, x: np.ndarray, rows: int, seed: int, repeats: int = 3) -> float:
+def prediction_speed(
+    predict: object, x: np.ndarray, rows: int, seed: int, repeats: int = 3
+) -> float:
     """Observations per second of ``predict(X)`` on ``rows`` rows, one BLAS thread, best of runs.
 
     Args:

@@ -27,8 +27,12 @@ minimum lies strictly inside the sweep; otherwise (the BIC still falls at ``k_ma
 real data that are not K Gaussian blobs) K is the elbow of the KPCA-KMC SSE curve (the K farthest
 below the chord joining its ends, on normalised axes). At that K the method with the higher mean
 silhouette in the standardised feature space wins: the common space makes the two methods'
-silhouettes comparable (each method's own embedding is a different space). ``risk.clustering.k``
-pins K (default 4, the paper's), ``risk.clustering.method`` pins the method.
+silhouettes comparable (each method's own embedding is a different space). A *degenerate*
+partition, whose smallest cluster holds less than ``min_cluster_share`` of the states, loses to a
+non-degenerate one: on trajectory data the kNN graph is a union of near-disconnected track chains,
+and spectral clustering then tends to split off a few tiny components, which scores a high
+silhouette (one big cluster far from a few outliers) while describing no risk pattern.
+``risk.clustering.k`` pins K (default 4, the paper's), ``risk.clustering.method`` the method.
 """
 
 from __future__ import annotations
@@ -214,6 +218,7 @@ class SweepResult:
     table: pd.DataFrame
     n_states: int
     approximate: bool
+    labels: dict[tuple[str, int], np.ndarray]
 
 
 def sweep(
@@ -251,6 +256,7 @@ def sweep(
     z = StandardScaler().fit_transform(x)
     ks = list(ks)
     rows = []
+    all_labels: dict[tuple[str, int], np.ndarray] = {}
     approximate = False
     for method in methods:
         clusterer = RiskClusterer(
@@ -270,6 +276,7 @@ def sweep(
             space = full if method == "kpca_kmc" else full[:, :k]
             km = _kmeans(space, k, embedder.approximate, 10, random_state)
             labels = km.predict(space)
+            all_labels[(method, k)] = labels
             total = sse(space, labels)
             rows.append(
                 {
@@ -279,9 +286,10 @@ def sweep(
                     **information_criteria(total, len(space), space.shape[1], k),
                     "silhouette": silhouette(space, labels, silhouette_sample, random_state),
                     "silhouette_std": silhouette(z, labels, silhouette_sample, random_state),
+                    "min_share": float(np.bincount(labels, minlength=k).min() / len(labels)),
                 }
             )
-    return SweepResult(pd.DataFrame(rows), n_states=len(x), approximate=approximate)
+    return SweepResult(pd.DataFrame(rows), len(x), approximate, all_labels)
 
 
 def elbow(ks: list[int], values: list[float]) -> int:
@@ -307,13 +315,17 @@ class Selection:
     method_reason: str
 
 
-def select(result: SweepResult, k: int | None = None, method: str = "auto") -> Selection:
+def select(
+    result: SweepResult, k: int | None = None, method: str = "auto", min_share: float = 0.02
+) -> Selection:
     """Apply the documented rule (module docstring): BIC minimum or SSE elbow, then silhouette.
 
     Args:
         result: A sweep over both methods.
         k: Pinned K (None = the rule's K).
         method: ``"auto"`` or a pinned method.
+        min_share: A partition whose smallest cluster holds less than this share of the states
+            is degenerate and loses to a non-degenerate one.
 
     Returns:
         The chosen K and method, the K the rule alone gives and the reasons.
@@ -338,4 +350,6 @@ def select(result: SweepResult, k: int | None = None, method: str = "auto") -> S
         at_k = table.groupby("method")["silhouette_std"].mean()
     best = str(at_k.fillna(-2.0).idxmax())
     why = ", ".join(f"{m} {s:.3f}" for m, s in at_k.items())
-    return Selection(chosen_k, best, k_rule, reason, f"higher standardised-space silhouette ({why})")  # type: ignore[arg-type]
+    return Selection(
+        chosen_k, best, k_rule, reason, f"higher standardised-space silhouette ({why})"
+    )  # type: ignore[arg-type]

@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
+from scipy.linalg import eigh
 from sklearn.decomposition import PCA, KernelPCA
 from sklearn.kernel_approximation import Nystroem
-from scipy.linalg import eigh
 from sklearn.neighbors import NearestNeighbors
 
 CHUNK_ROWS = 50_000

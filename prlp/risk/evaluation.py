@@ -52,7 +52,9 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
     np.add.at(confusion, (t, p), 1)
     support = confusion.sum(axis=1)
     error = {
-        level: float(1 - confusion[i, i] / support[i]) for i, level in enumerate(LEVELS) if support[i]
+        level: float(1 - confusion[i, i] / support[i])
+        for i, level in enumerate(LEVELS)
+        if support[i]
     }
     change = true != current
     return {
@@ -61,7 +63,7 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
         "confusion": confusion.tolist(),
         "error": error,
         "change_accuracy": float(np.mean(true[change] == pred[change])) if change.any() else None,
-        "n": int(len(t)),
+        "n": len(t),
         "n_change": int(change.sum()),
     }
 
@@ -91,9 +93,11 @@ def _timeline(sp: StatePredictions, sp_ttc: np.ndarray | None) -> pd.DataFrame:
     table = sp.table
     levels = table["level"].to_numpy().astype(str)
     ids = table["track_id"].to_numpy().astype(str)
-    changes = pd.Series(np.r_[False, (levels[1:] != levels[:-1]) & (ids[1:] == ids[:-1])]).groupby(
-        ids
-    ).sum()
+    changes = (
+        pd.Series(np.r_[False, (levels[1:] != levels[:-1]) & (ids[1:] == ids[:-1])])
+        .groupby(ids)
+        .sum()
+    )
     track = str(changes.idxmax())
     rows = np.flatnonzero(ids[sp.origin] == track)
     origin = sp.origin[rows]
@@ -140,7 +144,9 @@ def evaluate_risk(
         The metrics (DESIGN.md ``risk.json`` entry plus ``baselines``, ``ttc_only``,
         ``per_horizon``, ``change_accuracy``) and the Fig. 13 timeline of one track.
     """
-    data = features.merge(labels[["track_id", "frame", "level", "level_ttc"]], on=["track_id", "frame"])
+    data = features.merge(
+        labels[["track_id", "frame", "level", "level_ttc"]], on=["track_id", "frame"]
+    )
     if len(data) != len(features):
         raise ValueError(f"labels cover {len(data)} of {len(features)} feature rows")
     seed, tp, rp = params.seed, params.trajectory, params.risk
@@ -164,7 +170,12 @@ def evaluate_risk(
         )
         states = train[list(STATE_COLUMNS)].to_numpy(dtype=float)
         phi = fit_classifier(
-            states, train["level"].to_numpy().astype(str), kernel, rp.classifier, seed, STATE_COLUMNS
+            states,
+            train["level"].to_numpy().astype(str),
+            kernel,
+            rp.classifier,
+            seed,
+            STATE_COLUMNS,
         )
         phi_ttc = None
         if kernel_ttc is not None:
@@ -172,14 +183,22 @@ def evaluate_risk(
                 states[:, 4:5], train["level_ttc"].to_numpy().astype(str), kernel_ttc,
                 rp.classifier, seed, ("ttc",),
             )  # fmt: skip
-        common = {"min_obs": tp.min_obs, "max_obs": tp.max_obs, "ttc_cap_s": params.features.ttc_cap_s}
+        common = {
+            "min_obs": tp.min_obs,
+            "max_obs": tp.max_obs,
+            "ttc_cap_s": params.features.ttc_cap_s,
+        }
         sp = RiskPredictor(model, phi, phi_ttc, **common).predict_states(test)
         sp_cv = RiskPredictor(cv_model, phi, **common).predict_states(test)
         true, current, k = _collect(sp, "level")
         valid = sp.target >= 0
         current_states = sp.table[list(STATE_COLUMNS)].to_numpy(dtype=float)[sp.origin]
         persist = np.repeat(phi.predict(current_states)[:, None], sp.target.shape[1], axis=1)
-        preds = {"model": sp.levels[valid], "cv": sp_cv.levels[valid], "persistence": persist[valid]}
+        preds = {
+            "model": sp.levels[valid],
+            "cv": sp_cv.levels[valid],
+            "persistence": persist[valid],
+        }
         if sp.levels_ttc is not None:
             preds["ttc_only"] = sp.levels_ttc[valid]
         outputs.append(FoldOutput(true, current, k, preds, _timeline(sp, sp.levels_ttc)))
@@ -193,7 +212,9 @@ def evaluate_risk(
     metrics["per_horizon"] = {
         str(k): float(np.mean(true[ks == k] == pred["model"][ks == k])) for k in np.unique(ks)
     }
-    metrics["baselines"] = {name: score(true, pred[name], current) for name in ("cv", "persistence")}
+    metrics["baselines"] = {
+        name: score(true, pred[name], current) for name in ("cv", "persistence")
+    }
     if "ttc_only" in pred:
         metrics["ttc_only"] = score(true, pred["ttc_only"], current)
     changes = [

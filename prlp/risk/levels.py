@@ -16,12 +16,12 @@ import pandas as pd
 
 from prlp.config import ClusteringParams
 from prlp.risk.clustering import (
+    METHODS,
     RiskClusterer,
     Selection,
     SweepResult,
     cluster_silhouettes,
     select,
-    silhouette,
     sweep,
 )
 from prlp.risk.naming import STATE_COLUMNS, Alignment, align, name_levels
@@ -63,7 +63,9 @@ class LevelDiscovery:
 
         level_centroids: dict[str, dict[str, Any]] = {}
         for cluster, name in enumerate(self.names["all"]):
-            entry = dict(zip(STATE_COLUMNS, map(float, self.centroids["all"][cluster]), strict=True))
+            entry = dict(
+                zip(STATE_COLUMNS, map(float, self.centroids["all"][cluster]), strict=True)
+            )
             entry["cluster"] = cluster
             entry["share"] = float((self.labels["cluster"] == cluster).mean())
             key = name if name not in level_centroids else f"{name} #{cluster}"
@@ -74,7 +76,7 @@ class LevelDiscovery:
             "k_reason": sel.k_reason,
             "method": sel.method,
             "method_reason": sel.method_reason,
-            "n_states": int(len(self.labels)),
+            "n_states": len(self.labels),
             "approximate": bool(self.sweep.approximate),
             "aic": curve("aic"),
             "bic": curve("bic"),
@@ -117,6 +119,8 @@ def discover_levels(
 ) -> LevelDiscovery:
     """Sweep K, select K and method, cluster each feature set, name the levels.
 
+    Both methods are swept when ``params.method`` is ``auto``; a pinned method is swept alone.
+
     Args:
         features: Features table.
         params: ``risk.clustering`` parameters.
@@ -132,6 +136,7 @@ def discover_levels(
     result = sweep(
         states[:, cols],
         range(params.k_min, params.k_max + 1),
+        methods=METHODS if params.method == "auto" else (params.method,),
         gamma=params.kpca_gamma,
         n_components=params.kpca_components,
         n_neighbors=params.sc_neighbors,
@@ -140,7 +145,7 @@ def discover_levels(
         silhouette_sample=params.silhouette_sample,
         random_state=seed,
     )
-    selection = select(result, params.k, params.method)
+    selection = select(result, params.k, params.method, params.min_cluster_share)
     k = selection.k
     clusterers: dict[str, RiskClusterer] = {}
     names: dict[str, list[str]] = {}
@@ -149,9 +154,7 @@ def discover_levels(
     for key, columns in FEATURE_SETS.items():
         idx = cols if key == "all" else [STATE_COLUMNS.index(c) for c in columns]
         clusterer = _clusterer(params, k, selection.method, seed).fit(states[:, idx])
-        member_means = np.stack(
-            [states[clusterer.labels_ == c].mean(axis=0) for c in range(k)]
-        )
+        member_means = np.stack([states[clusterer.labels_ == c].mean(axis=0) for c in range(k)])
         clusterers[key], centroids[key] = clusterer, member_means
         names[key] = name_levels(member_means)
         labels[f"cluster_{key}" if key != "all" else "cluster"] = clusterer.labels_
@@ -171,15 +174,13 @@ def discover_levels(
     sil_own, sil_std, per_point = {}, {}, {}
     for method in ("kpca_kmc", "sc"):
         row = result.table[(result.table.method == method) & (result.table.k == k)]
-        if not row.empty:
-            sil_own[method] = float(row.silhouette.iloc[0])
-            sil_std[method] = float(row.silhouette_std.iloc[0])
-        c = clusterers["all"] if method == selection.method else _clusterer(
-            params, k, method, seed
-        ).fit(states[:, cols])
-        per_point[method] = cluster_silhouettes(z, c.labels_, params.silhouette_sample, seed)
         if row.empty:
-            sil_std[method] = silhouette(z, c.labels_, params.silhouette_sample, seed)
+            continue
+        sil_own[method] = float(row.silhouette.iloc[0])
+        sil_std[method] = float(row.silhouette_std.iloc[0])
+        per_point[method] = cluster_silhouettes(
+            z, result.labels[(method, k)], params.silhouette_sample, seed
+        )
     return LevelDiscovery(
         labels=labels,
         sweep=result,

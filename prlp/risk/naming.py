@@ -37,8 +37,11 @@ from prlp import LEVELS
 STATE_COLUMNS: tuple[str, ...] = ("x", "y", "vx", "vy", "ttc")
 """Columns of a centroid, in order (the paper's S_all)."""
 
-DANGEROUS, ALERT, JOINTLY_SAFE, INDEPENDENTLY_SAFE = "Dangerous", "Alert", "Jointly Safe", (
-    "Independently Safe"
+DANGEROUS, ALERT, JOINTLY_SAFE, INDEPENDENTLY_SAFE = (
+    "Dangerous",
+    "Alert",
+    "Jointly Safe",
+    ("Independently Safe"),
 )
 assert set(LEVELS) == {DANGEROUS, ALERT, JOINTLY_SAFE, INDEPENDENTLY_SAFE}
 
@@ -65,7 +68,10 @@ def name_levels(centroids: np.ndarray) -> list[str]:
     k = len(c)
     by_ttc = np.lexsort((np.arange(k), c[:, 4]))
     n_risky = max(k // 2, 1) if k > 1 else 0
-    groups = ((by_ttc[:n_risky], DANGEROUS, ALERT), (by_ttc[n_risky:], JOINTLY_SAFE, INDEPENDENTLY_SAFE))
+    groups = (
+        (by_ttc[:n_risky], DANGEROUS, ALERT),
+        (by_ttc[n_risky:], JOINTLY_SAFE, INDEPENDENTLY_SAFE),
+    )
     rng = np.hypot(c[:, 0], c[:, 1])
     closing = closing_speed(c)
     names = [""] * k

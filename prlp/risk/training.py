@@ -1,5 +1,7 @@
-"""The classifier study (Tables II/III): 5-fold CV accuracy and prediction speed of every kernel,
-choice of the best kernel, and its final fit with Platt probabilities.
+"""The classifier study of Tables II/III: CV accuracy and speed per kernel, best kernel's fit.
+
+5-fold CV accuracy and prediction speed of every kernel, the choice of the best kernel, and its
+final fit with Platt probabilities.
 
 **Best kernel rule**: the fastest kernel whose CV accuracy is within ``accuracy_tolerance`` of the
 most accurate one (the paper exports the most accurate; a difference below the tolerance is below

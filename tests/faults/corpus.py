@@ -65,14 +65,28 @@ class BadBag:
         return self.path.name
 
 
-def base_bags(out: Path, duration_s: float = 0.6) -> dict[str, Path]:
-    """One short synthetic drive per format (truth tables removed: they are not bag files)."""
-    from prlp.sim.drive import DriveOptions, write_drive
+def sensors_file(path: Path) -> Path:
+    """The sensors file of the base drives (what ``prlp synth`` writes beside its bags)."""
+    from prlp.bags.sensors import dump_sensors
+    from prlp.sim.drive import synthetic_sensors
+
+    return dump_sensors(synthetic_sensors(_options()), path)
+
+
+def _options() -> Any:
+    from prlp.sim.drive import DriveOptions
     from prlp.sim.lidar import LidarModel
 
-    opts = DriveOptions(
+    return DriveOptions(
         camera_hz=5.0, image="jpeg", detections=False, lidar=LidarModel(azimuth_steps=600)
     )
+
+
+def base_bags(out: Path, duration_s: float = 0.6) -> dict[str, Path]:
+    """One short synthetic drive per format (truth tables removed: they are not bag files)."""
+    from prlp.sim.drive import write_drive
+
+    opts = _options()
     bags = {}
     for i, fmt in enumerate(FORMATS):
         bag = out / f"base_{fmt}{SUFFIX[fmt]}"
@@ -268,13 +282,13 @@ def edit_image_size(m: Message, i: int, bag: BagWriter) -> list[Message]:
 
 
 def edit_raw_image_short(m: Message, i: int, bag: BagWriter) -> list[Message]:
-    """Raw images whose payload is shorter than height × step (the topic becomes Image)."""
+    """Raw images whose payload is shorter than height × step (the topic's type becomes Image)."""
     if m[0] != IMAGE:
         return [m]
     img = np.full((480, 640, 3), 90, np.uint8)
-    msg = bag.image(m[2], m[3].header.frame_id, img, "/camera/image_raw")
+    msg = bag.image(_header_ns(m[3]), m[3].header.frame_id, img, IMAGE)
     msg.data = msg.data[: len(msg.data) // 2]
-    return [("/camera/image_raw", msgs.IMAGE, m[2], msg)]
+    return [(IMAGE, msgs.IMAGE, m[2], msg)]
 
 
 def edit_zero_focal(m: Message, i: int, bag: BagWriter) -> list[Message]:
@@ -461,7 +475,7 @@ def build_corpus(out: Path, bases: dict[str, Path]) -> list[BadBag]:
                 expect_ok=True,
             )
         edits: list[tuple[str, Edit, tuple[tuple[str, ...], ...], dict[str, Any]]] = [
-            ("unknown_type", edit_unknown_type, (("no LiDAR", "message type"), (_CUSTOM_TYPE,)), {}),
+            ("unknown_type", edit_unknown_type, (("message type",), (_CUSTOM_TYPE,)), {}),
             ("missing_lidar", drop_topics(LIDAR), (("lidar topic /velodyne_points",),), {}),
             ("duplicate_stamps", edit_duplicate_stamps, (("duplicate",), (LIDAR,)), {}),
             ("backwards", edit_backwards, (("time goes backwards on /velodyne_points",),), {}),
@@ -470,7 +484,7 @@ def build_corpus(out: Path, bases: dict[str, Path]) -> list[BadBag]:
             ("nan_odom", edit_nan_odom, (("NaN/inf",), (ODOM,)), {}),
             ("empty_clouds", cloud_edit(_empty_at(None)), (("no points", "empty"), (LIDAR,)), {}),
             ("image_size", edit_image_size, (("160x120", "size"), (IMAGE,)), {}),
-            ("image_short", edit_raw_image_short, (("payload",), ("/camera/image_raw",)), {}),
+            ("image_short", edit_raw_image_short, (("payload",), (IMAGE,)), {}),
             ("zero_focal", edit_zero_focal, (("focal length",), (INFO,)), {}),
         ]
         for kind, edit, expect, kw in edits:
@@ -489,6 +503,7 @@ def build_corpus(out: Path, bases: dict[str, Path]) -> list[BadBag]:
             expect_ok=True,
         )
     ros1 = bases["ros1"]
+    out.mkdir(parents=True, exist_ok=True)
     add(corrupt_ros1_chunk(ros1, out / "chunk_ros1.bag"), "corrupt_chunk", "ros1", truncated)
     add(corrupt_ros1_index(ros1, out / "index_ros1.bag"), "corrupt_index", "ros1", truncated)
     add(
@@ -518,13 +533,18 @@ def build_corpus(out: Path, bases: dict[str, Path]) -> list[BadBag]:
     zero = out / "zero_ros1.bag"
     zero.write_bytes(b"")
     add(zero, "zero_bytes", "ros1", ("empty",))
-    # wrong extensions: ROS 1 data named .mcap / .db3, an mcap file named .bag
-    for name, src in (
-        ("ros1_as.mcap", ros1),
-        ("ros1_as.db3", ros1),
-        ("mcap_as.bag", storage_file(bases["mcap"])),
+    # wrong extensions: ROS 1 data named .mcap / .db3, an mcap file named .bag (each with its own
+    # content: a copy of another bag would be the same bag, deduplicated by content)
+    from prlp.bags.fixtures import make_bag
+
+    small = out / "small"
+    for name, fmt, sweeps in (
+        ("ros1_as.mcap", "ros1", 3),
+        ("ros1_as.db3", "ros1", 4),
+        ("mcap_as.bag", "mcap", 3),
     ):
+        src = make_bag(small / f"{name}.{fmt}", fmt, sweeps=sweeps)  # type: ignore[arg-type]
         target = out / name
-        shutil.copy2(src, target)
+        shutil.copy2(storage_file(src), target)
         add(target, "wrong_extension", "ros1" if "ros1" in name else "mcap", truncated + ("not a bag",))
     return corpus

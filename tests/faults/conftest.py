@@ -1,0 +1,47 @@
+"""Fixtures of the fault suite: the bad-bag corpus (built once a session) and one Prefect harness.
+
+The harness follows ``tests/test_flows.py``: its own ``PREFECT_HOME`` and
+``prefect_test_harness(server_startup_timeout=60)``, but session-scoped so every fault test that
+runs a flow shares one ephemeral API server.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from faults.corpus import BadBag, base_bags, build_corpus, sensors_file
+
+os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
+
+
+@dataclass(frozen=True)
+class Corpus:
+    """The base drives, the sensors file and the damaged bags."""
+
+    bases: dict[str, Path]
+    sensors: Path
+    bad: list[BadBag]
+
+
+@pytest.fixture(scope="session")
+def corpus(tmp_path_factory: pytest.TempPathFactory) -> Corpus:
+    root = tmp_path_factory.mktemp("corpus")
+    bases = base_bags(root / "base")
+    return Corpus(bases, sensors_file(root / "sensors.yaml"), build_corpus(root / "bad", bases))
+
+
+@pytest.fixture(scope="session")
+def prefect_harness(tmp_path_factory: pytest.TempPathFactory):
+    from prefect.settings import PREFECT_HOME, temporary_settings
+    from prefect.testing.utilities import prefect_test_harness
+
+    home = tmp_path_factory.mktemp("prefect-home")
+    with (
+        temporary_settings(updates={PREFECT_HOME: str(home)}),
+        prefect_test_harness(server_startup_timeout=60),
+    ):
+        yield
