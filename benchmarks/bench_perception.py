@@ -11,7 +11,7 @@ Scans are ray-cast with the project's simulated HDL-32E (:mod:`prlp.sim.lidar`):
 
 Prints median and p99 ms per frame, the real-time factor at the paper's 6.5 fps
 (frame period / median time), and the baseline's ratio; ``min`` is the least contended time
-(the machine is shared). Run:
+and ``CPU`` the median CPU time of this process (both robust to a shared machine). Run:
 ``.venv/bin/python benchmarks/bench_perception.py [--frames 200]``.
 """
 
@@ -59,7 +59,10 @@ def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
     h = model.height_m
     scans = []
     for k in range(n):
-        peds = start + vel * 0.1 * k - LIDAR_TO_BASE[:2, 3]
+        # Walk back and forth along the street between x = -18 and 20 m.
+        u = np.mod(start[:, 0] + 18.0 + vel[:, 0] * 0.1 * k, 76.0)
+        walk = np.column_stack([-18.0 + np.where(u <= 38.0, u, 76.0 - u), start[:, 1]])
+        peds = walk - LIDAR_TO_BASE[:2, 3]
         cyl = np.column_stack([peds, np.full(10, 0.25), np.full(10, -h), np.full(10, 1.75 - h)])
         cyl = np.vstack(
             [
@@ -91,13 +94,15 @@ def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
     return scans
 
 
-def timed(fn, items) -> np.ndarray:
-    out = []
+def timed(fn, items) -> tuple[np.ndarray, np.ndarray]:
+    """Wall-clock and CPU (this process) seconds of ``fn`` on each item."""
+    wall, cpu = [], []
     for item in items:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn(item)
-        out.append(time.perf_counter() - t0)
-    return np.asarray(out)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return np.asarray(wall), np.asarray(cpu)
 
 
 def main() -> None:
@@ -171,19 +176,20 @@ def main() -> None:
     )
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(
-        f"{'method':44s} {'median ms':>10s} {'p99 ms':>8s} {'min ms':>8s} "
-        f"{'x real time @6.5fps':>20s} {'vs prlp':>8s}"
+        f"{'method':44s} {'median ms':>10s} {'p99 ms':>8s} {'min ms':>8s} {'CPU ms':>8s} "
+        f"{'x real time @6.5fps':>20s} {'(CPU)':>7s} {'vs prlp':>8s}"
     )
-    med_ours = np.median(t_ours)
-    for name, t in [
+    med_ours = np.median(t_ours[0])
+    for name, (t, cpu) in [
         ("prlp perception + tracking (per frame)", t_ours),
         ("baseline: sklearn DBSCAN on the raw cloud", t_dbscan),
         ("reference: PointCloud2 buffer decode", t_decode),
     ]:
-        med = np.median(t)
+        med, med_cpu = np.median(t), np.median(cpu)
         print(
             f"{name:44s} {med * 1e3:10.2f} {np.percentile(t, 99) * 1e3:8.2f} "
-            f"{t.min() * 1e3:8.2f} {period / med:20.1f} {med / med_ours:8.2f}"
+            f"{t.min() * 1e3:8.2f} {med_cpu * 1e3:8.2f} {period / med:20.1f} "
+            f"{period / max(med_cpu, 1e-9):7.1f} {med / med_ours:8.2f}"
         )
 
 

@@ -2,7 +2,7 @@
 method) and SVM prediction speed of the closed-form evaluator against sklearn's SVC.
 
 Run: ``.venv/bin/python benchmarks/bench_risk.py [--states 1000000]`` (a few minutes on 2 cores).
-Everything runs with one BLAS thread (on a shared machine OpenBLAS threads spin).
+Everything runs with one BLAS/OpenMP thread (on a busy machine spinning threads are slow).
 """
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def main() -> None:
     parser.add_argument("--states", type=int, default=1_000_000)
     parser.add_argument("--rows", type=int, default=100_000)
     args = parser.parse_args()
-    with threadpool_limits(limits=1, user_api="blas"):
+    with threadpool_limits(limits=1):
         bench_classifier(args.rows)
         bench_clustering(args.states)
 

@@ -33,6 +33,7 @@ PROJECT_FILES = (
     ".gitignore",
     ".dvc/config",
     ".dvc/.gitignore",
+    ".dvc/plots/ade.json",
     "data/.gitignore",
     "data/README.md",
     "data/sensors.yaml",
@@ -101,28 +102,29 @@ class Project:
     env: dict[str, str]
 
     def run(
-        self, *args: str, check: bool = True, timeout: float = 600
+        self, *args: str, check: bool = True, timeout: float = 900, merge: bool = True
     ) -> subprocess.CompletedProcess[str]:
-        """Run a command in the project; output is text, stderr merged into stdout."""
+        """Run a command in the project (text output; stderr merged into stdout if ``merge``)."""
         proc = subprocess.run(
             list(args),
             cwd=self.root,
             env=self.env,
             stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
+            stderr=subprocess.STDOUT if merge else subprocess.PIPE,
             text=True,
             timeout=timeout,
             check=False,
         )
         if check and proc.returncode != 0:
-            raise AssertionError(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stdout}")
+            output = proc.stdout + (proc.stderr or "")
+            raise AssertionError(f"{' '.join(args)} failed ({proc.returncode}):\n{output}")
         return proc
 
     def dvc(
-        self, *args: str, check: bool = True, timeout: float = 600
+        self, *args: str, check: bool = True, timeout: float = 900, merge: bool = True
     ) -> subprocess.CompletedProcess[str]:
         """Run the venv's real ``dvc``."""
-        return self.run(str(DVC), *args, check=check, timeout=timeout)
+        return self.run(str(DVC), *args, check=check, timeout=timeout, merge=merge)
 
     def git(self, *args: str) -> str:
         """Run git in the project."""

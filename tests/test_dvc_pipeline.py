@@ -84,7 +84,7 @@ def test_lock_names_machine_independent_paths(project: Project) -> None:
 def test_second_repro_only_reruns_the_source_check(project: Project) -> None:
     out = project.dvc("repro").stdout
     assert ran_stages(out) == SOURCES
-    changed = json.loads(project.dvc("status", "--json").stdout)
+    changed = json.loads(project.dvc("status", "--json", merge=False).stdout)
     assert changed == {key: ["always changed"] for key in SOURCES}
     assert project.git("status", "--porcelain").strip() == ""  # outputs byte-identical
 
@@ -96,7 +96,7 @@ def test_metrics_show_and_plots_show_json(project: Project) -> None:
     assert {"ade_lstm", "ade_cv", "k", "risk_accuracy", "dangerous_error"} <= set(header.split())
     assert [row.split()[0] for row in rows] == [f"metrics/summary/{ds}.json" for ds in DATASETS]
     assert "failed" not in table.lower()
-    plots = json.loads(project.dvc("plots", "show", "--json").stdout)["data"]
+    plots = json.loads(project.dvc("plots", "show", "--json", merge=False).stdout)["data"]
     for ds in DATASETS:
         ade = plots[f"plots/trajectory_{ds}.csv"]
         assert ade and ade[0]["type"] == "vega"

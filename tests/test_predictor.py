@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from threadpoolctl import threadpool_limits
 
 from prlp import LEVELS
 from prlp.config import ClassifierParams, ClusteringParams, TrajectoryParams
@@ -18,6 +20,14 @@ from prlp.risk.synthetic import crossing_features
 from prlp.risk.training import fit_classifier
 from prlp.schema import probability_column, validate
 from prlp.trajectory import ConstantVelocityPredictor
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread() -> Iterator[None]:
+    """One BLAS/OpenMP thread: spinning worker threads are many times slower on a busy machine."""
+    with threadpool_limits(limits=1):
+        yield
+
 
 FAST_CLUSTERING = ClusteringParams(k_min=4, k_max=4, method="kpca_kmc", silhouette_sample=500)
 

@@ -3,16 +3,25 @@
 from __future__ import annotations
 
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 from sklearn.svm import SVC
+from threadpoolctl import threadpool_limits
 
 from prlp import LEVELS
 from prlp.errors import InputError
 from prlp.risk.classifier import LevelClassifier, PolynomialSVM, make_svm, vote, vote_table
 from prlp.risk.training import classifier_study, fit_classifier
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread() -> Iterator[None]:
+    """One BLAS/OpenMP thread: spinning worker threads are many times slower on a busy machine."""
+    with threadpool_limits(limits=1):
+        yield
 
 
 @pytest.fixture(scope="module")
@@ -80,6 +89,9 @@ def test_study_fit_save_load(tmp_path: Path, data: tuple[np.ndarray, np.ndarray]
     assert np.array_equal(loaded.predict_proba(x), proba)
     with zipfile.ZipFile(tmp_path / "phi_all.skops") as zf:  # skops, not pickle
         assert "schema.json" in zf.namelist()
+    first = (tmp_path / "phi_all.skops").read_bytes()
+    clf.save(tmp_path, "phi_all")
+    assert (tmp_path / "phi_all.skops").read_bytes() == first  # byte-deterministic (DVC)
 
 
 def test_load_refuses_untrusted_types(tmp_path: Path, data: tuple[np.ndarray, np.ndarray]) -> None:

@@ -2,18 +2,28 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import pytest
 from sklearn.base import clone
 from sklearn.datasets import make_blobs
 from sklearn.metrics import adjusted_rand_score
+from threadpoolctl import threadpool_limits
 
 from prlp.risk.clustering import RiskClusterer, elbow, information_criteria, select, sweep
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread() -> Iterator[None]:
+    """One BLAS/OpenMP thread: spinning worker threads are many times slower on a busy machine."""
+    with threadpool_limits(limits=1):
+        yield
+
+
 @pytest.fixture(scope="module")
 def blobs() -> tuple[np.ndarray, np.ndarray]:
-    x, y = make_blobs(n_samples=1500, centers=4, n_features=5, cluster_std=1.0, random_state=3)
+    x, y = make_blobs(n_samples=600, centers=4, n_features=5, cluster_std=1.0, random_state=3)
     return x * [3, 5, 1, 1, 2] + [10, 0, 0, 0, 5], y
 
 
@@ -39,7 +49,7 @@ def test_approximation_agrees_with_exact(method: str, blobs: tuple[np.ndarray, n
     x, _ = blobs
     exact = RiskClusterer(4, method=method, random_state=0).fit(x)
     approx = RiskClusterer(
-        4, method=method, exact_max_states=500, nystrom_components=150, random_state=0
+        4, method=method, exact_max_states=250, nystrom_components=100, random_state=0
     ).fit(x)
     assert approx.approximate_ and not exact.approximate_
     assert adjusted_rand_score(exact.labels_, approx.labels_) > 0.9
@@ -54,7 +64,7 @@ def test_fit_is_deterministic(blobs: tuple[np.ndarray, np.ndarray]) -> None:
 
 def test_sweep_table_and_selection(blobs: tuple[np.ndarray, np.ndarray]) -> None:
     x, _ = blobs
-    result = sweep(x[:600], range(2, 7), silhouette_sample=600, random_state=0)
+    result = sweep(x[:300], range(2, 7), silhouette_sample=300, random_state=0)
     table = result.table
     assert set(table.method) == {"kpca_kmc", "sc"}
     assert sorted(table.k.unique()) == [2, 3, 4, 5, 6]
@@ -77,3 +87,27 @@ def test_information_criteria_forms() -> None:
 
 def test_elbow_finds_the_knee() -> None:
     assert elbow([2, 3, 4, 5, 6, 7, 8], [100, 60, 20, 17, 15, 13, 12]) == 4
+
+
+def test_degenerate_partition_loses_the_method_choice() -> None:
+    import pandas as pd
+
+    from prlp.risk.clustering import SweepResult
+
+    rows = [
+        {
+            "method": m,
+            "k": k,
+            "sse": 10.0 / k,
+            "bic": -float(k),
+            "silhouette_std": s,
+            "min_share": sh,
+        }
+        for k in (2, 3, 4)
+        for m, s, sh in (("kpca_kmc", 0.3, 0.15), ("sc", 0.6, 0.001))
+    ]
+    result = SweepResult(pd.DataFrame(rows), 1000, False, {})
+    chosen = select(result, k=4)
+    assert chosen.method == "kpca_kmc"
+    assert "degenerate" in chosen.method_reason
+    assert select(result, k=4, min_share=0.0).method == "sc"

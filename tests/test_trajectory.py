@@ -77,6 +77,8 @@ def test_save_load_roundtrip_with_weights_only(model: LSTMPredictor, tmp_path) -
     recorded = payload["config"]["params"]
     assert recorded["hidden_size"] == 16 and "folds" not in recorded  # only what training reads
     assert json.loads((tmp_path / "m" / "traj.pt.json").read_text())["target"] == model.target
+    twin = save_model(model, tmp_path / "other.pt")
+    assert twin.read_bytes() == path.read_bytes()  # byte-deterministic (DVC hashes outputs)
     loaded = load_model(path)
     h = [np.cumsum(np.ones((6, 2)), axis=0)]
     assert np.array_equal(loaded.predict(h), model.predict(h))

@@ -67,7 +67,7 @@ def promote_command(
     ] = None,
     params_path: ParamsOpt = None,
 ) -> None:
-    """Run the promotion gate on a registered prlp-risk version (champion only if it passes)."""
+    """Run the promotion gate on a prlp-risk version (exit code 2 when it is rejected)."""
     from prlp.config import load_params
     from prlp.errors import InputError
     from prlp.registry.client import make_client, with_retries
@@ -91,7 +91,7 @@ def promote_command(
     decision = gate_version(client, str(version), params.gate, params.mlflow)
     typer.echo(f"{RISK} version {decision.version}: {decision.verdict}: {decision.reason}")
     if not decision.promote:
-        raise typer.Exit(2)
+        raise SystemExit(2)  # rejected: scripts can tell (typer.Exit is swallowed by prlp.cli)
 
 
 @app.command("show")

@@ -63,10 +63,10 @@ def _labels_path(clusters: Path) -> Path:
 
 
 def _one_blas_thread() -> Any:
-    """Limit BLAS to one thread: on a shared machine OpenBLAS threads spin and run 10× slower."""
+    """One BLAS/OpenMP thread: on a busy shared machine spinning threads run 10-25× slower."""
     from threadpoolctl import threadpool_limits
 
-    return threadpool_limits(limits=1, user_api="blas")
+    return threadpool_limits(limits=1)
 
 
 def _say(message: str) -> None:

@@ -25,15 +25,16 @@ def evaluate_tracks(
     *,
     max_distance: float = 0.75,
     max_range: float = 25.0,
-    visibility_column: str = "visibility",
+    visibility_column: str = "visible",
     min_visibility: float = 0.5,
 ) -> dict[str, float]:
     """CLEAR-MOT figures of predicted tracks against truth tracks (both in the vehicle frame).
 
     Args:
         pred: Predicted tracks (``frame, track_id, x, y``).
-        truth: Truth tracks (``frame, track_id, x, y`` and optionally ``visibility_column``,
-            bool or a 0–1 fraction; absent = all visible).
+        truth: Truth tracks (``frame, track_id, x, y`` and optionally ``visibility_column``
+            or ``visibility``, bool or a 0–1 fraction; absent = all visible). The simulator's
+            truth (:func:`prlp.sim.drive.truth_path`) has ``visible``.
         max_distance: Largest distance of a match (m).
         max_range: Truth beyond this distance from the vehicle is not counted (m).
         visibility_column: Column of ``truth`` saying whether the sensors can see the object.
@@ -43,10 +44,8 @@ def evaluate_tracks(
         ``gt, tp, fp, fn, idsw, recall, precision, mota, rmse, idsw_per_1000, frames``.
     """
     truth = truth.copy()
-    if visibility_column in truth.columns:
-        vis = truth[visibility_column].astype(float).to_numpy()
-    else:
-        vis = np.ones(len(truth))
+    column = next((c for c in (visibility_column, "visibility") if c in truth.columns), None)
+    vis = truth[column].astype(float).to_numpy() if column else np.ones(len(truth))
     rng = np.hypot(truth["x"].to_numpy(float), truth["y"].to_numpy(float))
     truth["_care"] = (vis >= min_visibility) & (rng <= max_range)
     pred_groups = {f: g for f, g in pred.groupby("frame")}

@@ -23,6 +23,7 @@ read back after it is set: a mismatch (possible only after a stale-lock takeover
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -84,8 +85,12 @@ class RegistryLock:
         self.acquire()
         return self
 
-    def __exit__(self, *exc: object) -> None:
-        self.release()
+    def __exit__(self, exc_type: object, *_: object) -> None:
+        if exc_type is None:
+            self.release()
+            return
+        with contextlib.suppress(Exception):  # keep the original error; the TTL frees the lock
+            self.release()
 
     def acquire(self) -> None:
         """Wait until this client holds the lock.
@@ -112,7 +117,9 @@ class RegistryLock:
                 )
                 return
             except MlflowException as exc:
-                if exc.error_code != "RESOURCE_ALREADY_EXISTS":
+                # A lost race shows as ALREADY_EXISTS, or as DOES_NOT_EXIST when the store's
+                # read-back after its IntegrityError finds the winner already released.
+                if exc.error_code not in ("RESOURCE_ALREADY_EXISTS", "RESOURCE_DOES_NOT_EXIST"):
                     raise
             holder = self._holder()
             if holder is not None and float(holder.get("expires_at", "0")) < time.time():

@@ -247,8 +247,10 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
 
     clf = metrics.get("classifier", {}).get(dataset, {})
     for inputs, kernels in clf.items():
-        for kernel, numbers in (kernels or {}).items():
-            for name, value in (numbers or {}).items():
+        for kernel, numbers in (kernels if isinstance(kernels, dict) else {}).items():
+            if not isinstance(numbers, dict):  # e.g. {"best": {"all": "gaussian"}}
+                continue
+            for name, value in numbers.items():
                 put(f"classifier.{_key(inputs)}.{_key(kernel)}.{_key(name)}", value)
 
     risk = metrics.get("risk", {}).get(dataset, {})

@@ -356,7 +356,7 @@ class LevelClassifier:
 
         directory = Path(directory)
         with atomic_path(directory / f"{name}.skops") as tmp:
-            sio.dump(self.pipeline, tmp)
+            _write_deterministic_zip(sio.dumps(self.pipeline), tmp)
         meta = {
             "kernel": self.kernel,
             "features": list(self.features),
@@ -386,6 +386,19 @@ class LevelClassifier:
         pipeline = sio.load(path, trusted=found)
         meta = read_json(Path(directory) / f"{name}.json")
         return cls(pipeline, meta["kernel"], meta["features"], meta["prob_a"], meta["prob_b"])
+
+
+def _write_deterministic_zip(data: bytes, path: Path) -> None:
+    """Rewrite a skops zip with fixed entry timestamps, so the same model gives the same bytes."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(path, "w") as dst:
+        for info in src.infolist():
+            entry = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
+            entry.compress_type = info.compress_type
+            entry.external_attr = info.external_attr
+            dst.writestr(entry, src.read(info))
 
 
 def stored_types(path: Path) -> set[str]:

@@ -345,11 +345,15 @@ def select(
         reason = f"pinned by risk.clustering.k (rule gives K={k_rule}: {reason})"
     if method != "auto":
         return Selection(chosen_k, method, k_rule, reason, "pinned by risk.clustering.method")  # type: ignore[arg-type]
-    at_k = table[table.k == chosen_k].set_index("method")["silhouette_std"]
-    if at_k.empty:
-        at_k = table.groupby("method")["silhouette_std"].mean()
-    best = str(at_k.fillna(-2.0).idxmax())
-    why = ", ".join(f"{m} {s:.3f}" for m, s in at_k.items())
-    return Selection(
-        chosen_k, best, k_rule, reason, f"higher standardised-space silhouette ({why})"
-    )  # type: ignore[arg-type]
+    rows = table[table.k == chosen_k].set_index("method")
+    if rows.empty:
+        rows = table.groupby("method")[["silhouette_std", "min_share"]].mean()
+    score = rows["silhouette_std"].fillna(-2.0)
+    ok = rows["min_share"] >= min_share
+    best = str(score[ok].idxmax() if ok.any() else score.idxmax())
+    why = ", ".join(
+        f"{m} {s:.3f}"
+        + ("" if ok[m] else f" (degenerate: smallest cluster {rows.min_share[m]:.1%})")
+        for m, s in rows["silhouette_std"].items()
+    )
+    return Selection(chosen_k, best, k_rule, reason, f"higher standardised-space silhouette: {why}")  # type: ignore[arg-type]

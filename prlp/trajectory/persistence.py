@@ -1,11 +1,13 @@
 """Saving and loading LSTM predictors without pickle: state dicts + config in one torch file.
 
 The file loads with ``torch.load(path, weights_only=True)``: it holds only tensors and plain
-containers. A JSON sidecar (``<path>.json``) repeats the config for humans and tools.
+containers. A JSON sidecar (``<path>.json``) repeats the config for humans and tools. Both are
+byte-identical for the same model (DVC compares hashes).
 """
 
 from __future__ import annotations
 
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -47,8 +49,10 @@ def save_model(model: LSTMPredictor, path: str | Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     config = model_config(model)
     payload = {"config": config, "state_dicts": [net.state_dict() for net in model.nets_]}
+    buffer = io.BytesIO()  # saving to a file would embed its (random, temporary) name
+    torch.save(payload, buffer)
     with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+        tmp.write_bytes(buffer.getvalue())
     write_json(config, path.with_name(path.name + ".json"))
     return path
 

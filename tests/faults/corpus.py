@@ -151,7 +151,6 @@ def rewrite(src: Path, dst: Path, fmt: Format, edit: Edit) -> Path:
     return dst
 
 
-
 _CUSTOM_TYPE = "acme_msgs/msg/Blob"
 _CUSTOM: dict[str, Any] = {}
 
@@ -546,5 +545,10 @@ def build_corpus(out: Path, bases: dict[str, Path]) -> list[BadBag]:
         src = make_bag(small / f"{name}.{fmt}", fmt, sweeps=sweeps)  # type: ignore[arg-type]
         target = out / name
         shutil.copy2(storage_file(src), target)
-        add(target, "wrong_extension", "ros1" if "ros1" in name else "mcap", truncated + ("not a bag",))
+        add(
+            target,
+            "wrong_extension",
+            "ros1" if "ros1" in name else "mcap",
+            truncated + ("not a bag",),
+        )
     return corpus

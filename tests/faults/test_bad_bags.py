@@ -95,12 +95,17 @@ def test_corpus_covers_every_kind_and_format(corpus):
 
 def test_library_ingest_of_the_corpus(corpus, tmp_path):
     """ingest_bags over good, bad, good, bad, ...: each bad bag fails clearly, the good go on."""
-    good = [copy_bag(corpus.bases[f], tmp_path / "good" / f"g_{p.name}") for f, p in [
-        ("ros1", corpus.bases["ros1"]),
-        ("mcap", corpus.bases["mcap"]),
-    ]]
-    before = {b.path: bag_id(b.path) if b.path.exists() and b.path.stat().st_size else "" for b in
-              corpus.bad}
+    good = [
+        copy_bag(corpus.bases[f], tmp_path / "good" / f"g_{p.name}")
+        for f, p in [
+            ("ros1", corpus.bases["ros1"]),
+            ("mcap", corpus.bases["mcap"]),
+        ]
+    ]
+    before = {
+        b.path: bag_id(b.path) if b.path.exists() and b.path.stat().st_size else ""
+        for b in corpus.bad
+    }
     batch = [good[0], *[b.path for b in corpus.bad], good[1]]
     out = tmp_path / "out"
     manifest = ingest_bags(batch, out, corpus.sensors, progress=False, perceive=standin)
@@ -123,11 +128,14 @@ def test_library_ingest_of_the_corpus(corpus, tmp_path):
     assert set(tracks["bag_id"]) == ok_ids  # only good (or tolerated) bags have tracks
     assert {r.scene for r in manifest.rows if r.status == "ok"} == set(tracks["scene"])
     written = pd.read_parquet(out / "manifest.parquet")
-    assert len(written) == len(batch) and list(written["status"]) == [r.status for r in
-                                                                      manifest.rows]
+    assert len(written) == len(batch) and list(written["status"]) == [
+        r.status for r in manifest.rows
+    ]
     # Reading never changes a bag (nothing lost at the source).
-    after = {b.path: bag_id(b.path) if b.path.exists() and b.path.stat().st_size else "" for b in
-             corpus.bad}
+    after = {
+        b.path: bag_id(b.path) if b.path.exists() and b.path.stat().st_size else ""
+        for b in corpus.bad
+    }
     assert after == before
     tolerated = [b for b in corpus.bad if b.expect_ok]
     some_nan = [rows[b.path] for b in tolerated if b.kind == "some_nan_points"]
@@ -178,9 +186,7 @@ def test_missing_and_odd_paths(corpus, tmp_path):
     assert result.row.scene == "we..ird\\name"
 
 
-def test_ingest_flow_quarantines_the_corpus_and_ingests_the_rest(
-    corpus, prefect_harness, tmp_path
-):
+def test_ingest_flow_quarantines_the_corpus_and_ingests_the_rest(corpus, prefect_harness, tmp_path):
     """The Prefect ingest flow over the whole corpus plus good bags in one landing zone."""
     from flows.bagstore import is_bag
     from flows.ingest import ingest

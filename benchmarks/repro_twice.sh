@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# Determinism check of the DVC pipeline: two full `dvc repro` runs, each in its own fresh clone
+# (a new git repository holding the repository's dvc.yaml, params.yaml and code, in a different
+# directory), then a comparison of every output hash recorded in the two dvc.lock files.
+#
+#   benchmarks/repro_twice.sh            # the test slice (2 KITTI sequences, 1 VCI-DUT clip), fast params
+#   benchmarks/repro_twice.sh --full     # the repository's params.yaml on the whole public data (slow)
+#   KEEP=1 benchmarks/repro_twice.sh     # keep the two clones for inspection
+#
+# Prints one line per differing output and a summary; exits 1 if any output differs.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export DVC_NO_ANALYTICS=1
+exec nice -n 10 .venv/bin/python - "$@" <<'PY'
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, "tests")
+from dvc_harness import FAST, make_shared_slice, new_project  # noqa: E402
+
+from prlp.dvcutil import lock_hashes  # noqa: E402
+from prlp.paths import shared_data_dir  # noqa: E402
+
+full = "--full" in sys.argv[1:]
+base = Path(tempfile.mkdtemp(prefix="prlp-repro-twice-"))
+shared = shared_data_dir() if full else make_shared_slice(shared_data_dir(), base / "shared")
+locks, seconds = [], []
+for name in ("clone-a", "clone-b"):
+    project = new_project(base / name, shared, overrides={} if full else FAST)
+    start = time.perf_counter()
+    project.dvc("repro", timeout=24 * 3600)
+    seconds.append(time.perf_counter() - start)
+    locks.append(lock_hashes(project.root, "outs"))
+    print(f"{name}: dvc repro {seconds[-1]:.0f} s ({project.root})", flush=True)
+
+a, b = locks
+differ = []
+same = 0
+for stage in sorted(set(a) | set(b)):
+    for path in sorted(set(a.get(stage, {})) | set(b.get(stage, {}))):
+        ha, hb = a.get(stage, {}).get(path), b.get(stage, {}).get(path)
+        if ha == hb:
+            same += 1
+        else:
+            differ.append((stage, path, ha, hb))
+print()
+print(f"{'stage':<24} {'output':<48} {'clone-a':<36} clone-b")
+for stage, path, ha, hb in differ:
+    print(f"{stage:<24} {path:<48} {ha!s:<36} {hb}")
+print(f"\n{same} outputs identical, {len(differ)} different, over {len(set(a) | set(b))} stages")
+if not os.environ.get("KEEP"):
+    shutil.rmtree(base, ignore_errors=True)
+sys.exit(1 if differ else 0)
+PY
