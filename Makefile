@@ -12,7 +12,7 @@ export PREFECT_SERVER_ANALYTICS_ENABLED := false
 export DO_NOT_TRACK := 1
 export PYTHONDONTWRITEBYTECODE :=
 
-.PHONY: venv demo test test-fast bench lint format clean
+.PHONY: venv demo test test-fast bench lint format clean repro
 
 venv: $(STAMP)
 
@@ -28,6 +28,10 @@ $(STAMP): pyproject.toml
 
 demo: venv
 	$(BIN)/prlp demo
+
+# The DVC pipeline (dvc.yaml). Stage commands run the first python/prlp on PATH: the venv's.
+repro: venv
+	PATH="$(abspath $(BIN)):$$PATH" DVC_SITE_CACHE_DIR="$${DVC_SITE_CACHE_DIR:-$(abspath .prlp/dvc-site-cache)}" $(BIN)/dvc repro $(REPRO_ARGS)
 
 test: venv
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)

@@ -1,15 +1,16 @@
 # PRLP pipeline (DVC 3). `dvc repro` runs it; `dvc exp run -S trajectory.epochs=10` tries a change.
 #
 # Every step runs once per dataset of `datasets` in params.yaml (foreach), writing per-dataset
-# outputs; the last stage merges the per-dataset metrics into metrics/<step>.json, one top-level
-# key per dataset. Layout:
+# outputs (DVC forbids two stages writing one file); the last stage merges the per-dataset
+# metrics into metrics/<step>.json, one top-level key per dataset. Layout:
 #   data/external/<ds>        link to the dataset's source folder (public data or data/raw)
 #   data/interim/<ds>/        tracks.parquet (+ the ingest manifest for bags)
 #   data/processed/<ds>/      features.parquet
-#   models/<ds>/              trajectory.pt, levels, classifier
 #   data/metrics/<ds>/        per-dataset metrics parts (<step>.json, key = <ds>)
-#   metrics/                  merged metrics (DVC metrics, git-tracked)
-#   plots/<ds>/               plot data (CSV/JSON, git-tracked), `dvc plots show --json`
+#   models/<ds>/              trajectory.pt, clusters.json (+ labels), classifier/, predictor/
+#   metrics/<step>.json       merged metrics, one key per dataset (git-tracked)
+#   metrics/summary/<ds>.json headline scalars: the DVC metrics (`dvc metrics show/diff`)
+#   plots/                    plot data and figures (git-tracked), `dvc plots show --json`
 #
 # Commands run with the first `python`/`prlp` on PATH: activate the venv (`. .venv/bin/activate`)
 # or use `make repro`, `prlp.dvcutil.run_dvc` or the flows, which put .venv/bin first on PATH.

@@ -29,8 +29,9 @@ full = "--full" in sys.argv[1:]
 base = Path(tempfile.mkdtemp(prefix="prlp-repro-twice-"))
 shared = shared_data_dir() if full else make_shared_slice(shared_data_dir(), base / "shared")
 locks, seconds = [], []
-for name in ("clone-a", "clone-b"):
-    project = new_project(base / name, shared, overrides={} if full else FAST)
+# both clones first, from the same files (others may be editing the repository meanwhile)
+projects = [new_project(base / n, shared, overrides={} if full else FAST) for n in ("a", "b")]
+for name, project in zip(("clone-a", "clone-b"), projects, strict=True):
     start = time.perf_counter()
     project.dvc("repro", timeout=24 * 3600)
     seconds.append(time.perf_counter() - start)

@@ -285,7 +285,7 @@ def _process(
         retry_delay_seconds=params.orchestration.retry_delay_s,
         retry_condition_fn=_transient,
     )
-    with runners.task_runner(choice) as runner:
+    with runners.task_runner(choice, _api_url()) as runner:
         futures = {
             p.bag_id: runner.submit(
                 work,
@@ -301,6 +301,14 @@ def _process(
             else:
                 failed[bag] = _one_line(state.result(raise_on_failure=False))
     return done, failed
+
+
+def _api_url() -> str | None:
+    """The API this flow run reports to (a real server or this process's ephemeral one)."""
+    from prefect.context import FlowRunContext
+
+    context = FlowRunContext.get()
+    return str(context.client.api_url).rstrip("/") if context and context.client else None
 
 
 def _one_line(exc: object) -> str:

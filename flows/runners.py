@@ -54,10 +54,17 @@ def resolve(params: OrchestrationParams) -> RunnerChoice:
     )
 
 
-def task_runner(choice: RunnerChoice) -> Any:
+def task_runner(choice: RunnerChoice, api_url: str | None = None) -> Any:
     """Build the Prefect task runner for ``choice``.
 
     ``sequential`` is a one-thread pool, so every kind runs through the same ``submit`` path.
+
+    Args:
+        choice: The resolved settings.
+        api_url: The Prefect API the flow runs against (the ephemeral one included). Worker
+            processes of a local Dask cluster or Ray get it as ``PREFECT_API_URL``, so their
+            task runs report to the flow's API instead of each starting an ephemeral server.
+            An existing cluster (``dask_address``/``ray_address``) must be configured with it.
 
     Raises:
         ConfigError: Ray was chosen but ``prefect-ray`` is not installed.
@@ -73,14 +80,15 @@ def task_runner(choice: RunnerChoice) -> Any:
 
         if choice.dask_address:
             return DaskTaskRunner(address=choice.dask_address)
-        return DaskTaskRunner(
-            cluster_kwargs={
-                "n_workers": choice.max_workers,
-                "threads_per_worker": 1,
-                "processes": choice.dask_processes,
-                "dashboard_address": None,
-            }
-        )
+        kwargs: dict[str, Any] = {
+            "n_workers": choice.max_workers,
+            "threads_per_worker": 1,
+            "processes": choice.dask_processes,
+            "dashboard_address": None,
+        }
+        if api_url and choice.dask_processes:
+            kwargs["env"] = {"PREFECT_API_URL": api_url}
+        return DaskTaskRunner(cluster_kwargs=kwargs)
     try:
         from prefect_ray import RayTaskRunner
     except ImportError as exc:
@@ -89,7 +97,10 @@ def task_runner(choice: RunnerChoice) -> Any:
         ) from exc
     if choice.ray_address:
         return RayTaskRunner(address=choice.ray_address)
-    return RayTaskRunner(init_kwargs={"num_cpus": choice.max_workers})
+    init: dict[str, Any] = {"num_cpus": choice.max_workers}
+    if api_url:
+        init["runtime_env"] = {"env_vars": {"PREFECT_API_URL": api_url}}
+    return RayTaskRunner(init_kwargs=init)
 
 
 def describe(choice: RunnerChoice) -> str:

@@ -173,7 +173,11 @@ def test_ingest_on_a_dask_cluster_of_two_processes_gives_the_thread_tracks(
 
     from flows.ingest import ingest
 
+    from prefect.settings import PREFECT_API_URL
+
     names = ("mixed.bag", "yielding.bag")
+    # an existing cluster's workers report to the Prefect API they are configured with
+    monkeypatch.setenv("PREFECT_API_URL", PREFECT_API_URL.value())
     with LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:

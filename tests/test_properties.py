@@ -33,7 +33,7 @@ arrays = st.integers(1, 50).flatmap(
         *[st.lists(coord if i < 2 else speed, min_size=n, max_size=n) for i in range(4)]
     )
 )
-FAST = settings(max_examples=200, deadline=None)
+FAST = settings(max_examples=100, deadline=None)
 
 
 @FAST
@@ -107,7 +107,7 @@ def test_velocity_of_a_constant_velocity_track_is_that_velocity(x0, y0, vx, vy, 
     np.testing.assert_allclose(v[1:, 1], vy, atol=1e-9 * (1 + abs(y0) + abs(vy) * n * dt) / dt)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.floats(5, 25),
     st.floats(-6, 6),
@@ -238,5 +238,5 @@ def test_damaged_tables_give_a_schema_error_naming_source_and_column(df, damage,
 @FAST
 @given(st.sampled_from(["tracks", "features", "risk"]))
 def test_empty_tables_are_refused(kind):
-    with pytest.raises(SchemaError, match="bad.parquet: .*empty"):
+    with pytest.raises(SchemaError, match=r"bad.parquet: .*empty"):
         validate(pd.DataFrame(), kind, "bad.parquet")

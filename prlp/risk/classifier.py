@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import time
 from collections.abc import Sequence
 from itertools import combinations_with_replacement
@@ -388,17 +389,36 @@ class LevelClassifier:
         return cls(pipeline, meta["kernel"], meta["features"], meta["prob_a"], meta["prob_b"])
 
 
+_ID = re.compile(r'(?<="__id__": )\d+|(?<=")\d+(?=\.npy")')
+
+
 def _write_deterministic_zip(data: bytes, path: Path) -> None:
-    """Rewrite a skops zip with fixed entry timestamps, so the same model gives the same bytes."""
+    """Rewrite a skops zip so that the same model always gives the same bytes (for DVC).
+
+    skops names objects and array files by ``id()`` (memory addresses) and stamps entries with
+    the current time; both are renumbered/fixed here (ids in order of first appearance).
+    """
     import io
     import zipfile
 
     with zipfile.ZipFile(io.BytesIO(data)) as src, zipfile.ZipFile(path, "w") as dst:
-        for info in src.infolist():
-            entry = zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0))
+        schema = src.read("schema.json").decode()
+        ids: dict[str, str] = {}
+        for found in _ID.findall(schema):
+            ids.setdefault(found, str(len(ids) + 1))
+        renamed = _ID.sub(lambda m: ids[m.group(0)], schema)
+        for info in sorted(src.infolist(), key=lambda i: i.filename):
+            name = info.filename
+            if name == "schema.json":
+                payload = renamed.encode()
+            else:
+                payload = src.read(info)
+                stem = name.removesuffix(".npy")
+                name = f"{ids.get(stem, stem)}.npy" if name.endswith(".npy") else name
+            entry = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
             entry.compress_type = info.compress_type
             entry.external_attr = info.external_attr
-            dst.writestr(entry, src.read(info))
+            dst.writestr(entry, payload)
 
 
 def stored_types(path: Path) -> set[str]:

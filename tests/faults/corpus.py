@@ -549,6 +549,6 @@ def build_corpus(out: Path, bases: dict[str, Path]) -> list[BadBag]:
             target,
             "wrong_extension",
             "ros1" if "ros1" in name else "mcap",
-            truncated + ("not a bag",),
+            (*truncated, "not a bag"),
         )
     return corpus
