@@ -170,10 +170,9 @@ def test_ingest_on_a_dask_cluster_of_two_processes_gives_the_thread_tracks(
     """Issues 8 + 10: a Dask LocalCluster (2 worker processes), chosen by env with no code
     change, ingests the same tracks as the thread runner."""
     from distributed import Client, LocalCluster
+    from prefect.settings import PREFECT_API_URL
 
     from flows.ingest import ingest
-
-    from prefect.settings import PREFECT_API_URL
 
     names = ("mixed.bag", "yielding.bag")
     # an existing cluster's workers report to the Prefect API they are configured with

@@ -70,19 +70,52 @@ def predict(
 
 def demo(
     data: Annotated[
-        str | None, typer.Option(help="Use a public dataset instead of synthetic bags: kitti|vci.")
+        str | None,
+        typer.Option(help="Use a public dataset instead of synthetic bags: kitti | vci."),
     ] = None,
     path: Annotated[
         Path | None, typer.Argument(help="Folder of the public dataset (with --data).")
     ] = None,
-    workdir: Annotated[Path, typer.Option(help="Demo project folder (recreated).")] = Path(
-        ".prlp/demo"
-    ),
+    workdir: Annotated[
+        Path, typer.Option(help="Demo workspace (deleted and recreated on every run).")
+    ] = Path(".prlp/demo"),
     bags: Annotated[int, typer.Option(min=1, help="Synthetic drives to generate.")] = 4,
-    duration: Annotated[float, typer.Option(min=2.0, help="Length of each drive (s).")] = 20.0,
-    seed: Annotated[int, typer.Option(help="Seed of the synthetic drives.")] = 42,
+    duration: Annotated[float, typer.Option(min=2.0, help="Length of each drive (s).")] = 12.0,
+    seed: Annotated[int, typer.Option(help="Seed of the drives and of the pipeline.")] = 42,
+    broken_bag: Annotated[
+        bool, typer.Option(help="Add a truncated bag that the ingest must quarantine.")
+    ] = True,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set", help="Params override KEY=VALUE (YAML value), e.g. trajectory.epochs=2."
+        ),
+    ] = None,
 ) -> None:
-    """Run the main job end to end: synthetic drives → nightly flow → report and summary."""
-    from prlp.demo import run_demo
+    """Run the main job end to end: synthetic drives → nightly flow → report, predict, summary.
 
-    run_demo(workdir=workdir, data=data, data_path=path, bags=bags, duration_s=duration, seed=seed)
+    Builds a git + DVC project in WORKDIR, writes drive bags into its landing zone, runs the
+    nightly Prefect flow (ingest, dvc repro, MLflow, promotion gate) on embedded stores, writes
+    the HTML report, runs `prlp predict` with the champion and prints the summary.
+    """
+    import yaml
+
+    from prlp.demo import run_demo
+    from prlp.errors import ConfigError
+
+    overrides = {}
+    for item in set_ or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
+        overrides[key.strip()] = yaml.safe_load(value)
+    run_demo(
+        workdir=workdir,
+        data=data,
+        data_path=path,
+        bags=bags,
+        duration_s=duration,
+        seed=seed,
+        overrides=overrides,
+        broken_bag=broken_bag,
+    )

@@ -142,7 +142,7 @@ def train(
 ) -> None:
     """Tables II/III: 5-fold CV accuracy and speed of each SVM kernel for Φ_all and Φ_ttc.
 
-    Saves the best kernel of each (fastest within ``accuracy_tolerance`` of the most accurate)
+    Saves the best kernel of each (cheapest within ``accuracy_tolerance`` of the most accurate)
     as ``phi_all.skops``/``phi_ttc.skops`` with JSON sidecars, and ``classifier_study.json``.
     """
     from dataclasses import asdict
@@ -174,7 +174,15 @@ def train(
         study["best"][key] = best
         line = ", ".join(f"{k} {r.accuracy:.3f} @ {r.obs_per_s:,.0f}/s" for k, r in results.items())
         _say(f"Φ_{key}: {line}; best {best}")
-    write_json(study, Path(output) / "classifier_study.json")
+    # the model folder keeps only deterministic content (timings go to the metrics file)
+    chosen = {
+        "best": study["best"],
+        **{
+            key: {k: {"accuracy": v["accuracy"]} for k, v in study[key].items()}
+            for key in ("all", "ttc")
+        },
+    }
+    write_json(chosen, Path(output) / "classifier_study.json")
     if metrics is not None:
         update_json(metrics, dataset, study)
 

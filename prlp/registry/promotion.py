@@ -16,7 +16,8 @@ old champion, the worse one writes last). The read-decide-write section therefor
 the clients are threads, processes or machines sharing the tracking server (sqlite or PostgreSQL
 behind it, or direct database URIs). A file lock would only serialize one machine, and a
 PostgreSQL advisory lock is out of reach of clients that talk HTTP to the server. The lock
-carries its owner and an expiry; a holder that crashed is taken over after ``lock_ttl_s``. As a
+carries its owner and an expiry; a holder that crashed is taken over after ``lock_ttl_s`` (at
+once when it was a process of this host that no longer exists). As a
 fence, every decision increments ``prlp.gate.sequence`` on ``prlp-risk`` and the champion alias is
 read back after it is set: a mismatch (possible only after a stale-lock takeover race) raises.
 """
@@ -122,7 +123,10 @@ class RegistryLock:
                 if exc.error_code not in ("RESOURCE_ALREADY_EXISTS", "RESOURCE_DOES_NOT_EXIST"):
                     raise
             holder = self._holder()
-            if holder is not None and float(holder.get("expires_at", "0")) < time.time():
+            if holder is not None and (
+                float(holder.get("expires_at", "0")) < time.time()
+                or _dead_local_owner(holder.get("owner", ""))
+            ):
                 self._delete()  # stale: its owner died or overran the TTL
                 continue
             if time.monotonic() > deadline:
@@ -157,6 +161,24 @@ class RegistryLock:
         except MlflowException as exc:
             if exc.error_code != "RESOURCE_DOES_NOT_EXIST":
                 raise
+
+
+def _dead_local_owner(token: str) -> bool:
+    """Whether a lock token (``host:pid:nonce``) names a process of this host that is gone.
+
+    A retrain killed inside the gate would otherwise block the next one for ``lock_ttl_s``.
+    """
+    host, _, rest = token.partition(":")
+    pid = rest.partition(":")[0]
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # alive, another user's
+        return False
+    return False
 
 
 def version_by_alias(client: MlflowClient, name: str, alias: str) -> ModelVersion | None:

@@ -407,7 +407,8 @@ def _write_deterministic_zip(data: bytes, path: Path) -> None:
         for found in _ID.findall(schema):
             ids.setdefault(found, str(len(ids) + 1))
         renamed = _ID.sub(lambda m: ids[m.group(0)], schema)
-        for info in sorted(src.infolist(), key=lambda i: i.filename):
+        entries = []
+        for info in src.infolist():
             name = info.filename
             if name == "schema.json":
                 payload = renamed.encode()
@@ -415,6 +416,8 @@ def _write_deterministic_zip(data: bytes, path: Path) -> None:
                 payload = src.read(info)
                 stem = name.removesuffix(".npy")
                 name = f"{ids.get(stem, stem)}.npy" if name.endswith(".npy") else name
+            entries.append((name, info, payload))
+        for name, info, payload in sorted(entries, key=lambda e: e[0]):
             entry = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
             entry.compress_type = info.compress_type
             entry.external_attr = info.external_attr

@@ -3,9 +3,11 @@
 5-fold CV accuracy and prediction speed of every kernel, the choice of the best kernel, and its
 final fit with Platt probabilities.
 
-**Best kernel rule**: the fastest kernel whose CV accuracy is within ``accuracy_tolerance`` of the
-most accurate one (the paper exports the most accurate; a difference below the tolerance is below
-the CV noise of a few thousand states, while the speed difference is orders of magnitude).
+**Best kernel rule**: the cheapest kernel (fewest multiply-adds per prediction,
+:func:`prediction_cost`) whose CV accuracy is within ``accuracy_tolerance`` of the most accurate
+one. The paper exports the most accurate; a difference below the tolerance is CV noise, while the
+cost differs by orders of magnitude. Counting operations instead of timing keeps the choice
+deterministic (timings vary run to run).
 """
 
 from __future__ import annotations
@@ -29,6 +31,18 @@ class KernelResult:
     obs_per_s: float
     obs_per_s_sklearn: float
     n_support: int
+
+
+def prediction_cost(classifier: LevelClassifier) -> int:
+    """Multiply-adds per prediction, a deterministic stand-in for speed when choosing a kernel.
+
+    Closed-form (linear/polynomial) kernels cost ``n_terms × n_pairs``; kernels evaluated over
+    support vectors cost ``n_SV × n_features``.
+    """
+    if classifier.fast_ is not None:
+        return int(classifier.fast_.weights_.size)
+    svc = classifier.svc_
+    return int(svc.support_vectors_.size)
 
 
 def subsample(y: np.ndarray, limit: int, seed: int) -> np.ndarray:
@@ -113,7 +127,7 @@ def classifier_study(
         decisions[kernel], fitted[kernel] = dec, clf
     best_acc = max(r.accuracy for r in results.values())
     near = [k for k, r in results.items() if r.accuracy >= best_acc - params.accuracy_tolerance]
-    best = max(near, key=lambda k: results[k].obs_per_s)
+    best = min(near, key=lambda k: (prediction_cost(fitted[k]), k))
     prob_a, prob_b = fit_platt(decisions[best], y_idx, len(classes))
     chosen = fitted[best]
     return results, best, LevelClassifier(chosen.pipeline, best, features, prob_a, prob_b)

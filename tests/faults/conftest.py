@@ -45,3 +45,17 @@ def prefect_harness(tmp_path_factory: pytest.TempPathFactory):
         prefect_test_harness(server_startup_timeout=60),
     ):
         yield
+
+
+@pytest.fixture(scope="session")
+def registry_setup(tmp_path_factory):
+    """A small saved RiskPredictor (constant-velocity + SVM) and three metrics folders."""
+    from test_registry_support import make_predictor, risk_metrics, write_metrics_dir
+
+    root = tmp_path_factory.mktemp("registry")
+    pred, _ = make_predictor(lstm=False)
+    predictor = pred.save(root / "predictor")
+    good = write_metrics_dir(root / "good", risk_metrics(0.02, 0.10, 0.90))
+    better = write_metrics_dir(root / "better", risk_metrics(0.01, 0.05, 0.95))
+    worse = write_metrics_dir(root / "worse", risk_metrics(0.20, 0.10, 0.80))
+    return root, predictor, good, better, worse

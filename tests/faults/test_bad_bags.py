@@ -186,6 +186,17 @@ def test_missing_and_odd_paths(corpus, tmp_path):
     assert result.row.scene == "we..ird\\name"
 
 
+def flow_sample(bad: list[BadBag]) -> list[BadBag]:
+    """One bag per damage kind, formats taken in turn (the library test covers every bag)."""
+    formats = ["mcap", "ros1", "sqlite3"]
+    out = []
+    for turn, kind in enumerate(sorted({b.kind for b in bad})):
+        options = {b.fmt: b for b in bad if b.kind == kind}
+        fmt = next(f for k in range(3) if (f := formats[(turn + k) % 3]) in options)
+        out.append(options[fmt])
+    return out
+
+
 def test_ingest_flow_quarantines_the_corpus_and_ingests_the_rest(corpus, prefect_harness, tmp_path):
     """The Prefect ingest flow over the whole corpus plus good bags in one landing zone."""
     from flows.bagstore import is_bag
@@ -203,7 +214,7 @@ def test_ingest_flow_quarantines_the_corpus_and_ingests_the_rest(corpus, prefect
     copy_bag(corpus.bases["ros1"], landing / good_names[0])
     copy_bag(corpus.bases["mcap"], landing / good_names[1])
     entries = {}
-    for bad in corpus.bad:
+    for bad in flow_sample(corpus.bad):
         target = copy_bag(bad.path, landing / bad.name)
         entries[bad.name] = bad
         assert is_bag(target), f"the flow would not see {bad.name}"

@@ -1,0 +1,252 @@
+"""Services unreachable or failing mid-run: bounded retries, then one clear error; the gate never
+promotes on incomplete metrics.
+
+MLflow: a tracking URI where nothing listens (unreachable from the start), and a real sqlite
+store whose client starts failing with connection errors in the middle of a registration.
+Prefect: the ingest flow started against an API URL where nothing listens.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from prlp.config import GateParams, MlflowParams, Params
+from prlp.registry.client import RegistryUnavailableError
+from prlp.registry.gate import GateMetrics, decide
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # closed again when the block ends: nothing listens
+
+
+@pytest.fixture
+def no_env_uri(monkeypatch):
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+
+
+def test_mlflow_unreachable_gives_bounded_retries_then_one_clear_error(
+    no_env_uri, registry_setup, tmp_path, monkeypatch
+):
+    from prlp.registry.promotion import register_and_gate
+    from prlp.registry.tracking import log_retrain
+
+    _, predictor, good, _, _ = registry_setup
+    url = f"http://127.0.0.1:{closed_port()}"
+    monkeypatch.setenv("PRLP_HOME", str(tmp_path / "home"))
+    params = Params(mlflow=MlflowParams(tracking_uri=url, retries=2, backoff_s=0.05))
+    t0 = time.monotonic()
+    with pytest.raises(RegistryUnavailableError) as info:
+        log_retrain(params, good, repo=REPO)
+    took = time.monotonic() - t0
+    message = str(info.value)
+    assert url in message and "after 3 attempt(s)" in message
+    assert "\n" not in message
+    assert took < 60, f"{took:.1f} s is not a bounded retry"
+    with pytest.raises(RegistryUnavailableError, match="unreachable"):
+        register_and_gate("0" * 32, predictor, good, params)
+
+
+def test_cli_reports_an_unreachable_mlflow_as_one_line(registry_setup, tmp_path):
+    _, _, good, _, _ = registry_setup
+    url = f"http://127.0.0.1:{closed_port()}"
+    (tmp_path / "params.yaml").write_text(
+        f"mlflow:\n  tracking_uri: {url}\n  retries: 1\n  backoff_s: 0.05\n"
+    )
+    env = {**os.environ, "PRLP_HOME": str(tmp_path / "home")}
+    env.pop("MLFLOW_TRACKING_URI", None)
+    proc = subprocess.run(
+        [sys.executable, "-m", "prlp.cli", "registry", "log", "--metrics-dir", str(good),
+         "--params", str(tmp_path / "params.yaml")],
+        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=180,
+    )  # fmt: skip
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert f"prlp: error: MLflow tracking server {url} unreachable" in proc.stderr + proc.stdout
+
+
+class FlakyClient:
+    """Wraps a real MlflowClient; ``method`` raises ConnectionError from its n-th call on."""
+
+    def __init__(self, client, method: str, after: int, recover_after: int | None = None):
+        self._client, self._method, self._after = client, method, after
+        self._recover = recover_after
+        self.calls = 0
+
+    def __getattr__(self, name):
+        attr = getattr(self._client, name)
+        if name != self._method:
+            return attr
+
+        def flaky(*args, **kwargs):
+            self.calls += 1
+            broken = self.calls >= self._after and (
+                self._recover is None or self.calls < self._recover
+            )
+            if broken:
+                raise ConnectionError(f"connection refused (injected, call {self.calls})")
+            return attr(*args, **kwargs)
+
+        return flaky
+
+
+def _registry(uri: str):
+    from mlflow import MlflowClient
+
+    from prlp.registry.models import MODEL_NAMES
+
+    client = MlflowClient(tracking_uri=uri, registry_uri=uri)
+    out = {}
+    for name in MODEL_NAMES:
+        out[name] = {
+            str(v.version): dict(v.tags) for v in client.search_model_versions(f"name='{name}'")
+        }
+    return client, out
+
+
+def test_mlflow_failing_mid_registration_leaves_no_half_model_and_no_champion_change(
+    no_env_uri, registry_setup, tmp_path, monkeypatch
+):
+    from prlp.registry.client import make_client
+    from prlp.registry.models import RISK
+    from prlp.registry.promotion import CHAMPION, register_and_gate, version_by_alias
+    from prlp.registry.tracking import log_retrain
+
+    _, predictor, good, better, _ = registry_setup
+    monkeypatch.setenv("PRLP_HOME", str(tmp_path / "home"))
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    params = Params(mlflow=MlflowParams(tracking_uri=uri, retries=2, backoff_s=0.01))
+    first = register_and_gate(log_retrain(params, good, repo=REPO).run_id, predictor, good, params)
+    assert first.promote
+    # the server goes away after the first version of the next bundle was created
+    flaky = FlakyClient(make_client(params.mlflow), "create_model_version", after=2)
+    run = log_retrain(params, better, repo=REPO)
+    with pytest.raises(RegistryUnavailableError, match="after 3 attempt"):
+        register_and_gate(run.run_id, predictor, better, params, client=flaky)
+    assert flaky.calls == 1 + 3  # one good call, then the bounded retries
+    client, versions = _registry(uri)
+    assert str(version_by_alias(client, RISK, CHAMPION).version) == str(first.version)
+    registered = [
+        (n, v) for n, vs in versions.items() for v, t in vs.items()
+        if t.get("prlp.status") == "registered"
+    ]  # fmt: skip
+    assert sorted(registered) == sorted(
+        (n, v)
+        for n, vs in versions.items()
+        for v in vs
+        if versions[n][v].get("prlp.bundle") == versions[RISK][str(first.version)]["prlp.bundle"]
+    )
+    # a blip (two failures, then the server answers) is absorbed by the retries
+    blip = FlakyClient(make_client(params.mlflow), "create_model_version", 1, recover_after=3)
+    run = log_retrain(params, better, repo=REPO)
+    decision = register_and_gate(run.run_id, predictor, better, params, client=blip)
+    assert decision.promote and blip.calls == 4
+    assert str(version_by_alias(client, RISK, CHAMPION).version) == str(decision.version)
+
+
+def test_gate_with_missing_alert_metric_never_promotes_end_to_end(
+    no_env_uri, registry_setup, tmp_path, monkeypatch
+):
+    from prlp.registry.models import RISK
+    from prlp.registry.promotion import CHAMPION, register_and_gate, version_by_alias
+    from prlp.registry.tracking import log_retrain
+
+    _, predictor, good, _, _ = registry_setup
+    monkeypatch.setenv("PRLP_HOME", str(tmp_path / "home"))
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    params = Params(mlflow=MlflowParams(tracking_uri=uri, retries=1, backoff_s=0.01))
+    risk = json.loads((good / "risk.json").read_text())
+    del risk["kitti"]["error"]["Alert"]
+    partial = tmp_path / "partial"
+    partial.mkdir()
+    (partial / "risk.json").write_text(json.dumps(risk))
+    decision = register_and_gate(
+        log_retrain(params, partial, repo=REPO).run_id, predictor, partial, params
+    )
+    assert not decision.promote and "incomplete metrics" in decision.reason
+    assert "alert_error" in decision.reason
+    client, _ = _registry(uri)
+    assert version_by_alias(client, RISK, CHAMPION) is None
+
+
+value = st.one_of(
+    st.floats(0, 0.04),
+    st.just(math.nan),
+    st.just(math.inf),
+    st.none(),
+    st.just("n/a"),
+    st.just([0.01]),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.dictionaries(
+        st.sampled_from(["kitti", "vci-dut", "bags"]),
+        st.fixed_dictionaries(
+            {},
+            optional={
+                "accuracy": st.one_of(value, st.floats(0.9, 1)),
+                "error": st.fixed_dictionaries(
+                    {}, optional={"Dangerous": value, "Alert": value, "Jointly Safe": value}
+                ),
+            },
+        ),
+        max_size=3,
+    ),
+    st.booleans(),
+)
+def test_gate_never_promotes_on_incomplete_metrics(risk, with_champion):
+    cand = GateMetrics.from_risk_metrics(risk)
+    champ = GateMetrics.from_risk_metrics({"kitti": {"accuracy": 0.5, "error": {
+        "Dangerous": 0.04, "Alert": 0.14}}}) if with_champion else None  # fmt: skip
+
+    def complete(block) -> bool:
+        err = block.get("error", {})
+        numbers = (block.get("accuracy"), err.get("Dangerous"), err.get("Alert"))
+        return all(isinstance(v, float) and math.isfinite(v) for v in numbers)
+
+    decision = decide(cand, champ, GateParams())
+    if not risk or not all(complete(b) for b in risk.values()):
+        assert not decision.promote
+        assert "incomplete metrics" in decision.reason
+    else:
+        assert decision.promote  # complete, under every threshold, at least the champion
+
+
+def test_prefect_api_unreachable_fails_the_ingest_clearly_and_in_bounded_time(tmp_path):
+    url = f"http://127.0.0.1:{closed_port()}/api"
+    (tmp_path / "data" / "landing").mkdir(parents=True)
+    env = {
+        **os.environ,
+        "PREFECT_API_URL": url,
+        "PREFECT_CLIENT_MAX_RETRIES": "2",
+        "PREFECT_HOME": str(tmp_path / "prefect-home"),
+    }
+    t0 = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-m", "prlp.cli", "flow", "ingest", "-C", str(tmp_path)],
+        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=240,
+    )  # fmt: skip
+    took = time.monotonic() - t0
+    output = proc.stdout + proc.stderr
+    assert proc.returncode != 0, output
+    assert took < 200
+    assert "Traceback" not in output, output[-3000:]
+    assert "prlp: error" in output and url.rstrip("/") in output, output[-2000:]
+    assert len([ln for ln in output.splitlines() if "prlp: error" in ln]) == 1
+    assert not (tmp_path / "data" / "raw").exists()
