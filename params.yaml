@@ -38,6 +38,7 @@ trajectory:
   num_layers: 1               # stacked LSTM layers; paper: 1
   target: residual_cv         # what the LSTM regresses: absolute (paper) | offset from last point | residual_cv over constant velocity
   extra_inputs: false         # add ego speed and yaw rate to each history row (off = the paper: positions only)
+  absolute_position: false    # also feed absolute positions (the paper's input); off = relative positions + steps only (generalises better)
   ensemble: 1                 # networks trained with consecutive seeds and averaged; paper: 1
   epochs: 20                  # training epochs (raised on small data to reach min_steps); paper: not stated
   min_steps: 1500             # minimum gradient steps of a training run (small datasets get more epochs)
@@ -47,6 +48,7 @@ trajectory:
   folds: 5                    # k-fold cross-validation grouped by track; paper: 5
   repeats: 1                  # repeats of the k-fold study with reshuffled folds; paper: 10
   study_mode: slice           # slice = one T=max network per fold scored at every T | per_horizon = one network per T (paper)
+  group_by: track             # CV groups: track (paper: trajectories) | clip (whole recordings: no pedestrian seen by two ego vehicles on both sides)
   threads: 1                  # torch intra-op threads (results are bit-reproducible for a given value)
 
 risk:

@@ -28,24 +28,26 @@ def states(n: int, seed: int) -> np.ndarray:
     return df[list(STATE_COLUMNS)].to_numpy()[:n]
 
 
-def timed_fit(est: RiskClusterer, x: np.ndarray) -> tuple[float, float]:
+def timed_fit(est: RiskClusterer, x: np.ndarray) -> tuple[float, float, float]:
+    """Wall seconds, CPU seconds (this process) and peak traced memory (GiB) of a fit."""
     tracemalloc.start()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     est.fit(x)
-    seconds = time.perf_counter() - start
+    seconds, cpu = time.perf_counter() - start, time.process_time() - cpu
     peak = tracemalloc.get_traced_memory()[1] / 2**30
     tracemalloc.stop()
-    return seconds, peak
+    return seconds, cpu, peak
 
 
 def bench_clustering(n: int) -> None:
     print(f"\n## Clustering {n:,} states (K=4), approximate methods")
-    print(f"{'method':10} {'seconds':>8} {'peak GiB':>9} {'states/s':>10}")
+    print("(wall time depends on machine load; CPU time is this process's own)")
+    print(f"{'method':10} {'wall s':>8} {'CPU s':>8} {'peak GiB':>9} {'states/CPU-s':>13}")
     x = states(n, 0)
     for method in ("kpca_kmc", "sc"):
         est = RiskClusterer(4, method=method, random_state=0)
-        sec, peak = timed_fit(est, x)
-        print(f"{method:10} {sec:8.1f} {peak:9.2f} {n / sec:10,.0f}")
+        sec, cpu, peak = timed_fit(est, x)
+        print(f"{method:10} {sec:8.1f} {cpu:8.1f} {peak:9.2f} {n / cpu:13,.0f}")
     print("\n## Agreement with the exact method (adjusted Rand index), 4,000 states")
     small = states(4000, 1)
     print(f"{'method':10} {'ARI':>6} {'exact s':>8} {'approx s':>9}")

@@ -192,7 +192,8 @@ def record(
         if plan.known is not None and plan.bag_id in paths:
             moves.append((Path(plan.path), layout.root / paths[plan.bag_id]))
     sensors = layout.landing / "sensors.yaml"  # versioned with the bags (as `prlp synth` writes it)
-    if sensors.is_file() and done:
+    # also on the rerun of an interrupted run, whose bags are all known (``done`` is empty)
+    if sensors.is_file() and (done or (manifest["status"] == INGESTED).any()):
         moves.append((sensors, layout.raw / "sensors.yaml"))
     tracks = bagstore.rebuild_tracks(layout, manifest)
     for source, target in list(moves):  # companions (``<bag>.truth.parquet``) go along

@@ -116,7 +116,7 @@ def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
     }
     return RetrainResult(
         run_id=run.run_id,
-        version=decision.version,
+        version=None if decision.version is None else str(decision.version),
         promoted=decision.promote,
         reason=decision.reason,
         metrics=metrics,

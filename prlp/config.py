@@ -92,6 +92,7 @@ class TrajectoryParams(Section):
     num_layers: int = Field(1, ge=1)
     target: Literal["absolute", "offset", "residual_cv"] = "residual_cv"
     extra_inputs: bool = False
+    absolute_position: bool = False
     ensemble: int = Field(1, ge=1)
     epochs: int = Field(20, ge=1)
     min_steps: int = Field(1500, ge=0)
@@ -101,6 +102,7 @@ class TrajectoryParams(Section):
     folds: int = Field(5, ge=2)
     repeats: int = Field(1, ge=1)
     study_mode: Literal["slice", "per_horizon"] = "slice"
+    group_by: Literal["track", "clip"] = "track"
     threads: int = Field(1, ge=1)
 
     @model_validator(mode="after")

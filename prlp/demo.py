@@ -224,7 +224,7 @@ def prepare_workspace(workdir: Path, overrides: Mapping[str, Any]) -> Path:
             (root / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO_ROOT / name, root / name)
     run_dvc(["config", "cache.type", "reflink,hardlink,copy"], root)
-    run_dvc(["remote", "add", "--default", "demo", "../.prlp/dvc-remote"], root)
+    run_dvc(["remote", "add", "--default", "demo", ".prlp/dvc-remote"], root)
     (root / ".prlp" / "dvc-remote").mkdir(parents=True)
     _git(root, "add", "-A")
     _git(root, "commit", "-q", "-m", "demo project: pipeline files and params")
@@ -247,14 +247,20 @@ def embedded_environment(root: Path, shared: Path | None = None) -> Iterator[dic
     DVC: site cache in ``.prlp``, no analytics. ``shared`` sets ``PRLP_SHARED_DATA``.
     """
     home = root / ".prlp"
+    debug = os.environ.get("PRLP_DEBUG") == "1"
     env = {
         "PRLP_HOME": str(home),
         "MLFLOW_TRACKING_URI": f"sqlite:///{home / 'mlflow.db'}",
         "MLFLOW_DISABLE_TELEMETRY": "true",
+        "MLFLOW_LOGGING_LEVEL": "INFO" if debug else "ERROR",
+        "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR": "false",
         "PREFECT_HOME": str(home / "prefect"),
         "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
         "PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS": "180",
-        "PREFECT_LOGGING_LEVEL": os.environ.get("PRLP_DEMO_PREFECT_LOG", "WARNING"),
+        # flow and task logs go to the API (the Prefect UI shows them), not to the console:
+        # the demo prints one line per stage instead (--debug shows Prefect's console too)
+        "PREFECT_LOGGING_LEVEL": "INFO",
+        "PREFECT_LOGGING_HANDLERS_CONSOLE_LEVEL": "INFO" if debug else "CRITICAL",
         "DVC_NO_ANALYTICS": "1",
         "DVC_SITE_CACHE_DIR": str(home / "dvc-site-cache"),
         "DO_NOT_TRACK": "1",
@@ -370,9 +376,9 @@ class StageBoard:
         )
 
         self.progress = Progress(
-            SpinnerColumn(finished_text="[green]✓[/]"),
+            SpinnerColumn(),
             TextColumn("{task.description}"),
-            BarColumn(bar_width=12),
+            BarColumn(bar_width=10),
             MofNCompleteColumn(),
             TimeElapsedColumn(),
             TextColumn("[dim]{task.fields[note]}"),
@@ -380,6 +386,7 @@ class StageBoard:
         )
         self.times: dict[str, float] = {}
         self._tasks: dict[str, Any] = {}
+        self._started: dict[str, float] = {}
         self._lock = threading.Lock()
 
     def __enter__(self) -> StageBoard:
@@ -392,6 +399,7 @@ class StageBoard:
     def start(self, name: str, total: int = 1) -> None:
         """Open a stage line (its clock starts now)."""
         with self._lock:
+            self._started[name] = time.perf_counter()
             self._tasks[name] = self.progress.add_task(name, total=total, note="")
 
     def advance(self, name: str, note: str = "") -> None:
@@ -399,21 +407,30 @@ class StageBoard:
         self.progress.update(self._tasks[name], advance=1, note=note)
 
     def done(self, name: str, note: str = "") -> None:
-        """Close a stage line (with a note)."""
+        """Close a stage line: it leaves the live display as a permanent line with its time."""
+        if name not in self._tasks:
+            self.start(name)
         with self._lock:
-            task = self.progress.tasks[self._tasks[name]]
-            if task.finished and name in self.times:
+            if name in self.times:
                 return
-            self.progress.update(task.id, completed=task.total, note=note)
-            self.progress.stop_task(task.id)
-            self.times[name] = float(task.elapsed or 0.0)
+            self.times[name] = time.perf_counter() - self._started[name]
+            self.progress.remove_task(self._tasks[name])
+            self.progress.console.print(
+                f"[green]✓[/] {name:<56} {self.times[name]:6.1f} s  [dim]{note}[/]",
+                highlight=False,
+            )
 
     def fail(self, name: str, note: str) -> None:
         """Close a stage line as failed."""
+        if name not in self._tasks:
+            self.start(name)
         with self._lock:
-            task = self._tasks[name]
-            self.progress.update(task, description=f"[red]✗ {name}", note=note)
-            self.progress.stop_task(task)
+            self.progress.remove_task(self._tasks[name])
+            elapsed = time.perf_counter() - self._started[name]
+            self.progress.console.print(
+                f"[red]✗ {name:<56} {elapsed:6.1f} s  {note}[/]",
+                highlight=False,
+            )
 
 
 class Follower:
@@ -467,8 +484,6 @@ class Follower:
         while self._i < len(self.stages) and self._advance():
             pass
         for label, marker in self.stages[self._i :]:
-            if label not in self.board._tasks:
-                self.board.start(label)
             if ok or (marker is not None and (self.root / marker).exists()):
                 self.board.done(label, note if marker is None else self.note(label))
             else:
@@ -710,7 +725,7 @@ def _predict(board: StageBoard, root: Path, summary: DemoSummary) -> None:
         "models:/prlp-risk@champion" if summary.champion else f"models:/prlp-risk/{summary.version}"
     )
     out = root / "predict" / "risk.parquet"
-    figures = root / "plots" / "predict"
+    figures = root / "predict" / "figures"
     predict(
         source=source,
         model=model,
@@ -768,6 +783,7 @@ def _report(board: StageBoard, root: Path, summary: DemoSummary) -> None:
         root / "plots",
         root / "reports" / "report.html",
         title=f"PRLP demo run report ({summary.dataset})",
+        extra_figures=summary.figures,
         meta={
             "MLflow run": summary.run_id,
             "prlp-risk version": f"{summary.version} ({verdict})",
@@ -791,7 +807,9 @@ def print_summary(summary: DemoSummary, console: Any) -> None:
     table.add_column(style="bold")
     table.add_column()
     if summary.dataset == "bags":
-        quarantined = ", ".join(f"{k} ({v[:60]})" for k, v in summary.quarantined.items())
+        quarantined = "; ".join(
+            f"{k}: {v.split(': ', 1)[-1][:70]}" for k, v in summary.quarantined.items()
+        )
         table.add_row("bags ingested", str(len(summary.ingested)))
         table.add_row("bags quarantined", f"{len(summary.quarantined)} {quarantined}".strip())
     table.add_row(

@@ -183,10 +183,14 @@ def lock_hashes(
 # --------------------------------------------------------------------------- stage commands
 
 
-def _load(params_path: Path) -> Any:
+def _load(params_path: Path, root: Path | None = None) -> Any:
+    """Validated params; a relative path is read from ``root`` (errors keep naming it as given)."""
     from prlp.config import load_params
 
-    return load_params(params_path)
+    path = Path(params_path)
+    if root is not None and not path.is_absolute() and Path(root).resolve() != Path.cwd():
+        path = Path(root) / path
+    return load_params(path)
 
 
 def source_dir(dataset: str, root: Path, shared: Path | None = None) -> Path:
@@ -230,7 +234,7 @@ def link_source(dataset: str, params_path: Path, root: Path, marker: Path) -> Pa
         ConfigError: params.yaml is invalid, or the dataset is unknown or not listed.
         InputError: The source folder does not exist.
     """
-    params = _load(root / params_path)
+    params = _load(params_path, root)
     unknown = [name for name in params.datasets if name not in SOURCES]
     if unknown:
         raise ConfigError(
@@ -347,7 +351,7 @@ def import_dataset(dataset: str, params_path: Path, root: Path, out: Path) -> Pa
     Raises:
         PRLPError: The command failed (its one-line error was already printed on stderr).
     """
-    params = _load(root / params_path)
+    params = _load(params_path, root)
     if dataset not in SOURCES:
         raise ConfigError(f"datasets: unknown dataset {dataset!r} (known: {', '.join(SOURCES)})")
     src = EXTERNAL / dataset
@@ -560,11 +564,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif args.command == "import":
             import_dataset(args.dataset, args.params, root, args.out)
         elif args.command == "merge":
-            merge_metrics(root / args.params, args.parts, args.out, args.steps)
+            merge_metrics(args.params, args.parts, args.out, args.steps)
         else:
             from prlp.io import write_json
 
-            _load(root / args.params)
+            _load(args.params)
             write_json(summarize(args.dataset, args.parts), args.out)
     except PRLPError as exc:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__

@@ -101,7 +101,8 @@ def test_metrics_show_and_plots_show_json(project: Project) -> None:
         ade = plots[f"plots/trajectory_{ds}.csv"]
         assert ade and ade[0]["type"] == "vega"
         values = ade[0]["content"]["data"]["values"]
-        assert {"t_pred", "ade"} <= set(values[0])
+        assert {"t_pred", "ade_lstm", "ade_cv"} <= set(values[0])
+        assert ade[0]["content"]["transform"][0]["fold"] == ["ade_lstm", "ade_cv"]
         assert len(values) >= len(FAST["trajectory.t_pred_study"])
         assert plots[f"plots/trajectory_{ds}.png"][0]["type"] == "image"
         assert any(p.startswith(f"plots/clustering/{ds}/") for p in plots)

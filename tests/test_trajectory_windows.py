@@ -111,3 +111,19 @@ def test_importing_the_package_and_baseline_does_not_import_torch() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_clip_groups_join_the_views_of_one_recording() -> None:
+    parts = []
+    for scene, tid in (
+        ("dut/c1/veh1", "a"),
+        ("dut/c1/veh2", "b"),
+        ("dut/c2/veh1", "c"),
+        ("0007", "d"),
+    ):
+        part = _track(10, tid)
+        part["scene"] = scene
+        parts.append(part)
+    table = pd.concat(parts)
+    groups, _ = track_arrays(table, ("x", "y"), group_by="clip")
+    assert groups == ["dut/c1", "dut/c1", "dut/c2", "0007"]

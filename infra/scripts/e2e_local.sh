@@ -25,7 +25,7 @@ psql_admin() { psql -h 127.0.0.1 -p 5432 -U "$PGUSER" -d postgres -v ON_ERROR_ST
 free_port() { "$PY" -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'; }
 wait_up() {  # url seconds name
   local deadline=$((SECONDS + $2))
-  until curl -fsS -o /dev/null "$1"; do
+  until curl -fs -o /dev/null "$1" 2>/dev/null; do
     ((SECONDS < deadline)) || { log "$3 not up after $2 s"; tail -n 40 "$WORK/$3.log" >&2; return 1; }
     sleep 1
   done

@@ -41,7 +41,7 @@ SECTIONS: tuple[ReportSection, ...] = (
         "data",
         "Data summary",
         "stats.json",
-        ("stats", "feature", "distribution"),
+        ("stats", "distribution"),
         "Tracks, points and rate per dataset (paper Table I) and feature distributions "
         "(paper Fig. 6).",
     ),
@@ -57,7 +57,7 @@ SECTIONS: tuple[ReportSection, ...] = (
         "clustering",
         "Risk-level discovery",
         "clustering.json",
-        ("cluster", "aic", "bic", "silhouette", "kpca", "spectral"),
+        ("cluster", "aic", "bic", "silhouette", "kpca", "spectral", "feature_sets"),
         "Choice of K and method by AIC/BIC and silhouette (paper Figs. 8, 9) and the "
         "discovered levels in position, velocity and TTC (paper Figs. 11, 12).",
     ),
@@ -111,6 +111,7 @@ def build_report(
     title: str = "PRLP run report",
     meta: Mapping[str, str] | None = None,
     sections: Iterable[ReportSection] = SECTIONS,
+    extra_figures: Iterable[str | Path] = (),
 ) -> Path:
     """Write the HTML report.
 
@@ -121,12 +122,15 @@ def build_report(
         title: Page title.
         meta: Key/value lines shown under the title (run id, commit, datasets ...).
         sections: The sections to render, in order.
+        extra_figures: More PNG files, placed after the plots folder's in their sections
+            (e.g. the risk timelines of a ``prlp predict`` run).
 
     Returns:
         The report path.
     """
     metrics_dir, plots_dir = Path(metrics_dir), Path(plots_dir)
     figures = sorted(plots_dir.rglob("*.png")) if plots_dir.exists() else []
+    figures += [Path(f) for f in extra_figures if Path(f) not in figures]
     used: set[Path] = set()
     body: list[str] = []
     sections = list(sections)
@@ -190,6 +194,10 @@ def _figure(path: Path) -> str:
 
 def _render_metrics(key: str, data: Any) -> str:
     """Tables for the known metrics layouts; a generic nested table otherwise."""
+    if key == "data" and isinstance(data, dict) and "table_i" in data:
+        return _stats_html(data)
+    if key == "clustering" and isinstance(data, dict):
+        return "".join(_clustering_html(ds, entry) for ds, entry in sorted(data.items()))
     if key == "trajectory" and isinstance(data, dict):
         return "".join(_trajectory_table(ds, entry) for ds, entry in sorted(data.items()))
     if key == "classifier" and isinstance(data, dict):
@@ -203,8 +211,83 @@ def _render_metrics(key: str, data: Any) -> str:
 
 def _fmt(value: Any) -> str:
     if isinstance(value, float):
-        return f"{value:,.4g}" if abs(value) >= 1000 else f"{value:.4g}"
+        return f"{value:,.0f}" if abs(value) >= 1000 else f"{value:.4g}"
     return html.escape(str(value))
+
+
+_STATS_COLUMNS = ("tracks", "points", "rate_fps", "scenes", "mean_track_s")
+
+
+def _stats_html(data: dict[str, Any]) -> str:
+    """Table I (ours, then the paper's for comparison) and the feature quantiles."""
+    try:
+        rows = [
+            [ds, *[row.get(c, "") for c in _STATS_COLUMNS]]
+            for ds, row in sorted(data["table_i"].items())
+        ]
+        rows += [
+            [f"paper: {ds}", *[row.get(c, "") for c in _STATS_COLUMNS]]
+            for ds, row in sorted(data.get("paper_table_i", {}).items())
+        ]
+        out = _table(
+            ["dataset", "tracks", "points", "rate (fps)", "scenes", "mean track (s)"], rows
+        )
+        for ds, features in sorted(data.get("quantiles", {}).items()):
+            names = list(next(iter(features.values()), {}))
+            qrows = [[feat, *[q.get(n, "") for n in names]] for feat, q in features.items()]
+            out += f"<h3>{html.escape(ds)}: feature quantiles</h3>" + _table(
+                ["feature", *names], qrows
+            )
+        return out
+    except (AttributeError, KeyError, TypeError, StopIteration):
+        return _generic(data)
+
+
+def _describe_level(name: str, c: dict[str, Any]) -> str:
+    """A sentence describing a level from its centroid (vehicle frame, x forward, y left)."""
+    x, y, vx, vy = (float(c.get(k, 0.0)) for k in ("x", "y", "vx", "vy"))
+    dist = (x * x + y * y) ** 0.5
+    closing = -(vx * x + vy * y) / dist if dist > 0 else 0.0
+    side = "left" if y > 0 else "right"
+    where = f"{abs(x):.1f} m {'ahead' if x >= 0 else 'behind'}, {abs(y):.1f} m to the {side}"
+    if closing > 0.1:
+        motion = f"approaching at {closing:.1f} m/s"
+    elif closing < -0.1:
+        motion = f"moving away at {-closing:.1f} m/s"
+    else:
+        motion = "keeping its distance"
+    share = c.get("share")
+    head = f"{share:.0%} of the states; " if isinstance(share, int | float) else ""
+    ttc = c.get("ttc")
+    ttc_text = f", TTC {float(ttc):.1f} s" if isinstance(ttc, int | float) else ""
+    return f"{head}typical state {where}, {motion}{ttc_text}"
+
+
+def _clustering_html(ds: str, entry: Any) -> str:
+    """K and method with the rule's reasons, then one row per level with its description."""
+    if not isinstance(entry, dict):
+        return f"<h3>{html.escape(ds)}</h3>" + _generic(entry)
+    method = entry.get("method")
+    silhouette = entry.get("silhouette", {})
+    facts = [
+        ["K (risk levels)", entry.get("k", "")],
+        ["why this K", entry.get("k_reason", "")],
+        ["method", method or ""],
+        ["why this method", entry.get("method_reason", "")],
+        ["silhouette", silhouette.get(method, "") if isinstance(silhouette, dict) else ""],
+        ["states clustered", entry.get("n_states", "")],
+    ]
+    out = f"<h3>{html.escape(ds)}</h3>" + _table(["", ""], [f for f in facts if f[1] != ""])
+    levels = entry.get("levels")
+    if isinstance(levels, dict) and levels:
+        keys = [k for k in ("x", "y", "vx", "vy", "ttc") if k in next(iter(levels.values()))]
+        rows = [
+            [name, c.get("share", ""), *[c.get(k, "") for k in keys], _describe_level(name, c)]
+            for name, c in levels.items()
+            if isinstance(c, dict)
+        ]
+        out += _table(["level", "share", *keys, "description"], rows)
+    return out
 
 
 def _table(header: list[str], rows: list[list[Any]]) -> str:
@@ -266,10 +349,20 @@ def _gate_html(data: dict[str, Any]) -> str:
     promoted = bool(data.get("promote"))
     cls = "decision-promote" if promoted else "decision-reject"
     verdict = "promoted to champion" if promoted else "not promoted"
-    return (
-        f"<p class='{cls}'>Decision: {verdict}</p>"
-        f"<p>{html.escape(str(data.get('reason', '')))}</p>" + _generic(data)
-    )
+    parts = [
+        f"<p class='{cls}'>Decision: {verdict}</p>",
+        f"<p>{html.escape(str(data.get('reason', '')))}</p>",
+    ]
+    checks = data.get("checks")
+    if isinstance(checks, list) and checks and all(isinstance(c, dict) for c in checks):
+        keys = ("dataset", "name", "value", "limit")
+        rows = [
+            [*(c.get(k, "") for k in keys), "ok" if c.get("passed") else "FAILED"] for c in checks
+        ]
+        parts.append(_table(["dataset", "check", "value", "limit", "result"], rows))
+    rest = {k: v for k, v in data.items() if k not in ("checks", "reason")}
+    parts.append(_generic(rest))
+    return "".join(parts)
 
 
 def _generic(data: Any) -> str:

@@ -4,9 +4,11 @@ Network: sequence input → LSTM → fully connected → ``T_pred × 2`` (paper 
 from a literal reading of the paper, and why (measured in ``benchmarks/bench_trajectory.py``):
 
 * **Inputs** are built per observed step ``j`` from the history: the position relative to the last
-  observed point (translation normalisation), the step displacement ``p_j − p_{j−1}`` (eqs. 2–3
-  times Δt) and the absolute vehicle-frame position (which carries the ego-motion geometry), plus
-  ego speed and yaw rate when ``extra_inputs`` is on (missing values → 0). Every channel is
+  observed point (translation normalisation) and the step displacement ``p_j − p_{j−1}`` (eqs. 2–3
+  times Δt); the absolute vehicle-frame position only with ``absolute_position`` (it helps inside
+  one dataset but hurts on other recordings: trained on VCI-DUT, LSTM/CV ADE at T=5 on KITTI 1.14
+  with it, 0.98 without; on VCI-CITR 0.97 vs 0.81); ego speed and yaw rate with
+  ``extra_inputs`` (missing values → 0). Every channel is
   standardised with the training set's mean and standard deviation. Histories shorter than
   ``max_obs`` are padded at the front and flagged by a validity channel, so one unpacked LSTM
   call serves a whole batch (packed sequences measured 1.2–1.8× slower to train).
@@ -34,17 +36,20 @@ from prlp.trajectory.baseline import constant_velocity
 TARGETS = ("absolute", "offset", "residual_cv")
 
 
-def step_features(history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+def step_features(
+    history: np.ndarray, lengths: np.ndarray, absolute_position: bool = False
+) -> np.ndarray:
     """Network inputs of right-aligned padded histories, one row per observed step.
 
     Args:
         history: ``(n, L, c)`` rows, valid rows at the end, padding repeating the oldest valid row;
             columns 0–1 are ``x, y``, the rest extra inputs.
         lengths: ``(n,)`` valid rows per history (>= 2).
+        absolute_position: Also feed the absolute vehicle-frame position.
 
     Returns:
-        ``(n, L − 1, 7 + c − 2)`` features of the steps ``j − 1 → j``: position relative to the
-        last observed point, step displacement, absolute position, extra inputs, and a validity
+        ``(n, L − 1, f)`` features of the steps ``j − 1 → j``: position relative to the last
+        observed point, step displacement, [absolute position,] extra inputs, and a validity
         flag (0 on padding steps, which come first so the last LSTM state is the last real step).
     """
     pos = history[:, :, :2]
@@ -52,9 +57,8 @@ def step_features(history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     step = np.diff(pos, axis=1)
     width = step.shape[1]
     valid = (np.arange(width)[None, :] >= (width - (lengths - 1))[:, None]).astype(np.float64)
-    return np.concatenate(
-        [rel[:, 1:], step, pos[:, 1:], history[:, 1:, 2:], valid[:, :, None]], axis=2
-    )
+    parts = [rel[:, 1:], step, *([pos[:, 1:]] if absolute_position else [])]
+    return np.concatenate([*parts, history[:, 1:, 2:], valid[:, :, None]], axis=2)
 
 
 def reference(target: str, history: np.ndarray, t_pred: int) -> np.ndarray:
@@ -139,6 +143,7 @@ class LSTMPredictor:
         fps: Frame rate the model was trained at (Hz).
         max_obs: Most recent history rows the network reads.
         target: What the network regresses (see module docstring).
+        absolute_position: Whether the network also reads absolute positions.
         nets_: The torch networks (an ensemble when more than one; outputs are averaged).
     """
 
@@ -151,6 +156,7 @@ class LSTMPredictor:
         fps: float,
         max_obs: int,
         target: str,
+        absolute_position: bool = False,
         config: dict[str, Any] | None = None,
     ) -> None:
         if target not in TARGETS:
@@ -163,6 +169,7 @@ class LSTMPredictor:
         self.fps = float(fps)
         self.max_obs = int(max_obs)
         self.target = target
+        self.absolute_position = bool(absolute_position)
         self.config = dict(config or {})
 
     def predict(self, histories: Sequence[np.ndarray]) -> np.ndarray:
@@ -181,7 +188,7 @@ class LSTMPredictor:
 
     def inputs(self, history: np.ndarray, lengths: np.ndarray) -> torch.Tensor:
         """Standardised float32 step features for the network."""
-        feats = step_features(history, lengths)
+        feats = step_features(history, lengths, self.absolute_position)
         mean = self.nets_[0].in_mean.numpy()
         std = self.nets_[0].in_std.numpy()
         return torch.from_numpy(((feats - mean) / std).astype(np.float32))

@@ -31,6 +31,7 @@ def model_config(model: LSTMPredictor) -> dict[str, Any]:
         "fps": model.fps,
         "max_obs": model.max_obs,
         "target": model.target,
+        "absolute_position": model.absolute_position,
         "n_inputs": lstm.input_size,
         "hidden_size": lstm.hidden_size,
         "num_layers": lstm.num_layers,
@@ -87,5 +88,6 @@ def load_model(path: str | Path) -> LSTMPredictor:
         fps=config["fps"],
         max_obs=config["max_obs"],
         target=config["target"],
+        absolute_position=config.get("absolute_position", False),
         config=config.get("params", {}),
     )

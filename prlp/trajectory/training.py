@@ -23,6 +23,7 @@ TRAINING_KEYS = (
     "num_layers",
     "target",
     "extra_inputs",
+    "absolute_position",
     "ensemble",
     "epochs",
     "min_steps",
@@ -53,7 +54,7 @@ def feature_windows(
     """Windows of a features table for horizon ``t_pred``, its frame rate and input columns."""
     columns = input_columns(params.extra_inputs)
     fps = infer_fps(features)
-    groups, arrays = track_arrays(features, columns, fps)
+    groups, arrays = track_arrays(features, columns, fps, params.group_by)
     windows = make_windows(groups, arrays, t_pred, params.min_obs, params.max_obs)
     if len(windows) == 0:
         raise InputError(
@@ -101,7 +102,7 @@ def fit_windows(
     ``params.ensemble`` networks are trained with seeds ``seed, seed + 1, ...`` and averaged.
     """
     t_pred = windows.future.shape[1]
-    feats = step_features(windows.history, windows.lengths)
+    feats = step_features(windows.history, windows.lengths, params.absolute_position)
     valid = feats[:, :, -1] > 0
     in_mean = feats[valid].mean(axis=0)
     in_std = np.maximum(feats[valid].std(axis=0), 1e-6)
@@ -132,6 +133,7 @@ def fit_windows(
         fps=fps,
         max_obs=params.max_obs,
         target=params.target,
+        absolute_position=params.absolute_position,
         config={key: getattr(params, key) for key in TRAINING_KEYS} | {"t_pred": t_pred},
     )
 

@@ -62,7 +62,10 @@ class Windows:
 
 
 def track_arrays(
-    features: pd.DataFrame, columns: Sequence[str], fps: float | None = None
+    features: pd.DataFrame,
+    columns: Sequence[str],
+    fps: float | None = None,
+    group_by: str = "track",
 ) -> tuple[list[str], list[np.ndarray]]:
     """Split a features table into per-track arrays of ``columns``, ordered by time.
 
@@ -75,6 +78,9 @@ def track_arrays(
         features: Features table (``prlp.schema.FEATURES``).
         columns: Columns to extract, in order.
         fps: Frame rate; inferred from the table when None.
+        group_by: ``track`` (the pedestrian's track) or ``clip``: the recording, i.e. the scene
+            without a trailing ``/veh<id>`` (VCI scenes are ``<clip>/veh<id>``, one per ego
+            vehicle, so one pedestrian seen by several ego vehicles stays in one group).
 
     Returns:
         Segment group ids (the pedestrian's track id) and the ``(len, len(columns))`` float arrays.
@@ -94,9 +100,19 @@ def track_arrays(
     gap = np.r_[False, np.diff(t) > 1.5 / fps]
     starts = np.flatnonzero(new_track | gap)
     bounds = np.r_[starts, len(df)]
-    groups = [str(ids[s]).split("#", 1)[0] for s in starts]
+    if group_by == "clip":
+        scenes = df["scene"].to_numpy()
+        groups = [_clip(str(scenes[s])) for s in starts]
+    else:
+        groups = [str(ids[s]).split("#", 1)[0] for s in starts]
     arrays = [values[a:b] for a, b in itertools.pairwise(bounds)]
     return groups, arrays
+
+
+def _clip(scene: str) -> str:
+    """The recording of a scene: ``a/b/veh3`` → ``a/b``; other scenes are their own clip."""
+    head, _, tail = scene.rpartition("/")
+    return head if head and tail.startswith("veh") else scene
 
 
 def infer_fps(features: pd.DataFrame) -> float:

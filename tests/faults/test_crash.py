@@ -126,6 +126,7 @@ def _state(root: Path) -> dict:
     tracks = tracks.sort_values(["bag_id", "track_id", "frame"]).reset_index(drop=True)
     manifest = pd.read_parquet(data / "interim" / "bags.manifest.parquet")
     manifest = manifest.drop(columns=["ingested_at"]).sort_values("name").reset_index(drop=True)
+    manifest["error"] = manifest["error"].str.replace(str(root), "<project>")  # paths differ
     folders = {
         f: sorted(
             (p.name, bag_id(p) if not p.name.endswith((".json", ".yaml")) else "")
@@ -135,7 +136,8 @@ def _state(root: Path) -> dict:
         if (data / f).exists()
     }
     errors = {
-        p.name: json.loads(p.read_text())["error"] for p in (data / "quarantine").glob("*.json")
+        p.name: json.loads(p.read_text())["error"].replace(str(root), "<project>")
+        for p in (data / "quarantine").glob("*.json")
     }
     return {"tracks": tracks, "manifest": manifest, "folders": folders, "errors": errors}
 
@@ -157,9 +159,23 @@ INGEST_KILLS = (
 )
 
 
+CORE_INGEST = (INGEST_KILLS[1], INGEST_KILLS[5])
+
+
+def test_ingest_killed_at_core_points_reruns_to_the_uninterrupted_result(
+    prefect_harness, crash_bags, tmp_path
+):
+    _ingest_kills(crash_bags, tmp_path, CORE_INGEST, n_random=1, key="ingest_crash_core")
+
+
+@pytest.mark.slow
 def test_ingest_killed_anywhere_reruns_to_the_uninterrupted_result(
     prefect_harness, crash_bags, tmp_path
 ):
+    _ingest_kills(crash_bags, tmp_path, INGEST_KILLS, n_random=2, key="ingest_crash")
+
+
+def _ingest_kills(crash_bags, tmp_path, kills, n_random: int, key: str) -> None:
     from prefect.settings import PREFECT_API_URL
 
     from flows.ingest import ingest
@@ -171,8 +187,8 @@ def test_ingest_killed_anywhere_reruns_to_the_uninterrupted_result(
     expected = _state(clean)
     assert {n for n, _ in expected["folders"]["raw"]} >= {"a.bag", "b.mcap"}
     rng = np.random.default_rng(SEED)
-    random_points = [float(x) for x in rng.uniform(0.1, 0.9, 2) * reference["seconds"]]
-    points = [(spec, why, None) for spec, why in INGEST_KILLS]
+    random_points = [float(x) for x in rng.uniform(0.1, 0.9, n_random) * reference["seconds"]]
+    points = [(spec, why, None) for spec, why in kills]
     points += [(None, f"random at {s:.2f} s", s) for s in random_points]
     results = []
     for i, (spec, why, delay) in enumerate(points):
@@ -193,9 +209,9 @@ def test_ingest_killed_anywhere_reruns_to_the_uninterrupted_result(
         assert summary is not None
         _same(_state(root), expected)
         results.append({"point": why, "interrupted": interrupted, "temp_leftovers": len(leftovers)})
-    assert sum(r["interrupted"] for r in results) >= len(INGEST_KILLS)
+    assert sum(r["interrupted"] for r in results) >= len(kills)
     _report(
-        "ingest_crash",
+        key,
         {
             "points_tried": len(results),
             "interrupted": sum(r["interrupted"] for r in results),
@@ -248,9 +264,27 @@ REGISTER_KILLS = (
 )
 
 
+MID_PROMOTION = (
+    "mlflow:MlflowClient.set_registered_model_alias:4",
+    "mid-promotion of a better model (components moved, prlp-risk not)",
+)
+CORE_REGISTER = (REGISTER_KILLS[1],)
+
+
+def test_registration_killed_at_core_points_leaves_no_half_model_nor_new_champion(
+    registry_setup, tmp_path
+):
+    _register_kills(registry_setup, tmp_path, CORE_REGISTER, 0, "registration_crash_core")
+
+
+@pytest.mark.slow
 def test_registration_killed_anywhere_never_leaves_a_half_model_or_a_new_champion(
     registry_setup, tmp_path
 ):
+    _register_kills(registry_setup, tmp_path, REGISTER_KILLS, 2, "registration_crash")
+
+
+def _register_kills(registry_setup, tmp_path, kills, n_random: int, key: str) -> None:
     from prlp.config import MlflowParams, Params
     from prlp.registry.promotion import register_and_gate
     from prlp.registry.tracking import log_retrain
@@ -272,18 +306,11 @@ def test_registration_killed_anywhere_never_leaves_a_half_model_or_a_new_champio
         assert (str(answer["version"]), answer["promote"]) == ("2", False)
         assert registry_invariants(uri)["champion"] == "1"
         rng = np.random.default_rng(SEED)
-        randoms = [float(x) for x in rng.uniform(0.05, 0.95, 2) * reference["seconds"]]
-        points = [(spec, why, None, worse) for spec, why in REGISTER_KILLS]
+        randoms = [float(x) for x in rng.uniform(0.05, 0.95, n_random) * reference["seconds"]]
+        points = [(spec, why, None, worse) for spec, why in kills]
         points += [(None, f"random at {s:.2f} s", s, worse) for s in randoms]
         # a candidate the gate would promote, killed in the middle of the promotion
-        points.append(
-            (
-                "mlflow:MlflowClient.set_registered_model_alias:4",
-                "mid-promotion of a better model (components moved, prlp-risk not)",
-                None,
-                better,
-            )
-        )
+        points.append((*MID_PROMOTION, None, better))
         results = []
         for spec, why, delay, metrics in points:
             extra = {"PRLP_FAULT_KILL": spec} if spec else {}
@@ -304,13 +331,13 @@ def test_registration_killed_anywhere_never_leaves_a_half_model_or_a_new_champio
             results.append(
                 {"point": why, "interrupted": crashed["killed"], "pending_left": state["pending"]}
             )
-        assert sum(r["interrupted"] for r in results) >= len(REGISTER_KILLS) + 1
+        assert sum(r["interrupted"] for r in results) >= len(kills) + 1
     finally:
         os.environ.pop("PRLP_HOME", None)
         if old_uri is not None:
             os.environ["MLFLOW_TRACKING_URI"] = old_uri
     _report(
-        "registration_crash",
+        key,
         {
             "points_tried": len(results),
             "interrupted": sum(r["interrupted"] for r in results),

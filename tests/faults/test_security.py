@@ -210,8 +210,7 @@ def test_no_secrets_in_files_git_would_commit():
             continue  # binary
         hits += [f"{name}: {h}" for h in find_secrets(text)]
     assert not hits, hits
-    ignored = subprocess.run(
-        ["git", "check-ignore", "-q", ".env", "infra/.env"], cwd=REPO, check=False
-    )
-    assert ignored.returncode == 0, ".env is not git-ignored"
+    for env_file in (".env", "infra/.env"):
+        ignored = subprocess.run(["git", "check-ignore", "-q", env_file], cwd=REPO, check=False)
+        assert ignored.returncode == 0, f"{env_file} is not git-ignored"
     assert ".env" not in files and "infra/.env" not in files
