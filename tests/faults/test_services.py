@@ -250,3 +250,32 @@ def test_prefect_api_unreachable_fails_the_ingest_clearly_and_in_bounded_time(tm
     assert "prlp: error" in output and url.rstrip("/") in output, output[-2000:]
     assert len([ln for ln in output.splitlines() if "prlp: error" in ln]) == 1
     assert not (tmp_path / "data" / "raw").exists()
+
+
+def test_gate_lock_left_by_a_killed_local_process_is_taken_over_at_once(
+    no_env_uri, tmp_path, monkeypatch
+):
+    """A retrain SIGKILLed inside the gate must not block the next one for ``lock_ttl_s``."""
+    from prlp.registry.client import make_client
+    from prlp.registry.promotion import LOCK_MODEL, GateLockTimeoutError, RegistryLock
+
+    monkeypatch.setenv("PRLP_HOME", str(tmp_path / "home"))
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    params = MlflowParams(tracking_uri=uri, retries=0, lock_timeout_s=20, lock_ttl_s=600)
+    client = make_client(params)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    later = f"{time.time() + 600:.3f}"
+    client.create_registered_model(
+        LOCK_MODEL, tags={"owner": f"{socket.gethostname()}:{dead.pid}:x", "expires_at": later}
+    )
+    t0 = time.monotonic()
+    with RegistryLock(client, params):
+        assert time.monotonic() - t0 < 10
+    # a live holder is respected until the timeout
+    client.create_registered_model(
+        LOCK_MODEL, tags={"owner": f"{socket.gethostname()}:{os.getpid()}:y", "expires_at": later}
+    )
+    short = MlflowParams(tracking_uri=uri, retries=0, lock_timeout_s=0.5, lock_ttl_s=600)
+    with pytest.raises(GateLockTimeoutError, match="still held by"):
+        RegistryLock(client, short).acquire()

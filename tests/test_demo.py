@@ -1,0 +1,167 @@
+"""``prlp demo`` end to end (tiny settings), the CLI's help pages and its one-line errors."""
+
+from __future__ import annotations
+
+import os
+import re
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PRLP = Path(sys.executable).parent / "prlp"
+
+TINY = (
+    "trajectory.epochs=1",
+    "trajectory.min_steps=20",
+    "trajectory.folds=2",
+    "trajectory.hidden_size=8",
+    "trajectory.t_pred_study=[1,3,5]",
+    "risk.folds=2",
+    "risk.trajectory=cv",
+    "risk.classifier.folds=2",
+    "risk.classifier.kernels=[linear,gaussian]",
+    "risk.classifier.speed_rows=500",
+    "risk.clustering.k_max=5",
+)
+"""Overrides that keep the whole demo to a few minutes (the method, on a tiny study)."""
+
+
+def _env(tmp_path: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    for key in ("MLFLOW_TRACKING_URI", "PREFECT_API_URL", "PREFECT_HOME", "PRLP_HOME"):
+        env.pop(key, None)
+    env["COLUMNS"] = "160"
+    env["DVC_SITE_CACHE_DIR"] = str(tmp_path / "dvc-site-cache")
+    return env
+
+
+def _commands(group, prefix=()):  # type: ignore[no-untyped-def]
+    """Every command path of a click group, groups included."""
+    yield prefix
+    for name, command in sorted(getattr(group, "commands", {}).items()):
+        yield from _commands(command, (*prefix, name))
+
+
+def test_help_of_every_command_completes() -> None:
+    import typer.main
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    root = typer.main.get_command(app)
+    paths = list(_commands(root))
+    assert ("demo",) in paths and ("predict",) in paths and len(paths) > 15
+    runner = CliRunner()
+    for path in paths:
+        result = runner.invoke(app, [*path, "--help"])
+        assert result.exit_code == 0, (path, result.output)
+        assert "Usage" in result.output, path
+        command = root
+        for name in path:
+            command = command.commands[name]  # type: ignore[attr-defined]
+        assert (command.help or "").strip(), f"`prlp {' '.join(path)}` has no help text"
+    # the real entry point too (a separate process: import cost, console script)
+    proc = subprocess.run([str(PRLP), "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0 and "demo" in proc.stdout
+
+
+def test_errors_are_one_line_and_debug_shows_the_traceback(tmp_path: Path) -> None:
+    env = _env(tmp_path)
+    args = ["demo", "--data", "nuscenes", str(tmp_path), "--workdir", str(tmp_path / "w")]
+    proc = subprocess.run([str(PRLP), *args], capture_output=True, text=True, env=env, timeout=60)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines() == [
+        "prlp: error: --data 'nuscenes': expected kitti or vci (or vci-dut, vci-citr)"
+    ]
+    assert "Traceback" not in proc.stderr
+    debug = subprocess.run(
+        [str(PRLP), "--debug", *args], capture_output=True, text=True, env=env, timeout=60
+    )
+    assert debug.returncode == 1 and "Traceback" in debug.stderr and "ConfigError" in debug.stderr
+    # a folder that is not a demo workspace is never deleted
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "thesis.tex").write_text("precious")
+    proc = subprocess.run(
+        [str(PRLP), "demo", "--workdir", str(tmp_path / "mine")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert proc.returncode == 1 and "not a demo workspace" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert (tmp_path / "mine" / "thesis.tex").read_text() == "precious"
+
+
+def test_workspace_is_recreated_cleanly(tmp_path: Path) -> None:
+    from prlp.demo import MARKER, prepare_workspace
+
+    os.environ.setdefault("DVC_SITE_CACHE_DIR", str(tmp_path / "dvc-site-cache"))
+    root = prepare_workspace(tmp_path / "ws", {"datasets": ["bags"], "trajectory.epochs": 3})
+    (root / "data" / "landing").mkdir(parents=True)
+    (root / "data" / "landing" / "old.bag").write_bytes(b"stale")
+    again = prepare_workspace(tmp_path / "ws", {"datasets": ["bags"]})
+    assert again == root and (root / MARKER).exists()
+    assert not (root / "data" / "landing" / "old.bag").exists()
+    assert (root / ".dvc" / "config").exists() and (root / ".dvc" / "plots" / "ade.json").exists()
+    assert "remote = demo" in (root / ".dvc" / "config").read_text()
+    log = subprocess.run(["git", "log", "--oneline"], cwd=root, capture_output=True, text=True)
+    assert log.stdout.count("\n") == 1
+    import yaml
+
+    params = yaml.safe_load((root / "params.yaml").read_text())
+    assert params["datasets"] == ["bags"] and params["trajectory"]["epochs"] != 3
+    from prlp.config import load_params
+
+    load_params(root / "params.yaml")  # the written params validate
+
+
+@pytest.mark.slow
+def test_demo_end_to_end_on_two_tiny_drives(tmp_path: Path) -> None:
+    """The whole demo: 2 drives of 5 s, a truncated upload, tiny studies (a few minutes)."""
+    work = tmp_path / "demo"
+    args = ["demo", "--workdir", str(work), "--bags", "2", "--duration", "5"]
+    for item in TINY:
+        args += ["--set", item]
+    proc = subprocess.run(
+        [str(PRLP), *args], capture_output=True, text=True, env=_env(tmp_path), timeout=900
+    )
+    out = proc.stdout
+    assert proc.returncode == 0, out[-3000:] + proc.stderr[-3000:]
+    # one line per stage, then the summary with every headline number
+    for stage in ("synthesise 2 drives", "ingest flow", "dvc repro: features", "promotion gate"):
+        assert re.search(rf"✓ .*{re.escape(stage)}", out), stage
+    assert re.search(r"bags ingested\s*│\s*2\b", out)
+    assert re.search(r"bags quarantined\s*│\s*1 upload_truncated\.bag", out)
+    assert re.search(r"pedestrians tracked\s*│\s*[1-9]\d* tracks", out)
+    assert re.search(r"ADE at T_pred=5\s*│\s*LSTM \d+\.\d+ m vs constant velocity \d+\.\d+ m", out)
+    assert re.search(r"end-to-end risk accuracy\s*│\s*[01]\.\d{3}", out)
+    assert re.search(r"Dangerous miss rate\s*│\s*[01]\.\d{3}", out)
+    assert re.search(r"Alert miss rate\s*│\s*[01]\.\d{3}", out)
+    assert re.search(r"gate\s*│\s*prlp-risk v1 (promoted|not promoted)", out)
+    db = work / ".prlp" / "mlflow.db"
+    assert f"ui --backend-store-uri sqlite:///{db} --host 127.0.0.1" in out
+    assert f"PREFECT_HOME={work / '.prlp' / 'prefect'}" in out and "server start" in out
+    assert "Traceback" not in out + proc.stderr
+    # the gate's decision is on the registry; the report (all sections, figures inline) exists
+    with sqlite3.connect(db) as con:
+        tags = dict(con.execute("select key, value from tags where key like 'prlp.gate.%'"))
+        versions = con.execute("select name, version from model_versions").fetchall()
+    assert tags["prlp.gate.decision"] in ("promoted", "rejected")
+    assert ("prlp-risk", 1) in versions
+    report = work / "reports" / "report.html"
+    page = report.read_text()
+    for section in ("data", "trajectory", "clustering", "classifier", "risk", "gate"):
+        assert f"id='{section}'" in page
+    assert "Not produced in this run" not in page and "https://" not in page
+    figures = sorted((work / "plots").rglob("*.png")) + sorted(
+        (work / "predict" / "figures").glob("*.png")
+    )
+    assert len(figures) >= 9
+    assert page.count("data:image/png;base64,") == len(figures)
+    artifacts = list((work / ".prlp" / "mlartifacts").rglob("report/report.html"))
+    assert len(artifacts) == 1
+    assert (work / "predict" / "risk.parquet").exists()
