@@ -30,8 +30,10 @@ $(STAMP): pyproject.toml
 	VIRTUAL_ENV=$(VENV) $(BIN)/uv pip install --compile-bytecode $(FIND_LINKS) -e '.[dev]'
 	@touch $@
 
+# The main job end to end on embedded stores (workspace .prlp/demo, recreated each run), e.g.
+# `make demo DEMO_ARGS="--data kitti ../shared/data/kitti-tracking"` for a public dataset.
 demo: venv
-	$(BIN)/prlp demo
+	$(BIN)/prlp demo $(DEMO_ARGS)
 
 # The DVC pipeline (dvc.yaml). Stage commands run the first python/prlp on PATH: the venv's.
 repro: venv

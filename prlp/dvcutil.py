@@ -46,6 +46,10 @@ METRIC_STEPS: tuple[str, ...] = ("trajectory", "clustering", "classifier", "risk
 """The metrics files of the pipeline, one per step (``metrics/<step>.json``)."""
 
 
+THREAD_VARS: tuple[str, ...] = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+"""Thread-count variables pinned for reproducible numerics (the Makefile pins the same)."""
+
+
 class DvcError(PRLPError):
     """A ``dvc`` command failed; the message ends with the tail of its output."""
 
@@ -81,8 +85,9 @@ def dvc_env(root: str | Path = REPO_ROOT, base: dict[str, str] | None = None) ->
     """Environment for running ``dvc`` on the project.
 
     The venv's ``bin`` goes first on ``PATH`` (stage commands run the first ``python``/``prlp``
-    on PATH), analytics are off and DVC's site cache stays under ``<root>/.prlp`` unless
-    ``DVC_SITE_CACHE_DIR`` is already set.
+    on PATH), analytics are off, DVC's site cache stays under ``<root>/.prlp`` and the BLAS/OpenMP
+    thread counts are 1 (floating-point sums then do not depend on the core count), unless
+    already set.
 
     Args:
         root: Project directory.
@@ -94,6 +99,8 @@ def dvc_env(root: str | Path = REPO_ROOT, base: dict[str, str] | None = None) ->
     env = dict(os.environ if base is None else base)
     env["DVC_NO_ANALYTICS"] = "1"
     env.setdefault("DVC_SITE_CACHE_DIR", str(Path(root).resolve() / ".prlp" / "dvc-site-cache"))
+    for var in THREAD_VARS:  # same results on any core count (as `make` does)
+        env.setdefault(var, "1")
     venv_bin = str(Path(sys.executable).parent)
     parts = [p for p in env.get("PATH", "").split(os.pathsep) if p and p != venv_bin]
     env["PATH"] = os.pathsep.join([venv_bin, *parts])
@@ -586,6 +593,7 @@ __all__ = [
     "EXTERNAL",
     "METRIC_STEPS",
     "SOURCES",
+    "THREAD_VARS",
     "DvcError",
     "Source",
     "bag_sensors",

@@ -187,6 +187,9 @@ def new_project(
     env["DVC_SITE_CACHE_DIR"] = str(dest.parent / f"{dest.name}.dvc-site-cache")
     env["PRLP_SHARED_DATA"] = str(shared)
     env["PRLP_HOME"] = str(dest / ".prlp")
+    # run the project's copy of the code (the console script would import the live repository,
+    # which may change while the project runs): code deps then match the code that ran
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(dest), env.get("PYTHONPATH")) if p)
     env["GIT_AUTHOR_NAME"] = env["GIT_COMMITTER_NAME"] = "prlp-test"
     env["GIT_AUTHOR_EMAIL"] = env["GIT_COMMITTER_EMAIL"] = "prlp-test@example.invalid"
     env.pop("DVC_ROOT", None)

@@ -132,7 +132,7 @@ def test_demo_end_to_end_on_two_tiny_drives(tmp_path: Path) -> None:
     out = proc.stdout
     assert proc.returncode == 0, out[-3000:] + proc.stderr[-3000:]
     # one line per stage, then the summary with every headline number
-    for stage in ("synthesise 2 drives", "ingest flow", "dvc repro: features", "promotion gate"):
+    for stage in ("synthesise 2 drives", "ingest bags", "dvc repro: features", "promotion gate"):
         assert re.search(rf"✓ .*{re.escape(stage)}", out), stage
     assert re.search(r"bags ingested\s*│\s*2\b", out)
     assert re.search(r"bags quarantined\s*│\s*1 upload_truncated\.bag", out)

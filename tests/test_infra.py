@@ -77,7 +77,7 @@ def test_compose_services_images_ports_and_volumes():
     start = (INFRA / "mlflow" / "start.sh").read_text()
     assert "start.sh" in mlflow
     assert "--app-name basic-auth" in start and "--serve-artifacts" in start
-    assert "postgresql://" in start and "s3://mlflow" in start
+    assert "postgresql+psycopg2://" in start and "s3://mlflow" in start
     prefect_env = services["prefect-server"]["environment"]
     assert prefect_env["PREFECT_API_DATABASE_CONNECTION_URL"].startswith("postgresql+asyncpg://")
     worker_env = services["prefect-worker"]["environment"]

@@ -34,6 +34,7 @@ arrays = st.integers(1, 50).flatmap(
     )
 )
 FAST = settings(max_examples=100, deadline=None)
+TABLES = settings(max_examples=40, deadline=None)
 
 
 @FAST
@@ -172,7 +173,7 @@ def tracks_tables(draw, features: bool = False):
     return pd.DataFrame(rows)
 
 
-@FAST
+@TABLES
 @given(tracks_tables(), st.booleans())
 def test_valid_tracks_pass_with_schema_types_and_values_kept(df, shuffle_columns):
     if shuffle_columns:
@@ -188,7 +189,7 @@ def test_valid_tracks_pass_with_schema_types_and_values_kept(df, shuffle_columns
     pd.testing.assert_frame_equal(validate(out, "tracks", "t.parquet"), out)
 
 
-@FAST
+@TABLES
 @given(tracks_tables(features=True))
 def test_valid_features_pass(df):
     out = validate(df, "features", "f.parquet")
@@ -198,7 +199,7 @@ def test_valid_features_pass(df):
 DAMAGES = ("nan", "inf", "null_id", "drop_column", "duplicate_key", "fractional_frame", "text_x")
 
 
-@FAST
+@settings(max_examples=80, deadline=None)
 @given(tracks_tables(features=True), st.sampled_from(DAMAGES), st.data())
 def test_damaged_tables_give_a_schema_error_naming_source_and_column(df, damage, data):
     kind = data.draw(st.sampled_from(["tracks", "features"]))

@@ -4,7 +4,7 @@
 #   PGPASSWORD (required), PGHOST (postgres), PGUSER (prlp), MLFLOW_ARTIFACTS (s3://mlflow)
 set -eu
 : "${PGPASSWORD:?PGPASSWORD is required}"
-db="postgresql://${PGUSER:-prlp}:${PGPASSWORD}@${PGHOST:-postgres}:${PGPORT:-5432}"
+db="postgresql+psycopg2://${PGUSER:-prlp}:${PGPASSWORD}@${PGHOST:-postgres}:${PGPORT:-5432}"
 cat > "${MLFLOW_AUTH_CONFIG_PATH:=/tmp/basic_auth.ini}" <<INI
 [mlflow]
 default_permission = READ

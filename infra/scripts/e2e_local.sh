@@ -41,7 +41,7 @@ trap cleanup EXIT
 
 pg_isready -h 127.0.0.1 -p 5432 -q || { log "PostgreSQL not reachable on 127.0.0.1:5432"; exit 77; }
 for db in "${DBS[@]}"; do psql_admin "CREATE DATABASE $db"; done
-PG="postgresql://$PGUSER@127.0.0.1:5432"
+PG="postgresql+psycopg2://$PGUSER@127.0.0.1:5432"
 
 # MLflow: basic auth (users in PostgreSQL), runs in PostgreSQL, artifacts proxied by the server.
 MPORT=$(free_port)
@@ -81,6 +81,7 @@ from prlp.sim.lidar import LidarModel
 
 project, shared = Path(sys.argv[1]), Path(sys.argv[2])
 new_project(project, make_shared_slice(shared_data_dir(), shared), {**FAST, "datasets": ["kitti"]})
+(project / "data" / "sensors.yaml").unlink(missing_ok=True)  # placeholder: autodetect bag topics
 opts = DriveOptions(camera_hz=0, image="none", detections=False, lidar=LidarModel(azimuth_steps=900))
 write_drive(project / "data" / "landing" / "drive.bag", "crossing", "ros1", seed=7, duration_s=1.0, options=opts)
 PY

@@ -79,7 +79,7 @@ def demo(
     workdir: Annotated[
         Path, typer.Option(help="Demo workspace (deleted and recreated on every run).")
     ] = Path(".prlp/demo"),
-    bags: Annotated[int, typer.Option(min=1, help="Synthetic drives to generate.")] = 4,
+    bags: Annotated[int, typer.Option(min=1, help="Synthetic drives to generate.")] = 5,
     duration: Annotated[float, typer.Option(min=2.0, help="Length of each drive (s).")] = 12.0,
     seed: Annotated[int, typer.Option(help="Seed of the drives and of the pipeline.")] = 42,
     broken_bag: Annotated[
@@ -94,9 +94,9 @@ def demo(
 ) -> None:
     """Run the main job end to end: synthetic drives → nightly flow → report, predict, summary.
 
-    Builds a git + DVC project in WORKDIR, writes drive bags into its landing zone, runs the
-    nightly Prefect flow (ingest, dvc repro, MLflow, promotion gate) on embedded stores, writes
-    the HTML report, runs `prlp predict` with the champion and prints the summary.
+    A git + DVC project in WORKDIR; drive bags in its landing zone (or --data PATH); the nightly
+    Prefect flow (ingest, dvc repro, MLflow, promotion gate) on embedded stores; the HTML report;
+    `prlp predict` with the champion; the summary with the commands that open the UIs.
     """
     import yaml
 

@@ -296,7 +296,10 @@ def _table(header: list[str], rows: list[list[Any]]) -> str:
     )
     body = "".join(
         "<tr>"
-        + "".join(f"<td{' class=k' if i == 0 else ''}>{_fmt(v)}</td>" for i, v in enumerate(row))
+        + "".join(
+            f"<td{' class=k' if i == 0 or isinstance(v, str) else ''}>{_fmt(v)}</td>"
+            for i, v in enumerate(row)
+        )
         + "</tr>"
         for row in rows
     )

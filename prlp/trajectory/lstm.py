@@ -18,8 +18,8 @@ from a literal reading of the paper, and why (measured in ``benchmarks/bench_tra
   paper's MSE in metres (eq. 10) up to a constant. The output layer starts at zero, so an
   untrained ``residual_cv`` network *is* the constant-velocity baseline and training only has to
   learn corrections; this is what makes the LSTM beat the baseline on a few dozen tracks
-  (KITTI, ADE at T_pred = 5, constant velocity 0.078 m: residual_cv 0.055 m, offset 0.160 m,
-  absolute 0.467 m with the same budget).
+  (KITTI, ADE at T_pred = 5, absolute_position on, constant velocity 0.078 m: residual_cv 0.055 m,
+  offset 0.160 m, absolute 0.467 m with the same budget).
 """
 
 from __future__ import annotations

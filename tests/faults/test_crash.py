@@ -300,10 +300,17 @@ def _register_kills(registry_setup, tmp_path, kills, n_random: int, key: str) ->
             log_retrain(params, good, repo=REPO).run_id, predictor, good, params
         )
         assert first.promote and str(first.version) == "1"
-        reference = run_child(["register", uri, str(predictor), str(worse)], env)
-        assert reference["code"] == 0, reference["stderr"]
-        answer = json.loads(reference["stdout"].splitlines()[-1])
-        assert (str(answer["version"]), answer["promote"]) == ("2", False)
+        if n_random:  # the uninterrupted run times the random kills: same process as they
+            reference = run_child(["register", uri, str(predictor), str(worse)], env)
+            assert reference["code"] == 0, reference["stderr"]
+            answer = json.loads(reference["stdout"].splitlines()[-1])
+            answer = (str(answer["version"]), answer["promote"])
+        else:
+            ref = register_and_gate(
+                log_retrain(params, worse, repo=REPO).run_id, predictor, worse, params
+            )
+            reference, answer = {"seconds": 0.0}, (str(ref.version), ref.promote)
+        assert answer == ("2", False)
         assert registry_invariants(uri)["champion"] == "1"
         rng = np.random.default_rng(SEED)
         randoms = [float(x) for x in rng.uniform(0.05, 0.95, n_random) * reference["seconds"]]
