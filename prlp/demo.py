@@ -218,6 +218,9 @@ def prepare_workspace(workdir: Path, overrides: Mapping[str, Any]) -> Path:
         node[leaf] = value
     header = "# prlp demo: the repository's params.yaml with the demo's overrides (prlp/demo.py)\n"
     (root / "params.yaml").write_text(header + yaml.safe_dump(params, sort_keys=False))
+    from prlp.config import load_params
+
+    load_params(root / "params.yaml")  # a bad override fails now, not minutes later in a stage
     with (root / ".gitignore").open("a") as fh:
         fh.write(f"{MARKER}\n/prlp/\n")
     _git(root, "init", "-q", "-b", "main")
@@ -494,8 +497,8 @@ class Follower:
             if ok or (marker is not None and (self.root / marker).exists()):
                 self.board.done(label, note if marker is None else self.note(label))
             else:
-                self.board.fail(label, note)
-                note = ""
+                self.board.fail(label, note)  # the stage that broke; later ones never ran
+                break
         self._i = len(self.stages)
 
 

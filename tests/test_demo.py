@@ -23,7 +23,7 @@ TINY = (
     "risk.trajectory=cv",
     "risk.classifier.folds=2",
     "risk.classifier.kernels=[linear,gaussian]",
-    "risk.classifier.speed_rows=500",
+    "risk.classifier.speed_rows=1000",
     "risk.clustering.k_max=5",
 )
 """Overrides that keep the whole demo to a few minutes (the method, on a tiny study)."""
@@ -81,6 +81,16 @@ def test_errors_are_one_line_and_debug_shows_the_traceback(tmp_path: Path) -> No
         [str(PRLP), "--debug", *args], capture_output=True, text=True, env=env, timeout=60
     )
     assert debug.returncode == 1 and "Traceback" in debug.stderr and "ConfigError" in debug.stderr
+    # a bad params override fails before any work, naming the key
+    proc = subprocess.run(
+        [str(PRLP), "demo", "--workdir", str(tmp_path / "w"), "--set", "risk.folds=0"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert proc.returncode == 1 and "risk.folds" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
     # a folder that is not a demo workspace is never deleted
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "thesis.tex").write_text("precious")
