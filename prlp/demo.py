@@ -67,24 +67,27 @@ DEMO_PARAMS: dict[str, Any] = {
     "risk.classifier.folds": 3,
     "risk.classifier.max_train_states": 3000,
     "risk.classifier.speed_rows": 5000,
-    # The demo's data are a few synthetic drives (a handful of interacting pedestrians), on
-    # which the production gate (Dangerous < 5 %, Alert < 15 % missed) is out of reach; the demo
-    # loosens it so that the whole champion path (alias, `prlp predict @champion`) runs. The
-    # summary prints the thresholds used; `--set gate.max_dangerous_error=0.05` restores them.
-    "gate.max_dangerous_error": 0.5,
-    "gate.max_alert_error": 0.5,
     "orchestration.git_commit": True,
     "orchestration.retry_delay_s": 0.5,
 }
 """Params overrides of the demo: the paper's method, smaller studies (minutes on two cores)."""
+
+SYNTHETIC_GATE: dict[str, Any] = {"gate.max_dangerous_error": 0.5, "gate.max_alert_error": 0.5}
+"""Gate of the synthetic-drive demo only (public datasets keep params.yaml's gate).
+
+A few short synthetic drives give a handful of interacting pedestrians, on which the production
+gate (Dangerous < 5 %, Alert < 15 % missed) is out of reach; the demo loosens it so that the
+whole champion path (alias, ``prlp predict models:/prlp-risk@champion``) runs. The summary
+prints the thresholds used; ``--set gate.max_dangerous_error=0.05`` restores the production one.
+"""
 
 DRIVES: tuple[tuple[str, str, str], ...] = (
     ("crossing", "straight", "ros1"),
     ("yielding", "right_turn", "sqlite3"),
     ("crossing", "right_turn", "mcap"),
     ("mixed", "straight", "ros1"),
-    ("walking_along", "straight", "sqlite3"),
     ("yielding", "straight", "mcap"),
+    ("walking_along", "straight", "sqlite3"),
 )
 """Scenario, manoeuvre and bag format of the synthetic drives, in order (cycled)."""
 
@@ -233,7 +236,7 @@ def prepare_workspace(workdir: Path, overrides: Mapping[str, Any]) -> Path:
         if (REPO_ROOT / name).exists() and name.startswith(".dvc/"):
             (root / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO_ROOT / name, root / name)
-    run_dvc(["config", "cache.type", "reflink,hardlink,copy"], root)
+    run_dvc(["config", "cache.type", "hardlink,copy"], root)  # no 2nd copy of the bags
     run_dvc(["remote", "add", "--default", "demo", ".prlp/dvc-remote"], root)
     (root / ".prlp" / "dvc-remote").mkdir(parents=True)
     _git(root, "add", "-A")
@@ -576,7 +579,8 @@ def run_demo(
     if data is not None and data_path is not None:
         citr = data == "vci" and "citr" in data_path.name.lower()
         dataset = "vci-citr" if citr else PUBLIC[data]
-    params = {**DEMO_PARAMS, "seed": seed, "datasets": [dataset], **(overrides or {})}
+    gate = SYNTHETIC_GATE if data is None else {}
+    params = {**DEMO_PARAMS, **gate, "seed": seed, "datasets": [dataset], **(overrides or {})}
     console.rule(f"[bold]prlp demo[/] · dataset {dataset} · workspace {workdir}")
     with StageBoard(console) as board:
         label = "workspace: git, dvc init, params, DVC remote"
@@ -714,9 +718,12 @@ def _predict_input(root: Path, summary: DemoSummary) -> tuple[Path, Path | None]
 
     if summary.dataset == "bags":
         manifest = pd.read_parquet(root / "data" / "interim" / "bags.manifest.parquet")
-        good = manifest[manifest["status"] == "ingested"].sort_values(
-            ["tracks", "name"], ascending=[False, True]
-        )
+        good = manifest[manifest["status"] == "ingested"].copy()
+        # the drive with the most pedestrians interacting with the ego vehicle (feature tracks)
+        features = pd.read_parquet(root / "data" / "processed" / "bags" / "features.parquet")
+        interacting = features.groupby("scene")["track_id"].nunique()
+        good["interacting"] = [interacting.get(Path(n).stem, 0) for n in good["name"]]
+        good = good.sort_values(["interacting", "tracks", "name"], ascending=[False, False, True])
         if not good.empty:
             sensors = root / "data" / "raw" / "sensors.yaml"
             return root / str(good.iloc[0]["path"]), sensors if sensors.exists() else None

@@ -258,7 +258,7 @@ def test_retrain_reproduces_registers_and_gates_a_model(
     uri = f"sqlite:///{project.root / '.prlp' / 'mlflow.db'}"
     client = MlflowClient(tracking_uri=uri, registry_uri=uri)
     alias = "champion" if result.promoted else "challenger"
-    assert client.get_model_version_by_alias("prlp-risk", alias).version == "1"
+    assert str(client.get_model_version_by_alias("prlp-risk", alias).version) == "1"
     assert client.get_run(result.run_id).data.tags["prlp.registered"] == "kitti"
     artifact = Artifact.get("prlp-retrain")
     assert artifact is not None and "prlp-risk v1" in str(artifact.data)

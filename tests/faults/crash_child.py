@@ -16,6 +16,7 @@ once the imports are done, so the parent can time a random kill from the start o
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib
 import json
 import os
@@ -55,6 +56,7 @@ def _install_kill(spec: str) -> None:
         setattr(owner, name, killing_atomic)
         return
 
+    @functools.wraps(real)  # keeps the signature (Prefect binds task parameters by it)
     def killing(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] >= target:

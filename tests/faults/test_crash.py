@@ -118,7 +118,11 @@ def _project(root: Path, bags: Path) -> Path:
 
 
 def _state(root: Path) -> dict:
-    """Everything the ingest produces, machine-independent (no times)."""
+    """Everything the ingest produces, machine-independent (no times).
+
+    Hidden ``.<name>.<random>.<suffix>`` files are the temporaries of an atomic write killed
+    before its rename: complete but never renamed, never read; they are counted, not compared.
+    """
     from prlp.bags.reader import bag_id
 
     data = root / "data"
@@ -131,6 +135,7 @@ def _state(root: Path) -> dict:
         f: sorted(
             (p.name, bag_id(p) if not p.name.endswith((".json", ".yaml")) else "")
             for p in (data / f).iterdir()
+            if not p.name.startswith(".")
         )
         for f in ("raw", "quarantine", "landing")
         if (data / f).exists()
@@ -138,6 +143,7 @@ def _state(root: Path) -> dict:
     errors = {
         p.name: json.loads(p.read_text())["error"].replace(str(root), "<project>")
         for p in (data / "quarantine").glob("*.json")
+        if not p.name.startswith(".")
     }
     return {"tracks": tracks, "manifest": manifest, "folders": folders, "errors": errors}
 
@@ -199,6 +205,7 @@ def _ingest_kills(crash_bags, tmp_path, kills, n_random: int, key: str) -> None:
         if spec:
             assert interrupted, (why, crashed["code"], crashed["stderr"])
         leftovers = assert_no_partial_parquet(root)
+        leftovers += [p for p in (root / "data").rglob(".*.json") if p.is_file()]
         # nothing lost while down: every bag is in landing, raw or quarantine
         names = set()
         for folder in ("landing", "raw", "quarantine"):
