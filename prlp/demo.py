@@ -854,14 +854,18 @@ def print_summary(summary: DemoSummary, console: Any) -> None:
         f"Alert miss rate < {summary.gate.get('max_alert_error', float('nan')):g}",
     )
     table.add_row("champion", f"prlp-risk v{summary.champion}" if summary.champion else "none")
-    table.add_row("HTML report", str(summary.report))
     where = summary.figures[0].parent if summary.figures else "-"
     table.add_row(
         "prlp predict",
         f"{summary.predict_model} on {summary.predicted}\n→ {summary.risk_table}"
         f"\n→ {len(summary.figures)} risk timelines in {where}",
     )
-    table.add_row("MLflow UI", summary.mlflow_ui)
-    table.add_row("Prefect UI", summary.prefect_ui)
     table.add_row("wall time", f"{summary.wall_s:.0f} s ({summary.wall_s / 60:.1f} min)")
     console.print(table)
+    # commands on lines of their own, never wrapped, so that they copy and paste
+    for what, text in (
+        ("HTML report", str(summary.report)),
+        ("MLflow UI", summary.mlflow_ui),
+        ("Prefect UI", summary.prefect_ui),
+    ):
+        console.print(f"[bold]{what}:[/]", text, soft_wrap=True, highlight=False)

@@ -153,8 +153,12 @@ def test_demo_end_to_end_on_two_tiny_drives(tmp_path: Path) -> None:
     assert re.search(r"Alert miss rate\s*│\s*[01]\.\d{3}", out)
     assert re.search(r"gate\s*│\s*prlp-risk v1 (promoted|not promoted)", out)
     db = work / ".prlp" / "mlflow.db"
-    assert f"ui --backend-store-uri sqlite:///{db} --host 127.0.0.1" in out
-    assert f"PREFECT_HOME={work / '.prlp' / 'prefect'}" in out and "server start" in out
+    lines = out.splitlines()
+    mlflow = f"{PRLP.parent / 'mlflow'} ui --backend-store-uri sqlite:///{db}"
+    assert f"MLflow UI: {mlflow} --host 127.0.0.1" in lines
+    prefect = f"PREFECT_HOME={work / '.prlp' / 'prefect'} {PRLP.parent / 'prefect'} server start"
+    assert f"Prefect UI: {prefect} --host 127.0.0.1" in lines
+    assert f"HTML report: {work / 'reports' / 'report.html'}" in lines
     assert "Traceback" not in out + proc.stderr
     # the gate's decision is on the registry; the report (all sections, figures inline) exists
     with sqlite3.connect(db) as con:
