@@ -86,8 +86,8 @@ DRIVES: tuple[tuple[str, str, str], ...] = (
     ("yielding", "right_turn", "sqlite3"),
     ("crossing", "right_turn", "mcap"),
     ("mixed", "straight", "ros1"),
-    ("yielding", "straight", "mcap"),
     ("walking_along", "straight", "sqlite3"),
+    ("yielding", "straight", "mcap"),
 )
 """Scenario, manoeuvre and bag format of the synthetic drives, in order (cycled)."""
 
