@@ -11,18 +11,12 @@ from typing import Annotated
 
 import typer
 
+from prlp.commands.options import ParamsOpt
+
 bag_app = typer.Typer(
     help="Inspect drive bags (ROS 1 .bag, ROS 2 sqlite3/mcap).", no_args_is_help=True
 )
 
-ParamsOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--params",
-        help="Params file (default: ./params.yaml, else built-in defaults).",
-        dir_okay=False,
-    ),
-]
 SensorsOpt = Annotated[
     Path | None,
     typer.Option(

@@ -11,18 +11,12 @@ from typing import Annotated
 
 import typer
 
+from prlp.commands.options import ParamsOpt
+
 import_app = typer.Typer(
     help="Import a public dataset as a tracks table (vehicle frame).", no_args_is_help=True
 )
 
-ParamsOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--params",
-        help="Params file (default: ./params.yaml, else built-in defaults).",
-        dir_okay=False,
-    ),
-]
 TracksOut = Annotated[Path, typer.Option("-o", "--out", help="Output tracks Parquet file.")]
 
 

@@ -11,13 +11,11 @@ from typing import Annotated
 
 import typer
 
+from prlp.commands.options import ParamsOpt
+
 app = typer.Typer(
     help="MLflow runs, registered models and the promotion gate.", no_args_is_help=True
 )
-
-ParamsOpt = Annotated[
-    Path | None, typer.Option("--params", help="params.yaml (default: ./params.yaml).")
-]
 
 
 @app.command("log")

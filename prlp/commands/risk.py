@@ -22,6 +22,7 @@ from typing import Annotated, Any
 
 import typer
 
+from prlp.commands.options import ParamsOpt
 from prlp.errors import InputError, located
 
 app = typer.Typer(
@@ -29,9 +30,6 @@ app = typer.Typer(
     no_args_is_help=True,
 )
 
-ParamsOpt = Annotated[
-    Path | None, typer.Option("--params", help="params.yaml to read (default ./params.yaml).")
-]
 DatasetOpt = Annotated[
     str | None,
     typer.Option(
