@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from prlp.bags.fixtures import START_NS, make_bag
+from prlp.bags.fixtures import START_NS, fixed_track_perceive, make_bag
 from prlp.bags.ingest import ingest_bags
 from prlp.bags.sensors import Sensors
 from prlp.bags.write import BagWriter
@@ -24,23 +24,7 @@ from prlp.bags.write import BagWriter
 GOOD_ROWS = 5
 
 
-def _standin(frames, params, *, scene, dataset):
-    rows = [
-        {
-            "dataset": dataset,
-            "scene": scene,
-            "track_id": f"{scene}:0",
-            "frame": f.index,
-            "t": f.t,
-            "x": 8.0,
-            "y": 0.0,
-            "ego_speed": None,
-            "ego_yaw_rate": None,
-            "source": "lidar",
-        }
-        for f in frames
-    ]
-    return pd.DataFrame(rows)
+_standin = fixed_track_perceive
 
 
 _GOOD: list[Path] = []

@@ -207,3 +207,29 @@ def _write_gps(bag: BagWriter, stamp: int, t: float) -> None:
         linear_acceleration_covariance=np.zeros(9),
     )
     bag.write("/imu", msgs.IMU, stamp, imu)
+
+
+def fixed_track_perceive(frames, params, *, scene: str, dataset: str):
+    """A perception stand-in for ingest tests: one track 8 m ahead at every frame.
+
+    It reads (and so validates) every frame but detects nothing, so a test of bag handling
+    does not depend on the detector.
+    """
+    import pandas as pd
+
+    rows = [
+        {
+            "dataset": dataset,
+            "scene": scene,
+            "track_id": f"{scene}:0",
+            "frame": frame.index,
+            "t": frame.t,
+            "x": 8.0,
+            "y": 0.0,
+            "ego_speed": None,
+            "ego_yaw_rate": None,
+            "source": "lidar",
+        }
+        for frame in frames
+    ]
+    return pd.DataFrame(rows)

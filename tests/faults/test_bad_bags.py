@@ -18,6 +18,7 @@ import pandas as pd
 import pytest
 
 from faults.corpus import BadBag, copy_bag
+from prlp.bags.fixtures import fixed_track_perceive
 from prlp.bags.ingest import ingest_bag, ingest_bags
 from prlp.bags.reader import bag_id
 from prlp.errors import BagError, ConfigError
@@ -26,24 +27,7 @@ from prlp.errors import BagError, ConfigError
 _RAW_EXCEPTION = re.compile(r"^[A-Za-z_.]*(Error|Exception|Warning|Interrupt)\b")
 
 
-def standin(frames, params, *, scene, dataset):
-    """One fake track row per frame: reads (and so validates) every frame, perceives nothing."""
-    rows = [
-        {
-            "dataset": dataset,
-            "scene": scene,
-            "track_id": f"{scene}:0",
-            "frame": f.index,
-            "t": f.t,
-            "x": 8.0,
-            "y": 0.0,
-            "ego_speed": None,
-            "ego_yaw_rate": None,
-            "source": "lidar",
-        }
-        for f in frames
-    ]
-    return pd.DataFrame(rows)
+standin = fixed_track_perceive
 
 
 def clear_error(bad: BadBag, error: str, shown_path: str | Path) -> list[str]:
