@@ -293,13 +293,19 @@ class Params(Section):
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
 
 
-def load_params(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Params:
+def load_params(
+    path: str | Path | None = None,
+    overrides: dict[str, Any] | None = None,
+    *,
+    missing_ok: bool = False,
+) -> Params:
     """Load and validate ``params.yaml``.
 
     Args:
         path: The params file. Defaults to ``./params.yaml``; if that does not exist, the
             embedded defaults are used.
         overrides: Dotted-key overrides applied on top of the file (``{"trajectory.epochs": 2}``).
+        missing_ok: Use the embedded defaults when an explicit ``path`` does not exist.
 
     Returns:
         The validated parameters.
@@ -318,7 +324,7 @@ def load_params(path: str | Path | None = None, overrides: dict[str, Any] | None
             raise ConfigError(located(path, f"not valid YAML ({exc})")) from exc
         if not isinstance(raw, dict):
             raise ConfigError(located(path, "expected a mapping of sections at the top level"))
-    elif explicit:
+    elif explicit and not missing_ok:
         raise ConfigError(located(path, "no such params file"))
     for dotted, value in (overrides or {}).items():
         _set_dotted(raw, dotted, value)
