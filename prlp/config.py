@@ -8,7 +8,7 @@ mistyped value is an error naming the key and the file. Stages read only their o
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -18,10 +18,52 @@ from prlp.errors import ConfigError, located
 DEFAULT_PARAMS = Path("params.yaml")
 
 
+class UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader that refuses a mapping with the same key twice.
+
+    Plain ``yaml.safe_load`` keeps the last value silently, so ``epochs: 20`` followed by a
+    forgotten ``epochs: 2`` would train with 2.
+    """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        """Build a mapping, raising on a duplicate key (with its line)."""
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)  # type: ignore[no-untyped-call]
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _is_numeric(annotation: Any) -> bool:
+    """Whether a field annotation is a number (``int``, ``float``, optionally ``| None``)."""
+    if annotation in (int, float):
+        return True
+    args = [a for a in get_args(annotation) if a is not type(None)]
+    return bool(args) and all(a in (int, float) for a in args)
+
+
 class Section(BaseModel):
-    """Base of every config section: unknown keys are errors, values are validated strictly."""
+    """Base of every config section: unknown keys are errors, values are validated strictly.
+
+    YAML's ``true``/``false`` are not numbers here (pydantic would read ``epochs: true`` as 1).
+    """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_boolean_numbers(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for name, field in cls.model_fields.items():
+                key = field.alias or name
+                value = data.get(key, data.get(name))
+                if isinstance(value, bool) and _is_numeric(field.annotation):
+                    raise ValueError(f"'{key}' expects a number, got a boolean ({value})")
+        return data
 
 
 class VciImport(Section):
@@ -100,9 +142,9 @@ class TrajectoryParams(Section):
     learning_rate: float = Field(3e-3, gt=0)
     weight_decay: float = Field(0.0, ge=0)
     folds: int = Field(5, ge=2)
-    repeats: int = Field(1, ge=1)
+    repeats: int = Field(3, ge=1)
     study_mode: Literal["slice", "per_horizon"] = "slice"
-    group_by: Literal["track", "clip"] = "track"
+    group_by: Literal["scene", "track"] = "scene"
     threads: int = Field(1, ge=1)
 
     @model_validator(mode="after")
@@ -319,9 +361,12 @@ def load_params(
     raw: dict[str, Any] = {}
     if path.exists():
         try:
-            raw = yaml.safe_load(path.read_text()) or {}
+            raw = yaml.load(path.read_text(), Loader=UniqueKeyLoader) or {}
         except yaml.YAMLError as exc:
-            raise ConfigError(located(path, f"not valid YAML ({exc})")) from exc
+            mark = getattr(exc, "problem_mark", None)
+            where = f" at line {mark.line + 1}" if mark is not None else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            raise ConfigError(located(path, f"not valid YAML{where}: {problem}")) from exc
         if not isinstance(raw, dict):
             raise ConfigError(located(path, "expected a mapping of sections at the top level"))
     elif explicit and not missing_ok:

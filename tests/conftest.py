@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from prlp.paths import shared_data_dir
 
@@ -13,6 +14,13 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
+
+# Property tests are derandomized by default (CI and `make test` alike): the same examples every
+# run, so a failure replays anywhere and the suite cannot flake. `HYPOTHESIS_PROFILE=explore`
+# draws fresh random examples (and keeps them in the local example database) when hunting bugs.
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture(scope="session")
@@ -30,3 +38,18 @@ def shared_subdir(shared: Path, name: str) -> Path:
     if not path.exists():
         pytest.skip(f"{name} not found under {shared}")
     return path
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]):
+    """Under ``PRLP_REQUIRE_ALL_TESTS=1`` (set by ``.ci/run``) a skipped test fails instead.
+
+    CI installs every tool the suite needs, so a skip there means a test that never ran.
+    """
+    outcome = yield
+    report = outcome.get_result()
+    strict = os.environ.get("PRLP_REQUIRE_ALL_TESTS") == "1"
+    if strict and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = f"skipped where every test must run (PRLP_REQUIRE_ALL_TESTS=1): {reason}"

@@ -121,6 +121,12 @@ def read_labels(path: Path) -> pd.DataFrame:
         raise InputError(
             located(path, f"expected {LABEL_COLUMNS} fields per line, got {raw.shape[1]}")
         )
+    short = raw.iloc[:, :LABEL_COLUMNS].isna().any(axis=1).to_numpy()
+    if short.any():  # a line cut short (e.g. a truncated file) of any object type
+        lines = ", ".join(str(i + 1) for i in np.flatnonzero(short)[:5])
+        raise InputError(
+            located(path, f"line(s) {lines}: fewer than {LABEL_COLUMNS} fields (cut short?)")
+        )
     ped = raw[raw[2] == "Pedestrian"]
     out = pd.DataFrame(
         {

@@ -237,14 +237,18 @@ def write_drive(
     span = float(world.t[-1])
     duration = min(duration_s, span) if not isinstance(scenario_or_tracks, str) else duration_s
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp{os.getpid()}" + (".bag" if fmt == "ros1" else ""))
-    _remove(tmp)
+    # The bag is written under its final name inside a hidden staging folder, then moved: a
+    # ROS 2 writer names its storage file after its folder, recorded in metadata.yaml.
+    staging = out.with_name(f".{out.name}.tmp{os.getpid()}")
+    _remove(staging)
+    staging.mkdir()
+    tmp = staging / out.name
     try:
         truth = _record(world, tmp, fmt, seed, duration, opt, scene_name=scene_name(out))
         _remove(out)
         os.replace(tmp, out)
     finally:
-        _remove(tmp)
+        _remove(staging)
     from prlp.io import write_parquet
 
     write_parquet(truth, truth_path(out))
