@@ -3,58 +3,84 @@
 # Every step runs once per dataset of `datasets` in params.yaml (foreach), writing per-dataset
 # outputs (DVC forbids two stages writing one file); the last stage merges the per-dataset
 # metrics into metrics/<step>.json, one top-level key per dataset. Layout:
-#   data/external/<ds>        link to the dataset's source folder (public data or data/raw)
-#   data/interim/<ds>/        tracks.parquet (+ the ingest manifest for bags)
+#   data/external/<ds>        link to the dataset's source (public data, or the bags' partitions)
+#   data/interim/tracks/      per-bag tracks partitions <bag_id>.parquet (written by the ingest)
+#   data/interim/<ds>/        tracks.parquet (+ bags.json: the bag ids behind the bags dataset)
 #   data/processed/<ds>/      features.parquet
 #   data/metrics/<ds>/        per-dataset metrics parts (<step>.json, key = <ds>)
 #   models/<ds>/              trajectory.pt, clusters.json (+ labels), classifier/, predictor/
 #   metrics/<step>.json       merged metrics, one key per dataset (git-tracked)
 #   metrics/summary/<ds>.json headline scalars: the DVC metrics (`dvc metrics show/diff`)
+#   metrics/speed/<ds>.json   measured speeds (obs/s, predictions/s): NOT declared here, on purpose:
+#                             they depend on the machine, so they stay out of dvc.lock
 #   plots/                    plot data and figures (git-tracked), `dvc plots show --json`
 #
-# Commands run with the first `python`/`prlp` on PATH: activate the venv (`. .venv/bin/activate`)
-# or use `make repro`, `prlp.dvcutil.run_dvc` or the flows, which put .venv/bin first on PATH.
+# Every command is the `prlp` CLI, one process per stage (no stage starts a second Python).
+# Commands run the first `prlp` on PATH: activate the venv (`. .venv/bin/activate`) or use
+# `make repro`, `prlp.pipeline.runner.run_dvc` or the flows, which put .venv/bin first on PATH
+# and pin the BLAS/OpenMP threads to one (byte-identical outputs on any core count).
 # Every command loads and validates the WHOLE params.yaml, so a bad key stops the first stage.
-# Code deps: each stage depends on its own package (prlp/features, prlp/trajectory, ...), so a
-# code change reruns it; shared modules (prlp/config.py, io.py, schema.py) are not deps (every
-# helper edits them): after changing one, run `dvc repro -f`.
+# Code deps: every module a stage's command imports is a dependency of the stage (the CLI's own
+# files prlp/__init__.py, cli.py, commands/ included), so a code change reruns exactly the stages
+# that run it; tests/test_dvc_params.py checks this against the imports of each command.
 
 stages:
   # Validate params.yaml and link data/external/<ds> to the dataset's source: the public data
-  # under $PRLP_SHARED_DATA (default ../shared/data), the bags under data/raw (`dvc add data/raw`).
-  # DVC cannot read environment variables, so this cheap stage runs every time; its marker
-  # output never changes, so nothing downstream reruns unless the data behind the link changed.
+  # under $PRLP_SHARED_DATA (default ../shared/data), or for `bags` the per-bag tracks partitions
+  # the ingest wrote (data/interim/tracks, `dvc add`-ed by the ingest flow). DVC cannot read
+  # environment variables, so this cheap stage runs every time; its marker output never
+  # changes, so nothing downstream reruns unless the data behind the link changed.
   sources:
     foreach: ${datasets}
     do:
-      cmd: python -m prlp.dvcutil --params params.yaml sources ${item} -o data/external/${item}.json
+      cmd: prlp pipeline sources ${item} -o data/external/${item}.json --params params.yaml
       always_changed: true
       deps:
-        - prlp/dvcutil.py
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/io.py
+        - prlp/paths.py
+        - prlp/pipeline/__init__.py
+        - prlp/pipeline/runner.py
+        - prlp/pipeline/sources.py
       params:
         - datasets
       outs:
         - data/external/${item}.json:
             cache: false
 
-  # Source → tracks table (vehicle frame): `prlp import kitti`, `prlp import vci --dataset <ds>`
-  # or `prlp ingest` for bags (see prlp.dvcutil.import_command). The stage declares the params of
-  # every adapter (one foreach body serves all datasets); a change reruns the cheap imports, and
-  # the downstream stages only if a tracks table actually changed.
+  # Source → tracks table (vehicle frame): the KITTI/VCI adapters (prlp.datasets), or for bags
+  # the ingest's partition set read by prlp.bags.partitions.collect_tracks: bags are perceived
+  # once, by the ingest, never again here. The stage declares the params of the adapters (one
+  # foreach body serves all datasets); a change reruns the cheap imports, and the downstream
+  # stages only if a tracks table actually changed.
   import:
     foreach: ${datasets}
     do:
-      cmd: python -m prlp.dvcutil --params params.yaml import ${item} -o data/interim/${item}
+      cmd: prlp pipeline import ${item} -o data/interim/${item} --params params.yaml
       deps:
         - data/external/${item}.json
         - data/external/${item}
-        - prlp/dvcutil.py
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/bags/__init__.py
+        - prlp/bags/partitions.py
         - prlp/datasets
-        - prlp/bags
-        - prlp/perception
+        - prlp/io.py
+        - prlp/paths.py
+        - prlp/pipeline/__init__.py
+        - prlp/pipeline/runner.py
+        - prlp/pipeline/sources.py
+        - prlp/pipeline/stages.py
+        - prlp/schema.py
       params:
         - import
-        - ingest
       outs:
         - data/interim/${item}
 
@@ -67,7 +93,15 @@ stages:
         -o data/processed/${item}/features.parquet --params params.yaml
       deps:
         - data/interim/${item}/tracks.parquet
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
         - prlp/features
+        - prlp/history.py
+        - prlp/io.py
+        - prlp/schema.py
       params:
         - features
       outs:
@@ -77,15 +111,27 @@ stages:
   train_lstm:
     foreach: ${datasets}
     do:
+      # serves what the study's runtime-view audit folds chose: the LSTM, or constant velocity
       cmd: >-
         prlp trajectory train data/processed/${item}/features.parquet
-        -o models/${item}/trajectory.pt --params params.yaml
+        -o models/${item}/trajectory.pt --study data/metrics/${item}/trajectory.json
+        --dataset ${item} --params params.yaml
       deps:
         - data/processed/${item}/features.parquet
+        - data/metrics/${item}/trajectory.json
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/history.py
+        - prlp/io.py
+        - prlp/protocol.py
+        - prlp/schema.py
         - prlp/trajectory
       params:
         - seed
-        # the whole section: the model file records it (study keys included, see H8-requests)
+        # the whole section: the model file records it
         - trajectory
       outs:
         - models/${item}/trajectory.pt
@@ -99,6 +145,15 @@ stages:
         -o data/metrics/${item}/trajectory.json --plots-dir plots --params params.yaml
       deps:
         - data/processed/${item}/features.parquet
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/history.py
+        - prlp/io.py
+        - prlp/protocol.py
+        - prlp/schema.py
         - prlp/trajectory
       params:
         - seed
@@ -128,11 +183,19 @@ stages:
         --plots-dir plots/clustering --params params.yaml
       deps:
         - data/processed/${item}/features.parquet
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/io.py
+        - prlp/protocol.py
+        - prlp/report
         - prlp/risk
-        - prlp/report/risk_plots.py
+        - prlp/schema.py
       params:
         - seed
-        - risk.clustering
+        - risk
       outs:
         - models/${item}/clusters.json
         - models/${item}/clusters.labels.parquet
@@ -141,8 +204,8 @@ stages:
         - plots/clustering/${item}:
             cache: false
 
-  # Kernel-SVM classifiers Φ_all and Φ_ttc (Tables II/III): CV accuracy and speed per kernel,
-  # the chosen kernels saved with skops.
+  # Kernel-SVM classifiers Φ_all and Φ_ttc (Tables II/III): CV accuracy per kernel, the chosen
+  # kernels saved with skops. Their measured speeds go to metrics/speed/<ds>.json (undeclared).
   train_svm:
     foreach: ${datasets}
     do:
@@ -154,16 +217,24 @@ stages:
         - data/processed/${item}/features.parquet
         - models/${item}/clusters.json
         - models/${item}/clusters.labels.parquet
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/io.py
+        - prlp/protocol.py
         - prlp/risk
+        - prlp/schema.py
       params:
         - seed
-        - risk.classifier
+        - risk
       outs:
         - models/${item}/classifier
         - data/metrics/${item}/classifier.json
 
-  # End-to-end evaluation of the future risk-level sequences (Figs. 13-14): track-grouped folds,
-  # the trajectory model and the classifiers (chosen kernels) refitted without the test tracks.
+  # End-to-end evaluation of the future risk-level sequences (Figs. 13-14): scene-grouped folds,
+  # the trajectory model and the classifiers (chosen kernels) refitted without the test scenes.
   evaluate:
     foreach: ${datasets}
     do:
@@ -173,19 +244,28 @@ stages:
         --metrics data/metrics/${item}/risk.json --plots-dir plots/risk --params params.yaml
       deps:
         - data/processed/${item}/features.parquet
+        - models/${item}/clusters.json
         - models/${item}/clusters.labels.parquet
         - models/${item}/classifier/classifier_study.json
-        - prlp/risk
-        - prlp/trajectory
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/features
+        - prlp/history.py
+        - prlp/io.py
         - prlp/predictor.py
-        - prlp/report/risk_plots.py
+        - prlp/protocol.py
+        - prlp/report
+        - prlp/risk
+        - prlp/schema.py
+        - prlp/trajectory
       params:
         - seed
         - trajectory
-        - risk.folds
-        - risk.trajectory
-        - risk.classifier
-        - features.ttc_cap_s
+        - risk
+        - features
       outs:
         - data/metrics/${item}/risk.json
       plots:
@@ -204,29 +284,51 @@ stages:
       deps:
         - models/${item}/classifier
         - models/${item}/trajectory.pt
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/features
+        - prlp/history.py
+        - prlp/io.py
         - prlp/predictor.py
+        - prlp/protocol.py
+        - prlp/risk
+        - prlp/schema.py
+        - prlp/trajectory
       params:
-        - trajectory.min_obs
-        - trajectory.max_obs
-        - features.ttc_cap_s
+        - trajectory
+        - features
       outs:
         - models/${item}/predictor
 
-  # Headline numbers of each dataset (scalars): these are the DVC metrics, one table row per
-  # dataset in `dvc metrics show`/`diff`. (DVC flattens every leaf of a metrics file into a
-  # column and cannot show lists, so the full files below would be unreadable there.)
+  # Headline numbers of each dataset (scalars, prlp.metrics.headline): these are the DVC
+  # metrics, one table row per dataset in `dvc metrics show`/`diff`. (DVC flattens every leaf of
+  # a metrics file into a column and cannot show lists, so the full files would be unreadable.)
   summary:
     foreach: ${datasets}
     do:
       cmd: >-
-        python -m prlp.dvcutil --params params.yaml summary ${item} data/metrics
-        -o metrics/summary/${item}.json
+        prlp pipeline summary ${item} data/metrics -o metrics/summary/${item}.json
+        --params params.yaml
       deps:
         - data/metrics/${item}/trajectory.json
         - data/metrics/${item}/clustering.json
         - data/metrics/${item}/classifier.json
         - data/metrics/${item}/risk.json
-        - prlp/dvcutil.py
+        - prlp/__init__.py
+        - prlp/cli.py
+        - prlp/commands
+        - prlp/config.py
+        - prlp/errors.py
+        - prlp/io.py
+        - prlp/metrics.py
+        - prlp/paths.py
+        - prlp/pipeline/__init__.py
+        - prlp/pipeline/merge.py
+        - prlp/pipeline/runner.py
+        - prlp/pipeline/sources.py
       metrics:
         - metrics/summary/${item}.json:
             cache: false
@@ -237,11 +339,22 @@ stages:
   # params.yaml leaves no stale key behind.
   metrics:
     cmd: >-
-      python -m prlp.dvcutil --params params.yaml merge data/metrics -o metrics
-      trajectory clustering classifier risk
+      prlp pipeline merge data/metrics -o metrics trajectory clustering classifier risk
+      --params params.yaml
     deps:
       - data/metrics
-      - prlp/dvcutil.py
+      - prlp/__init__.py
+      - prlp/cli.py
+      - prlp/commands
+      - prlp/config.py
+      - prlp/errors.py
+      - prlp/io.py
+      - prlp/metrics.py
+      - prlp/paths.py
+      - prlp/pipeline/__init__.py
+      - prlp/pipeline/merge.py
+      - prlp/pipeline/runner.py
+      - prlp/pipeline/sources.py
     params:
       - datasets
     outs:

@@ -21,6 +21,7 @@ features:
   min_track_frames: 10        # drop tracks shorter than this after resampling (frames)
   lowess_window_s: 1.5        # LOWESS window (s) -> fraction per track; smooths at the native rate, then resamples
   lowess_iterations: 0        # LOWESS robustifying iterations (0 = plain local regression)
+  causal_window_s: 1.0        # runtime view: past-only local linear fit over this window (s) -> x_c, y_c, vx_c, vy_c, ttc_c
   ttc_cap_s: 10.0             # TTC when not closing, and its upper bound (s); paper: 10
   interaction:                # automatic replacement of the paper's manual car-following removal
     enabled: true             # drop tracks that never interact with the ego vehicle; paper: removed by hand
@@ -40,22 +41,38 @@ trajectory:
   extra_inputs: false         # add ego speed and yaw rate to each history row (off = the paper: positions only)
   absolute_position: false    # also feed absolute positions (the paper's input); off = relative positions + steps only (generalises better)
   ensemble: 1                 # networks trained with consecutive seeds and averaged; paper: 1
+  mirror: true                # also train on every window mirrored left/right (y and yaw rate negated); paper: no
+  validation_share: 0.2       # hold out this share of the training scenes; keep the epoch (0 = untrained = CV) with the lowest held-out loss; 0 = off
+  frame: auto                 # vehicle = relative motion as given | ego = ego-motion-compensated frame | auto = whichever CV reference fits the training windows better (ego/auto: the LSTM also reads ego speed and yaw rate)
   epochs: 20                  # training epochs (raised on small data to reach min_steps); paper: not stated
   min_steps: 1500             # minimum gradient steps of a training run (small datasets get more epochs)
   batch_size: 128             # minibatch size (windows)
   learning_rate: 0.003        # Adam learning rate, cosine-decayed to 0 over the run
   weight_decay: 0.0           # Adam weight decay
-  folds: 5                    # k-fold cross-validation grouped by track; paper: 5
-  repeats: 1                  # repeats of the k-fold study with reshuffled folds; paper: 10
+  folds: 5                    # k-fold cross-validation grouped by group_by (prlp.protocol); paper: 5
+  repeats: 3                  # repeats of the k-fold study with reshuffled folds (prlp.protocol); paper: 10
   study_mode: slice           # slice = one T=max network per fold scored at every T | per_horizon = one network per T (paper)
-  group_by: track             # CV groups: track (paper: trajectories) | clip (whole recordings: no pedestrian seen by two ego vehicles on both sides)
+  group_by: scene             # CV groups (prlp.protocol): scene (KITTI sequence; VCI clip x ego, merged when egos share a pedestrian; a bag) | track (paper: trajectories; leaks the scene's ego motion)
   threads: 1                  # torch intra-op threads (results are bit-reproducible for a given value)
+  min_windows: 32             # training refuses fewer windows than this (and fewer tracks with a window than folds)
 
 risk:
-  folds: 5                    # folds of the end-to-end risk evaluation (grouped by track)
+  folds: 5                    # folds of the end-to-end evaluation (prlp.protocol; SVM CV: classifier.folds)
+  repeats: 3                  # repeats of those folds with reshuffled groups; paper: 10
+  group_by: scene             # fold groups: scene (KITTI sequence, VCI clip x ego, a bag) | track
   trajectory: lstm            # trajectory model of the evaluation: lstm (fit per fold) | cv
+  bootstrap: 200              # bootstrap resamples of test scenes for confidence intervals
+  min_states_per_cluster: 5   # clustering/training refuse fewer states than this per level (K x this)
+  reference: null             # level definition (or clusters.json) every clustering aligns to; {dataset} is replaced; null = the naming rule
+  naming:                     # absolute guards of the level names (prlp.risk.naming; paper section 3.2)
+    ttc_low_s: 6.0            # "low TTC": centroid mean TTC at most this (s)
+    ttc_high_s: 6.0           # "high TTC": centroid mean TTC at least this (s)
+    near_m: 15.0              # "close": centroid range hypot(x, y) at most this; "far" beyond (m)
+    fast_closing_mps: 3.0     # "approaching fast": centroid closing speed at least this (m/s)
+    slow_longitudinal_mps: 2.0  # "slow longitudinally": centroid |vx| at most this (m/s)
   clustering:
     features: [x, y, vx, vy, ttc]  # state vector S_all; paper: [px, py, vx, vy, TTC]
+    mirror_symmetric: false   # cluster/classify the left-right mirror-canonical state (y -> |y|, vy -> sign(y) vy; prlp.risk.symmetry); paper: false; off: measured, it names no missing level on KITTI/DUT/demo
     k: 4                      # number of risk levels; null = choose by the BIC/silhouette rule; paper: 4
     k_min: 2                  # smallest K of the sweep; paper: 2
     k_max: 8                  # largest K of the sweep; paper: 8
@@ -67,10 +84,11 @@ risk:
     nystrom_components: 300   # Nystroem landmark count of the approximation
     silhouette_sample: 2000   # states sampled to compute silhouettes (standard error ~0.01)
     min_cluster_share: 0.02   # a partition with a smaller cluster is degenerate (loses method choice)
+    stability_resamples: 10   # bootstrap resamples of scenes for the stability ARI (0 = skip)
   classifier:
     kernels: [linear, quadratic, cubic, gaussian]  # SVM kernels compared; paper: the same four
     c: 10.0                   # SVM box constraint C
-    folds: 5                  # cross-validation folds of the classifier study; paper: 5
+    folds: 5                  # CV folds of the classifier study, grouped by risk.group_by, risk.repeats times; paper: 5
     max_train_states: 20000   # subsample of states used to fit an SVM
     speed_rows: 100000        # rows used to measure prediction speed (observations/s)
     accuracy_tolerance: 0.005 # best kernel = fastest within this CV-accuracy gap of the most accurate
@@ -80,6 +98,7 @@ gate:                         # challenger -> champion rule (prlp/registry/gate.
   max_alert_error: 0.15       # promote only if the Alert miss rate is strictly below this (share)
   error_tolerance: 0.005      # a miss rate may exceed the champion's by at most this; ties promote
   max_accuracy_drop: 0.01     # overall accuracy may fall below the champion's by at most this
+  min_accuracy: 0.5           # absolute floor: promote only if overall accuracy >= this on every dataset
 
 ingest:
   sensors: data/sensors.yaml  # the sensors file mapping roles to topics
@@ -92,6 +111,8 @@ ingest:
   max_range_m: 25.0           # pedestrians farther than this from the vehicle are ignored (m)
   sync_tolerance_s: 0.05      # bag reading: max header-time gap sweep <-> paired image/detections (s)
   ego_max_gap_s: 0.5          # bag reading: frames this far outside the odometry span get no ego state (s)
+  max_coordinate_m: 1000.0    # integrity: a LiDAR point beyond this on any axis (sensor frame) marks a corrupt bag (m)
+  lock_timeout_s: 600.0       # `prlp ingest` / ingest flow: wait at most this long for another ingest of the store (s)
   lidar:
     min_range_m: 1.0          # drop returns closer than this to the LiDAR (ego body) (m)
     ground_cell_m: 1.0        # ground grid cell: lowest point per cell is the ground (m)
@@ -99,7 +120,9 @@ ingest:
     ground_plane_tolerance_m: 0.5 # the ground is at most this above a robust plane through the cell grounds (m)
     min_height_m: 0.2         # obstacle points start this high above the local ground (m)
     max_height_m: 3.0         # obstacle points end this high above the local ground (m)
-    cluster_cell_m: 0.2       # bird's-eye-view grid cell of connected-component clustering (m)
+    cluster_cell_m: 0.15      # smallest bird's-eye-view grid cell of connected-component clustering (m)
+    cluster_spacings: 1.5     # cell = this many azimuth steps of the scan (measured) at cluster_ref_range_m,
+    cluster_ref_range_m: 20.0 #   clipped to cluster_cell_m..2*cluster_cell_m (follows the sensor's resolution)
     ped_min_height_m: 1.0     # a pedestrian cluster's top is at least this high (m)
     ped_max_height_m: 2.1     # ... and at most this high above the ground (m)
     ped_max_bottom_m: 0.8     # ... its lowest point at most this high (m)
@@ -110,7 +133,15 @@ ingest:
     ped_min_width_m: 0.25     # min width across the viewing ray, sqrt(12)*std (rejects poles, grazing wall slices) (m)
     ped_max_width_m: 0.9      # max width across the viewing ray (rejects car backs; two people side by side too) (m)
     ped_max_footprint_m: 1.2  # largest x or y extent of a pedestrian cluster (m)
-    min_points_at_10m: 20.0   # minimum points of a pedestrian at 10 m, scaled by (10/r)^2, floor 3
+    min_points_at_10m: 20.0   # rules decision: minimum points of a pedestrian at 10 m, scaled by (10/r)^2, floor 3
+    decision: model           # model: the fitted JSON classifier decides pedestrian vs other; rules: the ped_* limits above
+    classifier: null          # pedestrian classifier JSON (null = prlp/perception/models/pedestrian_classifier.json)
+    partial_threshold: 0.15   # clusters below the model's threshold but at least this probable wait for a camera box
+    min_cluster_points: 4     # fewest LiDAR points of a pedestrian candidate
+    split_width_m: 0.8        # a component wider than this across the ray is split into people (k-means; 0 = never)
+    split_max_footprint_m: 1.6 # ... or with a footprint over ped_max_footprint_m, up to this (groups of 2-3)
+    split_person_m: 0.55      # ... into round(size / this) people, 2-4
+    split_dip_m: 0.2          # ... kept only where the height profile dips this much between neighbours (heads)
     surface_correction: true  # shift the centroid of the visible surface back to the body centre
     body_radius_m: [0.1, 0.35] # clip range of the body half-width estimated from the points' spread (m)
     body_depth_ratio: 0.65    # body half-depth / half-width (people ~0.6-0.7; a round cylinder 1.0)
@@ -125,6 +156,7 @@ ingest:
     onnx_person_class: 0      # class index of "person" in the ONNX detector's output (COCO: 0)
     ground_z_m: 0.0           # ground height in the base frame for camera-only depth (m)
     min_box_points: 3         # LiDAR points inside a box needed to fuse it with LiDAR depth
+    confirm_above: 0.9        # with a 2D source: LiDAR candidates the camera sees without a box are dropped below this probability (>1: never)
   tracker:
     gate_m: 1.5               # association gate: max distance prediction-detection (m)
     min_hits: 3               # detections before a track is confirmed (its first rows are kept)
@@ -143,8 +175,7 @@ orchestration:
   landing: data/landing       # drop zone the ingest flow scans for new bags
   raw: data/raw               # ingested bags are moved here (DVC-tracked)
   quarantine: data/quarantine # bags that failed to ingest, each with <name>.error.json
-  tracks: data/interim/bags.tracks.parquet      # tracks of every ingested bag (rewritten atomically)
-  manifest: data/interim/bags.manifest.parquet  # one row per bag seen: id (sha256), name, status, error
+  store: data/interim         # tracks partitions <store>/tracks/<bag hex>.parquet + <store>/manifest.parquet
   dvc_add: true               # version the ingested data with `dvc add` (warns and continues outside a DVC repo)
   dvc_push: true              # push the data version to the DVC remote after an ingest
   dvc_remote: .prlp/dvc-remote  # folder made the default remote (.dvc/config.local) when the repo has none; null = warn
@@ -165,3 +196,5 @@ mlflow:
   backoff_s: 1.0              # first retry delay, doubled each time (s)
   lock_timeout_s: 120.0       # how long a promotion waits for the registry gate lock (s)
   lock_ttl_s: 300.0           # a gate lock older than this is stale and taken over (s)
+  request_timeout_s: 10.0     # one HTTP request to the tracking server waits at most this for an answer (s)
+  probe_timeout_s: 5.0        # a server that accepts connections but answers /health slower than this is down (s)

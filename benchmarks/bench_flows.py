@@ -6,7 +6,13 @@ not timed). "dask local" includes starting the local cluster (what a flow run pa
 cluster" runs on an already running cluster given by address (throughput only). Prints wall
 time, bags/s and the speed-up against the sequential run measured in the same session.
 
-    .venv/bin/python benchmarks/bench_flows.py [--bags 8] [--duration 2.0]
+Incremental mode (issue 15's target): a project of N ingested bags gets one new bag and runs the
+ingest flow again; the run must perceive exactly that bag, in a time independent of N. Measured
+for N = 2 and N = 8 (median of ``--repeat`` new bags each), beside the old way (every bag of
+the project perceived again, as the DVC stage did) timed in the same session.
+
+    .venv/bin/python benchmarks/bench_flows.py [--mode all|incremental|runners] [--bags 8]
+        [--duration 2.0] [--sizes 2 8] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -80,13 +86,90 @@ def running_cluster(workers: int) -> Iterator[str]:
         yield cluster.scheduler_address
 
 
+def _counting_reads() -> list[str]:
+    """Record the name of every bag the ingest reads (wraps prlp.bags.ingest.ingest_bag)."""
+    import prlp.bags.ingest as ingest_module
+
+    reads: list[str] = []
+    real = ingest_module.ingest_bag
+
+    def counting(path, *args, **kwargs):  # type: ignore[no-untyped-def]
+        reads.append(Path(path).name)
+        return real(path, *args, **kwargs)
+
+    ingest_module.ingest_bag = counting  # type: ignore[assignment]
+    return reads
+
+
+def incremental(work: Path, sizes: list[int], repeat: int, duration: float) -> None:
+    """Add one bag to a project of N ingested bags, run the ingest flow: bags read and time."""
+    import statistics
+
+    from flows.ingest import ingest
+
+    pool = write_bags(work / "pool", max(sizes) + repeat + 1, duration)
+    base, warm, extra = pool[: max(sizes)], pool[max(sizes)], pool[max(sizes) + 1 :]
+    overrides = {"orchestration.dvc_add": False, "orchestration.task_runner": "sequential"}
+    reads = _counting_reads()
+    run(pool[:1], work, "incr-warm-up", {"orchestration.task_runner": "sequential"})
+    rows = []
+    for n in sizes:
+        root = work / f"incr{n}"
+        landing = root / "data" / "landing"
+        landing.mkdir(parents=True)
+        for bag in base[:n]:
+            shutil.copy2(bag, landing / bag.name)
+        assert len(ingest(str(root), overrides=overrides).ingested) == n  # the project
+        shutil.copy2(warm, landing / warm.name)  # one untimed new bag: warm caches per project
+        ingest(str(root), overrides=overrides)
+        walls, read = [], []
+        for bag in extra:  # the same new bags for every N
+            reads.clear()
+            shutil.copy2(bag, landing / bag.name)
+            start = time.perf_counter()
+            summary = ingest(str(root), overrides=overrides)
+            walls.append(time.perf_counter() - start)
+            assert summary.ingested == [bag.name], summary.message
+            read.append(len(reads))
+        # the old way: every bag of the project perceived again (one fresh full ingest)
+        reads.clear()
+        full, _ = run(base[:n] + extra[:1], work, f"full{n}", overrides)
+        rows.append((n, statistics.median(walls), max(read), full, len(reads)))
+        print(f"N={n}: incremental runs {', '.join(f'{w:.2f}' for w in walls)} s")
+    print(
+        f"\nincremental ingest (one new {duration:g} s bag, sequential runner, median of "
+        f"{repeat}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)"
+    )
+    head = f"{'N':>3}{'bags read':>11}{'wall s':>9}{'full re-ingest s':>18}{'bags read':>11}"
+    print(head)
+    for n, wall, read_new, full, read_full in rows:
+        print(f"{n:>3}{read_new:>11}{wall:>9.2f}{full:>18.2f}{read_full:>11}")
+    small, large = rows[0], rows[-1]
+    print(
+        f"N={large[0]} vs N={small[0]}: incremental {large[1] / small[1]:.2f}x the time "
+        f"(independent of N: ~1.0); full re-ingest {large[3] / small[3]:.2f}x"
+    )
+    assert all(r[2] == 1 for r in rows), "an incremental run read more than the new bag"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mode", choices=["all", "incremental", "runners"], default="all")
     parser.add_argument("--bags", type=int, default=8)
     parser.add_argument("--duration", type=float, default=2.0, help="drive length (s)")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[2, 8], help="project sizes N")
+    parser.add_argument("--repeat", type=int, default=3, help="new bags timed per N")
     args = parser.parse_args()
 
     work = Path(tempfile.mkdtemp(prefix="prlp-bench-flows-"))
+    if args.mode in ("all", "incremental"):
+        try:
+            incremental(work / "incremental", args.sizes, args.repeat, args.duration)
+        finally:
+            if args.mode == "incremental":
+                shutil.rmtree(work, ignore_errors=True)
+        if args.mode == "incremental":
+            return
     try:
         t0 = time.perf_counter()
         bags = write_bags(work / "bags", args.bags, args.duration)

@@ -1,7 +1,10 @@
-"""Perception + tracking time per frame on a 32-beam scan (~55k points) with 10 pedestrians.
+"""Perception + tracking time per frame on a 64-beam scan (~120k points) with 10 pedestrians.
 
-Scans are ray-cast with the project's simulated HDL-32E (:mod:`prlp.sim.lidar`): ground,
-10 pedestrians walking along a street within ~20 m, poles and parked cars. Measured on one core:
+Scans are ray-cast with the project's simulated HDL-64E (:meth:`prlp.sim.lidar.LidarModel.hdl64e`,
+checked against KITTI's real scans; ``--beams 32``: the HDL-32E): ground, 10 pedestrians walking
+along a street within ~20 m, poles, parked cars and building fronts on both sides (so that the
+upward beams return, as in a city). With the shared data present, the real KITTI HDL-64E scan
+000076 (114k points, 8 pedestrians) is timed too. Measured on one core:
 
 * ``prlp``: the whole per-frame path of ``perceive`` — ground removal, clustering, pedestrian
   test, tracking (``FramePerception`` + ``PedestrianTracker``);
@@ -10,9 +13,10 @@ Scans are ray-cast with the project's simulated HDL-32E (:mod:`prlp.sim.lidar`):
 * reference: bare decode cost, a copy of the PointCloud2 buffer into float32 x, y, z, i.
 
 Prints median and p99 ms per frame, the real-time factor at the paper's 6.5 fps
-(frame period / median time), and the baseline's ratio; ``min`` is the least contended time
+(frame period / median time; the target is ≥ 10×, i.e. ≤ 15.4 ms of the 154 ms frame budget),
+and the baseline's ratio; ``min`` is the least contended time
 and ``CPU`` the median CPU time of this process (both robust to a shared machine). Run:
-``.venv/bin/python benchmarks/bench_perception.py [--frames 200]``.
+``.venv/bin/python benchmarks/bench_perception.py [--frames 200] [--beams 64|32]``.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -36,10 +41,11 @@ FPS = 6.5
 LIDAR_TO_BASE = np.array([[1, 0, 0, 1.5], [0, 1, 0, 0], [0, 0, 1, 1.8], [0, 0, 0, 1.0]])
 
 
-def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
-    """``n`` consecutive sweeps (10 Hz) of 10 walking pedestrians, poles and parked cars."""
+def make_scans(n: int, seed: int = 0, beams: int = 64) -> list[np.ndarray]:
+    """``n`` consecutive sweeps (10 Hz) of 10 walking pedestrians, poles, cars and buildings."""
     rng = np.random.default_rng(seed)
-    model = LidarModel(azimuth_steps=2650)  # 0.136°: ~60k returns a sweep in this street
+    # 64: 128k rays, ~120k returns in this street; 32: 0.136°, ~60k returns.
+    model = LidarModel.hdl64e(height_m=1.8) if beams == 64 else LidarModel(azimuth_steps=2650)
     dirs, ring = model.rays()
     # Pedestrians on a 12 m wide street (in the open, 1.5 m apart at least), walking along
     # it; poles and parked cars line the street behind them.
@@ -88,6 +94,16 @@ def make_scans(n: int, seed: int = 0) -> list[np.ndarray]:
                 np.full(len(cars), 1.5 - h),
             ]
         )
+        if beams == 64:  # building fronts along the street and across its ends
+            fronts = np.array(
+                [
+                    [-1.5, 14.0, 0.0, 200.0, 6.0, -h, 15.0],
+                    [-1.5, -14.0, 0.0, 200.0, 6.0, -h, 15.0],
+                    [80.0, 0.0, 0.0, 4.0, 22.0, -h, 15.0],
+                    [-80.0, 0.0, 0.0, 4.0, 22.0, -h, 15.0],
+                ]
+            )
+            boxes = np.vstack([boxes, fronts])
         inten = np.full(len(cyl) + len(boxes), 0.4)
         pts, _, _ = scan(model, dirs, ring, cyl, boxes, inten, rng)
         scans.append(pts)
@@ -109,8 +125,9 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--baseline-frames", type=int, default=10)
+    parser.add_argument("--beams", type=int, choices=(32, 64), default=64)
     args = parser.parse_args()
-    scans = make_scans(args.frames)
+    scans = make_scans(args.frames, beams=args.beams)
     n_pts = int(np.median([len(s) for s in scans]))
     params = IngestParams()
     detect = FramePerception(params)
@@ -168,10 +185,29 @@ def main() -> None:
         DBSCAN(eps=0.3, min_samples=5, n_jobs=1).fit(xyz)
 
     t_dbscan = timed(dbscan, scans[: args.baseline_frames])
+    rows = [
+        ("prlp perception + tracking (per frame)", t_ours),
+        ("baseline: sklearn DBSCAN on the raw cloud", t_dbscan),
+        ("reference: PointCloud2 buffer decode", t_decode),
+    ]
+    real = _real_kitti_frame()
+    if real is not None:
+        real_tracker = PedestrianTracker(params.tracker)
+
+        def ours_real(frame: SensorFrame) -> None:
+            det = detect(frame)
+            real_tracker.step(frame.index, frame.t, to_world(det.xy, (0.0, 0.0, 0.0)), det.source)
+
+        real_frames = [replace(real, index=k, t=0.1 * k) for k in range(max(args.frames // 4, 10))]
+        ours_real(real_frames[0])
+        rows.insert(
+            1,
+            (f"prlp on real KITTI 000076 ({len(real.points)} pts)", timed(ours_real, real_frames)),
+        )
 
     period = 1.0 / FPS
     print(
-        f"scan: 32 beams, median {n_pts} points, 10 pedestrians; {args.frames} frames; "
+        f"scan: {args.beams} beams, median {n_pts} points, 10 pedestrians; {args.frames} frames; "
         f"median {np.median(found):.0f} detections/frame (pedestrians: 10)"
     )
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
@@ -180,17 +216,31 @@ def main() -> None:
         f"{'x real time @6.5fps':>20s} {'(CPU)':>7s} {'vs prlp':>8s}"
     )
     med_ours = np.median(t_ours[0])
-    for name, (t, cpu) in [
-        ("prlp perception + tracking (per frame)", t_ours),
-        ("baseline: sklearn DBSCAN on the raw cloud", t_dbscan),
-        ("reference: PointCloud2 buffer decode", t_decode),
-    ]:
+    for name, (t, cpu) in rows:
         med, med_cpu = np.median(t), np.median(cpu)
         print(
             f"{name:44s} {med * 1e3:10.2f} {np.percentile(t, 99) * 1e3:8.2f} "
             f"{t.min() * 1e3:8.2f} {med_cpu * 1e3:8.2f} {period / med:20.1f} "
             f"{period / max(med_cpu, 1e-9):7.1f} {med / med_ours:8.2f}"
         )
+    print(
+        f"frame budget at {FPS} fps: {period * 1e3:.0f} ms; prlp median uses "
+        f"{100 * med_ours / period:.1f} % of it (CPU {100 * np.median(t_ours[1]) / period:.1f} %); "
+        f"target <= 10 % (>= 10x real time)"
+    )
+
+
+def _real_kitti_frame() -> SensorFrame | None:
+    """The real KITTI scan 000076 as a frame, when the shared data is present."""
+    from prlp.paths import shared_data_dir
+    from prlp.perception.kitti_object import read_frame
+
+    scan = shared_data_dir() / (
+        "sensors/kitti-object-viskittiwaymo-000076/training/velodyne/000076.bin"
+    )
+    if not scan.is_file():
+        return None
+    return read_frame(scan, image=False).sensor_frame(0, with_image=False)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """Risk module benchmarks: 1M-state clustering (time, peak memory, agreement with the exact
-method) and SVM prediction speed of the closed-form evaluator against sklearn's SVC.
+method), SVM prediction speed of the closed-form evaluator against sklearn's SVC, and the costs
+of the evaluation protocol (stability bootstrap, repeated scene-grouped folds).
 
 Run: ``.venv/bin/python benchmarks/bench_risk.py [--states 1000000]`` (a few minutes on 2 cores).
 Everything runs with one BLAS/OpenMP thread (on a busy machine spinning threads are slow).
@@ -80,12 +81,50 @@ def bench_classifier(rows: int) -> None:
         print(f"{kernel:10} {fast:12,.0f} {sk:12,.0f} {fast / sk:7.1f} {n_sv:6d}")
 
 
+def bench_protocol(tracks: int) -> None:
+    """Cost of the protocol's extras against their baseline in the same run.
+
+    Stability bootstrap (10 scene resamples) against one clustering fit; the scene-grouped
+    end-to-end evaluation (constant-velocity trajectories, both views) at 1 and 3 repeats.
+    """
+    from prlp.config import ClassifierParams, ClusteringParams, Params
+    from prlp.protocol import scene_groups
+    from prlp.risk.evaluation import evaluate_risk
+    from prlp.risk.levels import discover_levels, stability
+
+    print(f"\n## Protocol costs, {tracks} synthetic tracks x 20 frames (CPU s, this process)")
+    features = crossing_features(n_tracks=tracks, frames=20, seed=4)
+    params = ClusteringParams(k_min=4, k_max=4, method="kpca_kmc", stability_resamples=10)
+    cpu = time.process_time()
+    found = discover_levels(features, params.model_copy(update={"stability_resamples": 0}), 0)
+    one_fit = time.process_time() - cpu
+    states = features[list(STATE_COLUMNS)].to_numpy()
+    cpu = time.process_time()
+    stab = stability(
+        states, scene_groups(features), found.labels["cluster"].to_numpy(), found.names["all"],
+        params, 4, "kpca_kmc", 0,
+    )  # fmt: skip
+    print(f"discovery (sweep K=4, 4 feature sets) {one_fit:7.1f}")
+    print(f"stability, 10 resamples               {time.process_time() - cpu:7.1f}  "
+          f"(ARI {stab['ari']['mean']:.3f})")  # fmt: skip
+    for repeats in (1, 3):
+        p = Params(risk={"repeats": repeats, "clustering": params,
+                         "classifier": ClassifierParams(kernels=["cubic"])})  # fmt: skip
+        cpu = time.process_time()
+        evaluate_risk(features, found.definition(), p, "cubic", None, "cv")
+        print(
+            f"evaluation, 5 folds x {repeats} repeat(s), 2 views {time.process_time() - cpu:7.1f}"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--states", type=int, default=1_000_000)
     parser.add_argument("--rows", type=int, default=100_000)
+    parser.add_argument("--tracks", type=int, default=300, help="tracks of the protocol bench")
     args = parser.parse_args()
     with threadpool_limits(limits=1):
+        bench_protocol(args.tracks)
         bench_classifier(args.rows)
         bench_clustering(args.states)
 

@@ -1,13 +1,17 @@
 """Trajectory benchmarks: the full cross-validated ADE study per dataset, and inference latency.
 
 Run: ``.venv/bin/python benchmarks/bench_trajectory.py [--datasets kitti vci-dut] [--no-study]
-[--per-horizon] [--transfer] [--no-latency]``. Reads ``data/processed/<ds>.features.parquet``
-and ``params.yaml``.
+[--per-horizon] [--transfer] [--no-latency] [--variants]``. Reads
+``data/processed/<ds>.features.parquet`` (or ``<ds>/features.parquet``) and ``params.yaml``.
 
-1. Study: ``evaluate_study`` (5-fold CV grouped by track, T_pred = 1..8, LSTM and constant
-   velocity on the same windows) per dataset: wall time, and ADE/FDE tables with the LSTM/CV
-   ratio and the paper's Fig. 7 values. ``--per-horizon`` also times the paper's protocol (one
-   network per T_pred) against the default (one T=8 network per fold, sliced).
+1. Study: ``evaluate_study`` (the one protocol: folds grouped by scene × repeats, T_pred = 1..8,
+   LSTM and constant velocity on the same windows, runtime and paper views) per dataset: wall
+   and CPU time, ADE/FDE tables of the runtime view with the LSTM/CV ratio, the paper view and
+   the paper's Fig. 7 values, and the served model. ``--per-horizon`` also times the paper's
+   protocol (one network per T_pred) against the default (one T=8 network per fold, sliced).
+4. Variants (``--variants``): the runtime view at ``t_pred`` only (scene folds, 1 repeat) for
+   each trajectory-model variant of issue 14 (ego inputs, ego-compensated frame, mirroring,
+   held-out early stopping, ensembles): pooled ADE, per-fold LSTM/CV ratio mean ± std, CPU s.
 2. Transfer (``--transfer``): train on one whole dataset, score on the others (generalisation to
    other recordings, no fold of the scored data seen).
 3. Latency: ``predict`` on 1, 20 and 1000 pedestrians per call, one torch thread, median and p99
@@ -45,14 +49,51 @@ def study(name: str, features: pd.DataFrame, params, seed: int) -> dict:
         f"{result['folds']}-fold x {result['repeats']}, mode {result['study_mode']}: "
         f"{result['seconds']:.1f} s wall, {result['cpu_seconds']:.1f} s CPU"
     )
-    print(" T | ADE lstm | ADE cv | lstm/cv | FDE lstm | FDE cv | paper ADE")
+    pview = result.get("views", {}).get("paper", {})
+    print(" T | ADE lstm | ADE cv | lstm/cv | FDE lstm | FDE cv | paper view lstm/cv | Fig. 7")
     for i, t in enumerate(horizons):
         a_l, a_c = result["ade"]["lstm"][i], result["ade"]["cv"][i]
         f_l, f_c = result["fde"]["lstm"][i], result["fde"]["cv"][i]
         pv = paper[t - 1] if t <= len(paper) else float("nan")
         cells = f"{a_l:8.4f} | {a_c:6.4f} | {a_l / a_c:7.3f} | {f_l:8.4f} | {f_c:6.4f}"
-        print(f"{t:2d} | {cells} | {pv:.4f}")
+        pcell = f"{pview['ade']['lstm'][i]:.4f}/{pview['ade']['cv'][i]:.4f}" if pview else "-"
+        print(f"{t:2d} | {cells} | {pcell} | {pv:.4f}")
+    ratio = result.get("ratio_at_t_pred") or {}
+    if ratio.get("mean") is not None:
+        print(
+            f"per-fold LSTM/CV at T={result['t_pred']}: {ratio['mean']:.3f} ± {ratio['std']:.3f}"
+            f" (min {ratio['min']:.3f}, max {ratio['max']:.3f}); served: {result['served']}"
+        )
     return result
+
+
+VARIANTS: dict[str, dict] = {
+    "paper-like (vehicle frame, positions)": {"validation_share": 0.0},
+    "+ ego speed/yaw inputs": {"validation_share": 0.0, "extra_inputs": True},
+    "ego-compensated frame": {"validation_share": 0.0, "frame": "ego"},
+    "held-out early stopping": {"validation_share": 0.2},
+    "+ frame auto": {"validation_share": 0.2, "frame": "auto"},
+    "+ mirroring": {"validation_share": 0.2, "frame": "auto", "mirror": True},
+    "+ ensemble of 3": {"validation_share": 0.2, "frame": "auto", "mirror": True, "ensemble": 3},
+}
+
+
+def variants(name: str, features: pd.DataFrame, params, seed: int) -> None:
+    """Runtime-view ADE at t_pred of each variant (scene folds, one repeat, same windows)."""
+    from prlp.trajectory.study import study_view
+
+    print(f"\n{name}: variants, runtime view, ADE at T={params.t_pred}, scene folds x 1")
+    print(" variant | ADE lstm | ADE cv | pooled lstm/cv | per-fold lstm/cv | CPU s")
+    for label, update in VARIANTS.items():
+        p = params.model_copy(update={"t_pred_study": [params.t_pred], "repeats": 1} | update)
+        cpu = time.process_time()
+        r = study_view(features, p, seed, "runtime")
+        ratio = r["ratio_at_t_pred"]
+        a, b = r["ade"]["lstm"][0], r["ade"]["cv"][0]
+        print(
+            f" {label} | {a:.4f} | {b:.4f} | {a / b:.3f} | {ratio['mean']:.3f} ± "
+            f"{ratio['std']:.3f} | {time.process_time() - cpu:.0f}"
+        )
 
 
 def transfer(tables: dict[str, pd.DataFrame], params, seed: int) -> None:
@@ -105,17 +146,21 @@ def main() -> None:
     parser.add_argument("--per-horizon", action="store_true", help="Also time per-T training.")
     parser.add_argument("--transfer", action="store_true", help="Cross-dataset generalisation.")
     parser.add_argument("--no-latency", action="store_true", help="Skip the latency table.")
+    parser.add_argument("--variants", action="store_true", help="Trajectory-model variants.")
     args = parser.parse_args()
     all_params = load_params(args.params)
     params, seed = all_params.trajectory, all_params.seed
     print(
         f"params: hidden {params.hidden_size}, epochs {params.epochs}, batch {params.batch_size}, "
         f"target {params.target}, extra_inputs {params.extra_inputs}, ensemble {params.ensemble}, "
-        f"threads {params.threads}"
+        f"frame {params.frame}, mirror {params.mirror}, validation {params.validation_share}, "
+        f"group_by {params.group_by}, repeats {params.repeats}, threads {params.threads}"
     )
     tables = {}
     for name in args.datasets:
         path = args.features_dir / f"{name}.features.parquet"
+        if not path.exists():
+            path = args.features_dir / name / "features.parquet"
         if not path.exists():
             print(f"{name}: {path} missing, skipped")
             continue
@@ -132,6 +177,8 @@ def main() -> None:
                 print(
                     f"{name}: per-horizon / slice time = {slow['seconds'] / fast['seconds']:.1f}x"
                 )
+        if args.variants:
+            variants(name, tables[name], params, seed)
     if args.transfer and len(tables) > 1:
         transfer(tables, params, seed)
     if tables and not args.no_latency:

@@ -1,4 +1,4 @@
-"""The ingest flow's data layout: landing zone, raw store, quarantine, manifest, tracks table.
+"""The ingest flow's data layout: landing zone, raw store, quarantine, the tracks partition store.
 
 Plain functions, no Prefect, so every step can be tested and reasoned about on its own. The
 layout (paths from ``params.orchestration``, relative to the project directory)::
@@ -6,14 +6,13 @@ layout (paths from ``params.orchestration``, relative to the project directory):
     data/landing/<bag>                      new drive recordings (drop zone)
     data/raw/<bag>                          ingested bags (DVC-tracked)
     data/quarantine/<bag>, <bag>.error.json bags that failed, each with its error
-    data/interim/bags.manifest.parquet      one row per bag ever seen (the commit point)
-    data/interim/bags.tracks.d/<id>.parquet tracks of one bag
-    data/interim/bags.tracks.parquet        tracks of every ingested bag, rebuilt from the above
+    data/interim/manifest.parquet           one row per bag ever seen (the commit point)
+    data/interim/tracks/<hex>.parquet       tracks of one bag (:mod:`prlp.bags.partitions`)
 
-Idempotency: a run writes per-bag tracks, then the manifest (atomically), then the combined
-table, then moves the bags. A run killed anywhere leaves a state from which the next run reaches
-the same result: bags still in the landing zone whose id is in the manifest are only moved, and
-the combined table is always rebuilt from the manifest.
+Idempotency: a run writes per-bag partitions and error files, then the manifest (atomically),
+then moves the bags. A run killed anywhere leaves a state from which the next run reaches the
+same result: bags still in the landing zone whose id is in the manifest are only moved (to a
+target resolved inside its folder, never to a path read from the manifest as is).
 """
 
 from __future__ import annotations
@@ -21,54 +20,55 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Iterable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
 import pandas as pd
 
+from prlp.bags.partitions import INGESTED, QUARANTINED, PartitionStore, inside, short
 from prlp.config import OrchestrationParams
-from prlp.io import read_parquet, write_json, write_parquet
+from prlp.errors import InputError
+from prlp.io import write_json
+from prlp.paths import find_bags, is_bag
 
-INGESTED = "ingested"
-QUARANTINED = "quarantined"
-BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-MANIFEST_COLUMNS = (
+__all__ = [
+    "INGESTED",
+    "QUARANTINED",
+    "Layout",
     "bag_id",
-    "name",
-    "status",
-    "error",
-    "path",
-    "format",
-    "duration_s",
-    "frames",
-    "tracks",
-    "rows",
-    "ingested_at",
-)
-_INTS = ("frames", "tracks", "rows")
+    "clean_partial",
+    "companions",
+    "copy",
+    "destination",
+    "discover",
+    "error_text",
+    "is_bag",
+    "move",
+    "not_bags",
+    "read_manifest",
+    "stored_path",
+    "write_error",
+]
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Absolute paths of the ingest flow's folders and tables.
+    """Absolute paths of the ingest flow's folders.
 
     Attributes:
         root: Project directory.
         landing: Drop zone of new bags.
         raw: Store of ingested bags.
         quarantine: Bags that failed, with their errors.
-        manifest: Manifest table (one row per bag).
-        tracks: Combined tracks table.
+        store: The tracks partition store (``tracks/``, ``manifest.parquet``).
     """
 
     root: Path
     landing: Path
     raw: Path
     quarantine: Path
-    manifest: Path
-    tracks: Path
+    store: Path
 
     @classmethod
     def from_params(cls, root: str | Path, params: OrchestrationParams) -> Layout:
@@ -79,45 +79,42 @@ class Layout:
             landing=root / params.landing,
             raw=root / params.raw,
             quarantine=root / params.quarantine,
-            manifest=root / params.manifest,
-            tracks=root / params.tracks,
+            store=root / params.store,
         )
 
     @property
-    def per_bag(self) -> Path:
-        """Folder of the per-bag tracks files."""
-        return self.tracks.with_name(self.tracks.name.removesuffix(".parquet") + ".d")
+    def manifest(self) -> Path:
+        """The manifest table."""
+        return PartitionStore(self.store).manifest_path
 
-    def bag_tracks(self, bag_id: str) -> Path:
-        """The per-bag tracks file of ``bag_id``."""
-        return self.per_bag / f"{short(bag_id)}.parquet"
+    def partitions(self) -> PartitionStore:
+        """The partition store."""
+        return PartitionStore(self.store)
 
     def relative(self, path: Path) -> str:
         """``path`` relative to the project directory (as stored in the manifest)."""
         return path.relative_to(self.root).as_posix()
 
 
-def is_bag(path: Path) -> bool:
-    """Whether ``path`` looks like a complete drive recording (ROS 1 file, ROS 2 folder, mcap).
-
-    Hidden entries and partial uploads (``.part``, ``.tmp``) are not bags.
-    """
-    if path.name.startswith(".") or path.suffix in (".part", ".tmp"):
-        return False
-    if path.is_file():
-        return path.suffix in BAG_SUFFIXES
-    if path.is_dir():
-        return (path / "metadata.yaml").exists() or any(
-            p.suffix in BAG_SUFFIXES for p in path.iterdir()
-        )
-    return False
-
-
 def discover(landing: Path) -> list[Path]:
     """Bags in the landing zone, sorted by name (missing folder: none)."""
+    return find_bags(landing)
+
+
+def not_bags(landing: Path, bags: list[Path]) -> list[Path]:
+    """Entries of the landing zone that are neither bags, companions, hidden nor sensors.yaml."""
     if not landing.is_dir():
         return []
-    return sorted((p for p in landing.iterdir() if is_bag(p)), key=lambda p: p.name)
+    names = {b.name for b in bags}
+    return sorted(
+        p
+        for p in landing.iterdir()
+        if p.name not in names
+        and p.name != "sensors.yaml"
+        and not p.name.startswith(".")
+        and p.suffix not in (".part", ".tmp")
+        and not any(p.name.startswith(n + ".") for n in names)
+    )
 
 
 def companions(bag: Path) -> list[Path]:
@@ -136,70 +133,40 @@ def bag_id(path: Path) -> str:
     return content_id(path)
 
 
-def short(bag: str) -> str:
-    """The hex digest of a bag id (for file names)."""
-    return bag.split(":")[-1]
-
-
 def read_manifest(path: Path) -> pd.DataFrame:
-    """The manifest table, or an empty one with the manifest columns."""
-    if not path.exists():
-        return pd.DataFrame({c: pd.Series(dtype=_dtype(c)) for c in MANIFEST_COLUMNS})
-    return read_parquet(path)
+    """The manifest table at ``path`` (validated), or an empty one with the manifest columns."""
+    return PartitionStore(Path(path).parent).read_manifest()
 
 
-def _dtype(column: str) -> str:
-    if column in _INTS:
-        return "int64"
-    return "float64" if column == "duration_s" else "object"
+def stored_path(layout: Layout, status: str, recorded: str | None, name: str) -> Path:
+    """Where a known bag lives: the manifest's ``path`` if it resolves inside its folder.
 
+    The folder is ``raw`` for an ingested bag, ``quarantine`` for a quarantined one. A recorded
+    path that escapes it (``../../outside/evil.bag``) is never used: the bag's own name in
+    that folder is.
 
-def manifest_row(
-    bag: str,
-    name: str,
-    status: str,
-    path: str,
-    tracks: pd.DataFrame | None = None,
-    error: str | None = None,
-    info: dict[str, object] | None = None,
-) -> dict[str, object]:
-    """One manifest row for a processed bag (``info``: format, duration_s, frames of the bag)."""
-    info = info or {}
-    return {
-        "bag_id": bag,
-        "name": name,
-        "status": status,
-        "error": error,
-        "path": path,
-        "format": info.get("format", ""),
-        "duration_s": float(info.get("duration_s", float("nan"))),
-        "frames": int(info.get("frames", 0)),
-        "tracks": 0 if tracks is None or tracks.empty else int(tracks["track_id"].nunique()),
-        "rows": 0 if tracks is None else len(tracks),
-        "ingested_at": datetime.now(UTC).isoformat(timespec="seconds"),
-    }
-
-
-def update_manifest(path: Path, rows: Iterable[dict[str, object]]) -> pd.DataFrame:
-    """Add or replace rows (by ``bag_id``) and write the manifest atomically, sorted by name."""
-    new = pd.DataFrame(list(rows), columns=list(MANIFEST_COLUMNS))
-    old = read_manifest(path)
-    old = old[~old["bag_id"].isin(new["bag_id"])]
-    frames = [f for f in (old, new) if not f.empty]
-    table = pd.concat(frames, ignore_index=True) if frames else new
-    table = table.sort_values(["name", "bag_id"], kind="stable").reset_index(drop=True)
-    for column in _INTS:
-        table[column] = table[column].astype("int64")
-    table["duration_s"] = table["duration_s"].astype("float64")
-    write_parquet(table, path)
-    return table
+    Raises:
+        InputError: Even the bag's name escapes the folder.
+    """
+    folder = layout.raw if status == INGESTED else layout.quarantine
+    if recorded:
+        try:
+            candidate = inside(layout.root, recorded)
+            if candidate.parent == folder.resolve():
+                return candidate
+        except InputError:
+            pass
+    target = inside(folder, Path(name).name)
+    if target.parent != folder.resolve():
+        raise InputError(f"{name}: not a bag name")
+    return target
 
 
 def destination(folder: Path, name: str, bag: str) -> Path:
     """Where a bag named ``name`` goes in ``folder``: its name, or ``<id8>-<name>`` if taken."""
-    target = folder / name
+    target = inside(folder, Path(name).name)
     if target.exists() and bag_id(target) != bag:
-        target = folder / f"{short(bag)[:8]}-{name}"
+        target = folder.resolve() / f"{short(bag)[:8]}-{Path(name).name}"
     return target
 
 
@@ -235,40 +202,40 @@ def copy(source: Path, target: Path) -> None:
     os.replace(tmp, target)
 
 
-def write_error(quarantine: Path, name: str, bag: str, error: str) -> Path:
+def clean_partial(*folders: Path) -> list[Path]:
+    """Remove what killed runs left in the bag folders: ``.<bag>.part`` copies, JSON temporaries.
+
+    Returns:
+        The entries removed.
+    """
+    removed = []
+    for folder in folders:
+        if not folder.is_dir():
+            continue
+        for path in folder.iterdir():
+            if not path.name.startswith("."):
+                continue
+            if path.name.endswith(".part"):
+                shutil.rmtree(path) if path.is_dir() else path.unlink()
+                removed.append(path)
+            elif path.is_file() and path.name.endswith(".json"):
+                path.unlink()
+                removed.append(path)
+    return removed
+
+
+def write_error(quarantine: Path, name: str, bag: str, error: str, error_type: str) -> Path:
     """Write ``<name>.error.json`` beside a quarantined bag."""
     return write_json(
         {
             "bag_id": bag,
             "name": name,
             "error": error,
+            "error_type": error_type,
             "at": datetime.now(UTC).isoformat(timespec="seconds"),
         },
-        quarantine / f"{name}.error.json",
+        inside(quarantine, f"{Path(name).name}.error.json"),
     )
-
-
-def rebuild_tracks(layout: Layout, manifest: pd.DataFrame) -> pd.DataFrame:
-    """Concatenate the per-bag tracks of every ingested bag (manifest order) and write them.
-
-    Args:
-        layout: The data layout.
-        manifest: The current manifest.
-
-    Returns:
-        The combined tracks table (empty when no bag has tracks).
-    """
-    frames = [
-        read_parquet(layout.bag_tracks(b))
-        for b in manifest.loc[manifest["status"] == INGESTED, "bag_id"]
-        if layout.bag_tracks(b).exists()
-    ]
-    frames = [f for f in frames if not f.empty]
-    if not frames:
-        return pd.DataFrame()
-    table = pd.concat(frames, ignore_index=True)
-    write_parquet(table, layout.tracks)
-    return table
 
 
 def error_text(path: Path) -> str:

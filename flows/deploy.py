@@ -17,6 +17,8 @@ from pathlib import Path
 
 from flows.project import project_params
 
+__all__ = ["apply", "serve"]
+
 ENTRYPOINTS = {
     "prlp-nightly": "flows/nightly.py:nightly",
     "prlp-ingest": "flows/ingest.py:ingest",

@@ -1,38 +1,41 @@
-"""Ingest flow: new drive bags in the landing zone → tracks → data version.
+"""Ingest flow: new drive bags in the landing zone → per-bag tracks partitions → data version.
 
-1. **find new bags**: bags in ``data/landing/`` (or the given paths), hashed; bags whose content
-   is already in the manifest are not processed again (an interrupted run's bags are only moved).
-2. **ingest <bag>**: one task per bag, run concurrently by the task runner of
-   ``params.orchestration`` (threads, Dask, Ray or sequential), retried on transient errors
-   (I/O, network) but not on a corrupt bag.
-3. **record bags**: per-bag tracks, manifest (the commit point), combined tracks table; good bags
-   move to ``data/raw/``, bad ones to ``data/quarantine/`` with ``<name>.error.json``.
-4. **version data**: ``dvc add`` + optional git commit + ``dvc push``; warns (never fails) when
-   there is no DVC/git repository or no remote.
-
-The work itself is :func:`prlp.bags.ingest.ingest_bag`; this module only orchestrates it.
+1. **find new bags** (under the store's lock, held for the whole run): bags in ``data/landing/``
+   (or the given paths), hashed; a bag whose id and ingest key are in the manifest is not read
+   again (an interrupted run's bags are only moved). Ingested bags whose ingest key changed
+   (new ingest params or sensors file) are read again from ``data/raw``.
+2. **ingest <bag>**: one task per bag (:func:`prlp.bags.ingest.store_bag`, the same per-bag step
+   as ``prlp ingest``), run concurrently by the task runner of ``params.orchestration``; each
+   writes its bag's partition ``data/interim/tracks/<hex>.parquet`` and returns its manifest row.
+   A bad bag (:class:`~prlp.errors.BagError`) comes back quarantined; any other error fails the
+   task (I/O errors are retried), the good bags are still committed, then **the run fails** and
+   the bag stays in ``data/landing/`` for the next run.
+3. **record bags**: error files, the manifest (the commit point, merged by bag id), then good
+   bags move to ``data/raw/``, bad ones to ``data/quarantine/`` with ``<name>.error.json``.
+4. **version data**: ``dvc add`` of ``data/raw``, ``data/interim/tracks`` and the manifest,
+   optional git commit, ``dvc push``; warns (never fails) when there is no DVC/git repository or
+   no remote.
 """
 
 from __future__ import annotations
 
 import logging
-import re
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
 from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 from prefect.states import Completed
 
 from flows import bagstore, runners, versioning
-from flows.bagstore import INGESTED, QUARANTINED, Layout
+from flows.bagstore import INGESTED, Layout
 from flows.project import project_params
+from prlp.bags.ingest import ManifestRow
+from prlp.bags.partitions import PartitionStore, ingest_key
 from prlp.config import Params
 from prlp.errors import InputError, PRLPError, located
-from prlp.io import write_parquet
 
 
 @dataclass(frozen=True)
@@ -43,13 +46,16 @@ class BagPlan:
         path: Where the bag is now.
         name: Its file or folder name.
         bag_id: Content hash (sha256).
-        known: Its manifest status if it was seen before (``ingested``/``quarantined``), else None.
+        known: Its manifest status if it can be reused as is (``ingested``/``quarantined``),
+            ``duplicate`` for a second copy in this run, else None (it is read).
+        stored: The bag is already in ``data/raw`` (read again after an ingest-key change).
     """
 
     path: str
     name: str
     bag_id: str
     known: str | None = None
+    stored: bool = False
 
 
 @dataclass
@@ -58,9 +64,10 @@ class IngestSummary:
 
     Attributes:
         ingested: Names of bags ingested by this run.
-        quarantined: Name → error of bags that failed in this run.
+        quarantined: Name → error of bags quarantined by this run.
         skipped: Names of bags already in the manifest (only moved if still in the landing zone).
-        tracks: Rows in the combined tracks table after the run.
+        reread: Names of stored bags read again because the ingest key changed.
+        tracks: Track rows of every ingested bag after the run.
         runner: The task runner used.
         version: What ``dvc``/``git`` did.
     """
@@ -68,6 +75,7 @@ class IngestSummary:
     ingested: list[str] = field(default_factory=list)
     quarantined: dict[str, str] = field(default_factory=dict)
     skipped: list[str] = field(default_factory=list)
+    reread: list[str] = field(default_factory=list)
     tracks: int = 0
     runner: str = ""
     version: dict[str, Any] = field(default_factory=dict)
@@ -82,16 +90,16 @@ class IngestSummary:
 
 
 def _transient(task: Any, task_run: Any, state: Any) -> bool:
-    """Retry condition: retry I/O-type errors, never a :class:`PRLPError` (a bad bag stays bad)."""
+    """Retry condition: retry I/O-type errors (OSError), never a PRLPError nor a bug."""
     exc = state.data if isinstance(state.data, BaseException) else None
     if exc is None:
         exc = state.result(raise_on_failure=False)
-    return isinstance(exc, BaseException) and not isinstance(exc, PRLPError)
+    return isinstance(exc, OSError) and not isinstance(exc, PRLPError)
 
 
 @task(name="find new bags", cache_policy=NO_CACHE)
-def find_bags(layout: Layout, paths: list[str] | None) -> list[BagPlan]:
-    """List candidate bags (landing zone or ``paths``) with their content hash and known status."""
+def find_bags(layout: Layout, paths: list[str] | None, key: str) -> list[BagPlan]:
+    """Candidate bags (landing zone or ``paths``, plus stored bags whose ingest key changed)."""
     if paths:
         found = [Path(p).resolve() for p in paths]
         missing = [p for p in found if not p.exists()]
@@ -99,48 +107,51 @@ def find_bags(layout: Layout, paths: list[str] | None) -> list[BagPlan]:
             raise InputError(located(missing[0], "no such bag"))
     else:
         found = bagstore.discover(layout.landing)
-    manifest = bagstore.read_manifest(layout.manifest)
-    known = dict(zip(manifest["bag_id"], manifest["status"], strict=True))
-    plans = []
+        ignored = bagstore.not_bags(layout.landing, found)
+        if ignored:
+            get_run_logger().warning(
+                "not bags, left in %s: %s", layout.landing, ", ".join(p.name for p in ignored)
+            )
+    store = layout.partitions()
+    manifest = store.read_manifest()
+    plans: list[BagPlan] = []
+    seen: set[str] = set()
     for path in found:
         bag = bagstore.bag_id(path)
-        plans.append(BagPlan(str(path), path.name, bag, known.get(bag)))
-        known.setdefault(bag, "duplicate")  # a second copy in the same run is not reprocessed
+        if bag in seen:
+            plans.append(BagPlan(str(path), path.name, bag, "duplicate"))
+            continue
+        seen.add(bag)
+        known = store.known(manifest, bag, key)
+        plans.append(BagPlan(str(path), path.name, bag, known["status"] if known else None))
+    stale = manifest[(manifest["status"] == INGESTED) & (manifest["ingest_key"] != key)]
+    for rec in stale.to_dict("records"):
+        if rec["bag_id"] in seen:
+            continue
+        where = bagstore.stored_path(layout, INGESTED, rec["path"], rec["name"])
+        if where.exists():
+            plans.append(BagPlan(str(where), where.name, rec["bag_id"], None, stored=True))
     return plans
 
 
-_TRANSIENT = re.compile(
-    r": (OSError|TimeoutError|ConnectionError|InterruptedError|BlockingIOError)\b"
-)
-
-
-@dataclass
-class BagTracks:
-    """What :func:`ingest_one` returns for a good bag: its tracks and a few manifest facts."""
-
-    tracks: pd.DataFrame
-    info: dict[str, Any]
-
-
 @task(name="ingest bag", task_run_name="ingest {name}", cache_policy=NO_CACHE, persist_result=False)
-def ingest_one(path: str, name: str, params: Params, root: str) -> BagTracks:
-    """Read, perceive and track one bag (:func:`prlp.bags.ingest.ingest_bag`).
+def ingest_one(
+    path: str, name: str, bag_id: str, key: str, params: Params, root: str, store: str
+) -> ManifestRow:
+    """Read, perceive and track one bag and write its partition (:func:`store_bag`).
+
+    Returns:
+        Its manifest row: ``ingested``, or ``quarantined`` for a bad bag (a BagError).
 
     Raises:
-        BagError: The bag is corrupt, truncated or unusable (never retried).
-        OSError: A transient I/O error while reading it (retried).
+        Exception: Anything that is not a problem of the bag (retried when it is an OSError).
     """
-    from prlp.bags.ingest import ingest_bag
-    from prlp.errors import BagError
+    from prlp.bags.ingest import store_bag
+    from prlp.bags.sensors import load_sensors
 
-    result = ingest_bag(Path(path), _sensors(Path(root), params), params.ingest)
-    if not result.ok:
-        if _TRANSIENT.search(result.row.error):
-            raise OSError(result.row.error)
-        raise BagError(result.row.error)
-    row = result.row
-    info = {"format": row.format, "duration_s": row.duration_s, "frames": row.n_frames}
-    return BagTracks(result.tracks, info)
+    sensors = _sensors(Path(root), params)
+    mapping = load_sensors(sensors) if sensors is not None else None
+    return store_bag(PartitionStore(store), Path(path), key, mapping, params.ingest, bag_id=bag_id)
 
 
 def _sensors(root: Path, params: Params) -> Path | None:
@@ -157,63 +168,64 @@ def _sensors(root: Path, params: Params) -> Path | None:
 
 
 @task(name="record bags", cache_policy=NO_CACHE)
-def record(
-    layout: Layout, done: dict[str, BagTracks], failed: dict[str, str], plans: list[BagPlan]
-) -> pd.DataFrame:
-    """Write per-bag tracks, the manifest, the combined tracks; move bags to raw or quarantine."""
-    by_id = {p.bag_id: p for p in plans}
-    rows, moves = [], []
-    for bag, result in done.items():
-        plan = by_id[bag]
-        write_parquet(result.tracks, layout.bag_tracks(bag))
-        target = bagstore.destination(layout.raw, plan.name, bag)
-        rows.append(
-            bagstore.manifest_row(
-                bag, plan.name, INGESTED, layout.relative(target), result.tracks, None, result.info
+def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int:
+    """Error files, the manifest commit, then the moves; return the track rows of the store."""
+    by_id = {p.bag_id: p for p in plans if p.known != "duplicate"}
+    committed, moves = [], []
+    for row in rows:
+        plan = by_id[row.bag_id]
+        source = Path(plan.path)
+        if plan.stored:
+            target = source
+        elif row.status == INGESTED:
+            target = bagstore.destination(layout.raw, plan.name, row.bag_id)
+        else:
+            target = bagstore.destination(layout.quarantine, plan.name, row.bag_id)
+            bagstore.write_error(
+                layout.quarantine, target.name, row.bag_id, str(row.error), str(row.error_type)
             )
-        )
-        moves.append((Path(plan.path), target))
-    for bag, error in failed.items():
-        plan = by_id[bag]
-        target = bagstore.destination(layout.quarantine, plan.name, bag)
-        bagstore.write_error(layout.quarantine, target.name, bag, error)
-        rows.append(
-            bagstore.manifest_row(bag, plan.name, QUARANTINED, layout.relative(target), None, error)
-        )
-        moves.append((Path(plan.path), target))
-    manifest = (
-        bagstore.update_manifest(layout.manifest, rows)
-        if rows
-        else bagstore.read_manifest(layout.manifest)
-    )
-    # Bags seen before but still in the landing zone (an interrupted run): finish their move.
-    paths = dict(zip(manifest["bag_id"], manifest["path"], strict=True))
+        committed.append(replace(row, name=plan.name, path=layout.relative(target)).record())
+        moves.append((source, target))
+    manifest = layout.partitions().commit(committed)
+    # Bags seen before but still in the landing zone (an interrupted run): finish their move,
+    # to a target resolved inside raw/ or quarantine/ (never the manifest's path as is).
+    places = {r["bag_id"]: r for r in manifest.to_dict("records")}
     for plan in plans:
-        if plan.known is not None and plan.bag_id in paths:
-            moves.append((Path(plan.path), layout.root / paths[plan.bag_id]))
+        if plan.known is not None and plan.bag_id in places:
+            rec = places[plan.bag_id]
+            target = bagstore.stored_path(layout, rec["status"], rec["path"], rec["name"])
+            moves.append((Path(plan.path), target))
     sensors = layout.landing / "sensors.yaml"  # versioned with the bags (as `prlp synth` writes it)
-    # also on the rerun of an interrupted run, whose bags are all known (``done`` is empty)
-    if sensors.is_file() and (done or (manifest["status"] == INGESTED).any()):
+    # also on the rerun of an interrupted run, whose bags are all known (``rows`` is empty)
+    if sensors.is_file() and (rows or (manifest["status"] == INGESTED).any()):
         moves.append((sensors, layout.raw / "sensors.yaml"))
-    tracks = bagstore.rebuild_tracks(layout, manifest)
     for source, target in list(moves):  # companions (``<bag>.truth.parquet``) go along
         for extra in bagstore.companions(source):
             moves.append((extra, target.with_name(target.name + extra.name[len(source.name) :])))
+    landing = layout.landing.resolve()
     for source, target in moves:
-        if layout.landing in source.parents:
+        if source == target:
+            continue
+        if landing in source.resolve().parents:
             bagstore.move(source, target)
-        elif target.parent == layout.raw:  # a bag given by path is copied, never moved
+        elif target.parent == layout.raw.resolve():  # a bag given by path is copied, never moved
             bagstore.copy(source, target)
-    return tracks
+    good = manifest[manifest["status"] == INGESTED]
+    return int(good["rows"].sum())
 
 
 @task(name="version data", cache_policy=NO_CACHE)
 def version(layout: Layout, params: Params, message: str) -> versioning.VersionReport:
-    """``dvc add data/raw`` (the pipeline's ``import@bags`` stage reads it); commit, push."""
+    """``dvc add`` the bags (``data/raw``) and the partition set (``tracks/`` + manifest); push.
+
+    The pipeline's ``import@bags`` stage reads the partitions: a fresh clone gets them with
+    ``dvc pull`` and never perceives a bag again.
+    """
     orch = params.orchestration
+    store = layout.partitions()
     return versioning.version_data(
         layout.root,
-        [layout.raw],
+        [layout.raw, store.tracks_dir, store.manifest_path],
         push=orch.dvc_push,
         git_commit=orch.git_commit,
         message=message,
@@ -228,7 +240,7 @@ def ingest(
     params_file: str | None = None,
     overrides: dict[str, Any] | None = None,
 ) -> Any:
-    """Ingest new bags of the landing zone (or ``paths``) into the tracks table and data version.
+    """Ingest new bags of the landing zone (or ``paths``) into tracks partitions and data version.
 
     Landing-zone bags are moved to ``data/raw`` or ``data/quarantine``; bags given by ``paths``
     are copied to ``data/raw`` when good and left in place (with an error file) when bad.
@@ -245,25 +257,43 @@ def ingest(
     Returns:
         A ``Completed`` state holding the :class:`IngestSummary`, named ``Quarantined`` when
         some bag was quarantined (calling the flow returns the summary).
+
+    Raises:
+        InputError: The project directory or a given bag does not exist.
+        Exception: A bag failed for a reason that is not the bag's (after the others were
+            committed); that bag stays where it was.
     """
     logger = get_run_logger()
     root = Path(project_dir).resolve()
+    if not root.is_dir():
+        raise InputError(located(project_dir, "no such project directory"))
     params = project_params(root, params_file, overrides)
     choice = runners.resolve(params.orchestration)
     layout = Layout.from_params(root, params.orchestration)
-    plans = find_bags(layout, paths)
+    sensors = _sensors(root, params)
+    key = ingest_key(params.ingest, sensors)
     summary = IngestSummary(runner=runners.describe(choice))
-    new = [p for p in plans if p.known is None]
-    summary.skipped = [p.name for p in plans if p.known is not None]
-    logger.info("%d bags found, %d new; task runner %s", len(plans), len(new), summary.runner)
-    done, failed = _process(new, params, root, choice)
-    for plan in new:
-        if plan.bag_id in done:
-            summary.ingested.append(plan.name)
-        else:
-            summary.quarantined[plan.name] = failed[plan.bag_id]
-            logger.warning("quarantined %s: %s", plan.name, failed[plan.bag_id])
-    summary.tracks = len(record(layout, done, failed, plans))
+    with layout.partitions().locked(params.ingest.lock_timeout_s):
+        bagstore.clean_partial(layout.raw, layout.quarantine)
+        plans = find_bags(layout, paths, key)
+        todo = [p for p in plans if p.known is None]
+        summary.skipped = [p.name for p in plans if p.known is not None]
+        logger.info(
+            "%d bags found, %d to read; task runner %s", len(plans), len(todo), summary.runner
+        )
+        rows, crashed = _process(todo, params, root, key, layout, choice)
+        for row in rows:
+            plan = next(p for p in todo if p.bag_id == row.bag_id)
+            if row.status == INGESTED:
+                (summary.reread if plan.stored else summary.ingested).append(plan.name)
+            else:
+                summary.quarantined[plan.name] = str(row.error)
+                logger.warning("quarantined %s: %s", plan.name, row.error)
+        summary.tracks = record(layout, rows, plans)
+    if crashed:
+        name, exc = crashed[0]
+        logger.error("ingest of %s failed (not a bad bag, left in place): %r", name, exc)
+        raise exc
     if params.orchestration.dvc_add:
         report = version(layout, params, f"data: ingest ({summary.message})")
         summary.version = asdict(report)
@@ -274,13 +304,23 @@ def ingest(
 
 
 def _process(
-    plans: list[BagPlan], params: Params, root: Path, choice: runners.RunnerChoice
-) -> tuple[dict[str, BagTracks], dict[str, str]]:
-    """Run :func:`ingest_one` for every bag on the chosen task runner; split good from bad."""
-    done: dict[str, BagTracks] = {}
-    failed: dict[str, str] = {}
+    plans: list[BagPlan],
+    params: Params,
+    root: Path,
+    key: str,
+    layout: Layout,
+    choice: runners.RunnerChoice,
+) -> tuple[list[ManifestRow], list[tuple[str, BaseException]]]:
+    """Run :func:`ingest_one` for every bag on the chosen task runner.
+
+    Returns:
+        The manifest rows of the bags that completed (ingested or quarantined), and
+        ``(name, exception)`` of the bags whose task failed (the exception as raised).
+    """
+    rows: list[ManifestRow] = []
+    crashed: list[tuple[str, BaseException]] = []
     if not plans:
-        return done, failed
+        return rows, crashed
     work = ingest_one.with_options(
         retries=params.orchestration.retries,
         retry_delay_seconds=params.orchestration.retry_delay_s,
@@ -288,20 +328,31 @@ def _process(
     )
     with runners.task_runner(choice, _api_url()) as runner:
         futures = {
-            p.bag_id: runner.submit(
+            p.name: runner.submit(
                 work,
-                parameters={"path": p.path, "name": p.name, "params": params, "root": str(root)},
+                parameters={
+                    "path": p.path,
+                    "name": p.name,
+                    "bag_id": p.bag_id,
+                    "key": key,
+                    "params": params,
+                    "root": str(root),
+                    "store": str(layout.store),
+                },
             )
             for p in plans
         }
-        for bag, future in futures.items():
+        for name, future in futures.items():
             future.wait()
             state = future.state
             if state.is_completed():
-                done[bag] = future.result()
+                rows.append(future.result())
             else:
-                failed[bag] = _one_line(state.result(raise_on_failure=False))
-    return done, failed
+                exc = state.result(raise_on_failure=False)
+                if not isinstance(exc, BaseException):
+                    exc = PRLPError(f"{name}: ingest task {state.name.lower()}")
+                crashed.append((name, exc))
+    return rows, crashed
 
 
 def _api_url() -> str | None:
@@ -312,15 +363,12 @@ def _api_url() -> str | None:
     return str(context.client.api_url).rstrip("/") if context and context.client else None
 
 
-def _one_line(exc: object) -> str:
-    text = str(exc).strip() or type(exc).__name__
-    return text.splitlines()[0]
-
-
 def _artifact(summary: IngestSummary) -> None:
     lines = [f"# Ingest: {summary.message}", "", f"Task runner: {summary.runner}", ""]
     if summary.ingested:
         lines += ["## Ingested", *[f"- `{n}`" for n in summary.ingested], ""]
+    if summary.reread:
+        lines += ["## Read again (ingest params changed)", *[f"- `{n}`" for n in summary.reread]]
     if summary.quarantined:
         lines += ["## Quarantined", "| bag | error |", "|---|---|"]
         lines += [f"| `{n}` | {e.replace('|', '/')} |" for n, e in summary.quarantined.items()]

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from prefect import flow, get_run_logger
 
 from flows import versioning
 from flows.ingest import IngestSummary, ingest
 from flows.retrain import RetrainResult, retrain
+
+__all__ = ["NightlyResult", "nightly"]
 
 
 @dataclass
@@ -48,7 +50,7 @@ def nightly(
         The ingest summary and the retrain result.
     """
     logger = get_run_logger()
-    summary: IngestSummary = ingest(project_dir, None, params_file, overrides)
+    summary = cast(IngestSummary, ingest(project_dir, None, params_file, overrides))
     root = Path(project_dir).resolve()
     if not (force_retrain or summary.ingested or versioning.pipeline_changed(root)):
         reason = "no new bags and the pipeline is up to date"

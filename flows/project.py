@@ -7,6 +7,8 @@ from typing import Any
 
 from prlp.config import Params, load_params
 
+__all__ = ["project_params"]
+
 
 def project_params(
     root: Path, params_file: str | None = None, overrides: dict[str, Any] | None = None

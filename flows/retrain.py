@@ -1,11 +1,13 @@
 """Retrain flow: ``dvc repro`` → MLflow run → registered models → promotion gate.
 
 The pipeline is reproduced with the project's own ``dvc.yaml`` (so the flow and the audit trail
-are the same thing), then :mod:`prlp.registry` logs the run, registers ``prlp-trajectory``,
-``prlp-risk-classifier`` and ``prlp-risk`` and applies the gate. The flow returns a
-:class:`RetrainResult` and publishes a markdown artifact ``prlp-retrain`` with the headline
-metrics and the gate's decision. Two retrains never overlap: see
-:func:`flows.runners.retrain_lock`.
+are the same thing; DVC runs through :func:`prlp.pipeline.runner.run_dvc`, with the
+single-thread BLAS pins and ``DVC_SITE_CACHE_DIR``), then :mod:`prlp.registry` logs the run,
+registers ``prlp-trajectory``, ``prlp-risk-classifier`` and ``prlp-risk`` and applies the gate,
+and the HTML run report (:func:`flows.run_report.build_run_report`) is built and logged to the
+run, every time. The flow returns a :class:`RetrainResult` and publishes a markdown artifact
+``prlp-retrain`` with the headline metrics and the gate's decision. Two retrains never overlap:
+see :func:`flows.runners.retrain_lock`.
 """
 
 from __future__ import annotations
@@ -22,10 +24,12 @@ from prefect.cache_policies import NO_CACHE
 from prefect.runtime import flow_run
 
 from flows import runners, versioning
-from flows.bagstore import INGESTED, Layout, read_manifest
 from flows.project import project_params
+from flows.run_report import build_run_report
 from prlp.config import Params
-from prlp.io import read_parquet
+from prlp.io import read_json
+
+__all__ = ["RetrainResult", "retrain"]
 
 
 @dataclass
@@ -39,6 +43,8 @@ class RetrainResult:
         reason: The gate's reason.
         metrics: Headline metrics per dataset (accuracy, Dangerous/Alert miss rates).
         repro: Last lines of ``dvc repro``.
+        gate: The gate's decision as JSON-able data (what ``gate.json`` of the report holds).
+        report: The run report (``<project>/reports/report.html``), logged to the run.
     """
 
     run_id: str
@@ -47,6 +53,8 @@ class RetrainResult:
     reason: str
     metrics: dict[str, dict[str, float]] = field(default_factory=dict)
     repro: str = ""
+    gate: dict[str, Any] = field(default_factory=dict)
+    report: str | None = None
 
     def to_markdown(self) -> str:
         """The artifact text: verdict, reason, metrics table."""
@@ -114,13 +122,37 @@ def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
         }
         for ds, m in decision.candidate.datasets.items()
     }
+    version = None if decision.version is None else str(decision.version)
+    gate = {
+        **decision.numbers(),
+        "promote": decision.promote,
+        "reason": decision.reason,
+        "version": version,
+        "champion_before": decision.champion_version,
+    }
     return RetrainResult(
         run_id=run.run_id,
-        version=None if decision.version is None else str(decision.version),
+        version=version,
         promoted=decision.promote,
         reason=decision.reason,
         metrics=metrics,
+        gate=gate,
     )
+
+
+@task(name="run report", cache_policy=NO_CACHE, persist_result=False)
+def report(root: Path, params: Params, result: RetrainResult) -> str:
+    """Build the HTML run report of this retrain and log it to its MLflow run."""
+    verdict = "champion" if result.promoted else "not promoted"
+    path = build_run_report(
+        root,
+        params,
+        result.run_id,
+        result.gate,
+        title="PRLP retrain report",
+        meta={"prlp-risk version": f"{result.version} ({verdict})", "gate": result.reason},
+    )
+    return str(path)
 
 
 @flow(name="prlp-retrain", log_prints=True)
@@ -151,6 +183,7 @@ def retrain(
         output = repro(root, targets, force)
         logger.info("dvc repro: %s", output.splitlines()[-1] if output else "done")
         result = register(root, params, _bag_ids(root, params))
+        result.report = report(root, params, result)
     result.repro = output
     logger.info(
         "prlp-risk v%s: %s (%s)",
@@ -168,15 +201,12 @@ def retrain(
 
 
 def _bag_ids(root: Path, params: Params) -> list[str]:
-    """Bags behind the training data (none unless ``bags`` is one of the datasets).
-
-    The pipeline's own bag manifest (``import@bags``) when present, else the ingest flow's.
-    """
+    """Bags behind the training data: those ``import@bags`` collected (none without bags)."""
     if "bags" not in params.datasets:
         return []
-    pipeline = root / "data" / "interim" / "bags" / "manifest.parquet"
-    if pipeline.exists():
-        table = read_parquet(pipeline)
-        return sorted(table.loc[table["status"] == "ok", "bag_id"])
-    manifest = read_manifest(Layout.from_params(root, params.orchestration).manifest)
-    return sorted(manifest.loc[manifest["status"] == INGESTED, "bag_id"])
+    from prlp.pipeline.stages import BAGS_FILE
+
+    path = root / "data" / "interim" / "bags" / BAGS_FILE
+    if not path.exists():
+        return []
+    return sorted(str(b) for b in read_json(path).get("bag_ids", []))

@@ -18,6 +18,8 @@ from typing import Any
 from prlp.config import OrchestrationParams
 from prlp.errors import ConfigError
 
+__all__ = ["RUNNERS", "RunnerChoice", "describe", "resolve", "retrain_lock", "task_runner"]
+
 log = logging.getLogger("prlp.flows")
 RUNNERS = ("threads", "dask", "ray", "sequential")
 

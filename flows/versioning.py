@@ -1,27 +1,35 @@
 """DVC and git from the flows, run in the project directory.
 
-DVC is this interpreter's own (``python -m dvc``). Nothing here fails an ingest because there is
-no repository, git or remote: it says so in a warning.
+Every command goes through the one runner of the operations layer
+(:func:`prlp.pipeline.runner.run_command`): this interpreter's DVC (``python -m dvc``), the
+venv first on ``PATH``, the single-thread BLAS pins and ``DVC_SITE_CACHE_DIR`` of
+:func:`prlp.pipeline.runner.dvc_env`, and one error class, :class:`CommandError`. Nothing here
+fails an ingest because there is no repository, git or remote: it says so in a warning.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import os
 import shutil
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from prlp.errors import PRLPError
+from prlp.pipeline.runner import CommandError, run_dvc, run_git
+
+__all__ = [
+    "CommandError",
+    "VersionReport",
+    "dvc",
+    "git",
+    "has_remote",
+    "is_dvc_repo",
+    "is_git_repo",
+    "pipeline_changed",
+    "version_data",
+]
 
 log = logging.getLogger("prlp.flows")
-
-
-class CommandError(PRLPError):
-    """An external command (dvc, git) failed; the message carries the tail of its output."""
 
 
 @dataclass
@@ -41,34 +49,22 @@ class VersionReport:
     warnings: list[str] = field(default_factory=list)
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("DVC_NO_ANALYTICS", "1")
-    # DVC stage commands run the first `python` on PATH: make it this interpreter's venv.
-    env["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{env.get('PATH', '')}"
-    return env
-
-
-def run(args: list[str], cwd: Path, timeout: float | None = None) -> str:
-    """Run a command in ``cwd``; return its stdout.
+def dvc(args: list[str], cwd: Path, timeout: float | None = None) -> str:
+    """Run ``dvc <args>`` in ``cwd``; return its stdout.
 
     Raises:
         CommandError: Non-zero exit; the message ends with the last lines of its output.
     """
-    proc = subprocess.run(
-        args, cwd=cwd, env=_env(), capture_output=True, text=True, timeout=timeout, check=False
-    )
-    if proc.returncode != 0:
-        tail = "\n".join((proc.stdout + proc.stderr).strip().splitlines()[-15:])
-        raise CommandError(
-            f"`{' '.join(args[:4])}` failed in {cwd} (exit {proc.returncode}): {tail}"
-        )
-    return proc.stdout
+    return run_dvc(args, cwd, timeout=timeout).stdout
 
 
-def dvc(args: list[str], cwd: Path, timeout: float | None = None) -> str:
-    """Run ``dvc <args>`` with this interpreter (the venv's DVC)."""
-    return run([sys.executable, "-m", "dvc", *args], cwd, timeout)
+def git(args: list[str], cwd: Path, timeout: float | None = None) -> str:
+    """Run ``git <args>`` in ``cwd``; return its stdout.
+
+    Raises:
+        CommandError: Non-zero exit; the message ends with the last lines of its output.
+    """
+    return run_git(args, cwd, timeout=timeout).stdout
 
 
 def is_dvc_repo(root: Path) -> bool:
@@ -81,7 +77,7 @@ def is_git_repo(root: Path) -> bool:
     if shutil.which("git") is None:
         return False
     try:
-        return run(["git", "rev-parse", "--is-inside-work-tree"], root).strip() == "true"
+        return git(["rev-parse", "--is-inside-work-tree"], root).strip() == "true"
     except CommandError:
         return False
 
@@ -136,7 +132,9 @@ def version_data(
             fallback_remote.mkdir(parents=True, exist_ok=True)
             dvc(["remote", "add", "--local", "--default", "embedded", str(fallback_remote)], root)
         if has_remote(root):
-            dvc(["push", "--quiet", *report.added], root)
+            # push by .dvc file: DVC does not resolve an output path under a folder that a
+            # pipeline stage also writes into (data/interim/tracks beside data/interim/<ds>)
+            dvc(["push", "--quiet", *(f"{a}.dvc" for a in report.added)], root)
             report.pushed = True
         else:
             report.warnings.append("no default DVC remote: data version not pushed")
@@ -160,21 +158,16 @@ def _git_commit(root: Path, targets: list[Path], message: str, report: VersionRe
     if not files:
         report.warnings.append("the .dvc files are git-ignored: nothing committed")
         return None
-    run(["git", "add", "--", *sorted(set(files))], root)
-    staged = run(["git", "diff", "--cached", "--name-only", "--", *files], root).strip()
+    git(["add", "--", *sorted(set(files))], root)
+    staged = git(["diff", "--cached", "--name-only", "--", *files], root).strip()
     if not staged:
         return None
-    run(["git", "commit", "--quiet", "-m", message, "--", *sorted(set(files))], root)
-    return run(["git", "rev-parse", "HEAD"], root).strip()
+    git(["commit", "--quiet", "-m", message, "--", *sorted(set(files))], root)
+    return git(["rev-parse", "HEAD"], root).strip()
 
 
 def _ignored(root: Path, path: Path) -> bool:
-    return (
-        subprocess.run(
-            ["git", "check-ignore", "-q", str(path)], cwd=root, capture_output=True, check=False
-        ).returncode
-        == 0
-    )
+    return run_git(["check-ignore", "-q", str(path)], root, check=False).returncode == 0
 
 
 def pipeline_changed(root: Path) -> bool:

@@ -23,10 +23,17 @@ WORKDIR /opt/prlp
 # multi-GB CUDA build), so the layer is cached across code changes.
 RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0
 
-COPY pyproject.toml README.md ./
+# Every other package at its uv.lock version (the lock `make venv` installs), torch excepted
+# (installed above from the CPU index; the lock names the local wheel folder of the dev machines).
+COPY pyproject.toml uv.lock README.md ./
+RUN pip install uv==0.13.15 \
+    && uv export --frozen --no-dev --no-emit-project --no-emit-package torch --no-hashes \
+        --no-header -o /tmp/requirements.lock \
+    && pip install -r /tmp/requirements.lock boto3==1.44.5 dvc-s3==3.3.0 Flask-WTF==1.3.0 \
+    && rm /tmp/requirements.lock
 COPY prlp ./prlp
 COPY flows ./flows
-RUN pip install . boto3==1.44.5 dvc-s3==3.3.0 Flask-WTF==1.3.0
+RUN pip install --no-deps .
 
 COPY params.yaml prefect.yaml dvc.yaml .dvcignore ./
 COPY .dvc/config ./.dvc/config

@@ -119,6 +119,7 @@ class FeatureParams(Section):
     min_track_frames: int = Field(10, ge=2)
     lowess_window_s: float = Field(1.5, gt=0)
     lowess_iterations: int = Field(0, ge=0)
+    causal_window_s: float = Field(1.0, gt=0)
     ttc_cap_s: float = Field(10.0, gt=0)
     interaction: InteractionRule = InteractionRule()
 
@@ -136,6 +137,9 @@ class TrajectoryParams(Section):
     extra_inputs: bool = False
     absolute_position: bool = False
     ensemble: int = Field(1, ge=1)
+    mirror: bool = False
+    validation_share: float = Field(0.0, ge=0, lt=1)
+    frame: Literal["vehicle", "ego", "auto"] = "vehicle"
     epochs: int = Field(20, ge=1)
     min_steps: int = Field(1500, ge=0)
     batch_size: int = Field(128, ge=1)
@@ -146,6 +150,7 @@ class TrajectoryParams(Section):
     study_mode: Literal["slice", "per_horizon"] = "slice"
     group_by: Literal["scene", "track"] = "scene"
     threads: int = Field(1, ge=1)
+    min_windows: int = Field(32, ge=1)
 
     @model_validator(mode="after")
     def _windows(self) -> TrajectoryParams:
@@ -160,6 +165,8 @@ class ClusteringParams(Section):
     """Risk-level discovery (paper section 2.3); rule documented in ``prlp.risk.clustering``."""
 
     features: list[str] = ["x", "y", "vx", "vy", "ttc"]
+    mirror_symmetric: bool = False
+    """Cluster and classify the mirror-canonical state (``prlp.risk.symmetry``); paper: false."""
     k: int | None = Field(4, ge=2)
     k_min: int = Field(2, ge=2)
     k_max: int = Field(8, ge=2)
@@ -171,6 +178,7 @@ class ClusteringParams(Section):
     nystrom_components: int = Field(300, ge=10)
     silhouette_sample: int = Field(2000, ge=100)
     min_cluster_share: float = Field(0.02, ge=0, lt=0.5)
+    stability_resamples: int = Field(10, ge=0)
 
     @model_validator(mode="after")
     def _k_range(self) -> ClusteringParams:
@@ -195,13 +203,41 @@ class ClassifierParams(Section):
     accuracy_tolerance: float = Field(0.005, ge=0, le=1)
 
 
+class NamingParams(Section):
+    """Absolute guards of the level-naming rule (documented in ``prlp.risk.naming``).
+
+    Centroid quantities: mean TTC (s), range ``hypot(x, y)`` (m), closing speed ``-v·p/|p|``
+    (m/s), longitudinal speed ``|vx|`` (m/s).
+    """
+
+    ttc_low_s: float = Field(6.0, gt=0)
+    ttc_high_s: float = Field(6.0, gt=0)
+    near_m: float = Field(15.0, gt=0)
+    fast_closing_mps: float = Field(3.0, gt=0)
+    slow_longitudinal_mps: float = Field(2.0, gt=0)
+
+    @model_validator(mode="after")
+    def _ttc_order(self) -> NamingParams:
+        if self.ttc_low_s > self.ttc_high_s:
+            raise ValueError(
+                f"ttc_low_s ({self.ttc_low_s}) must not exceed ttc_high_s ({self.ttc_high_s})"
+            )
+        return self
+
+
 class RiskParams(Section):
     """Risk identification: clustering, classifiers, end-to-end evaluation."""
 
     clustering: ClusteringParams = ClusteringParams()
     classifier: ClassifierParams = ClassifierParams()
+    naming: NamingParams = NamingParams()
     folds: int = Field(5, ge=2)
+    repeats: int = Field(3, ge=1)
+    group_by: Literal["scene", "track"] = "scene"
     trajectory: Literal["lstm", "cv"] = "lstm"
+    bootstrap: int = Field(200, ge=10)
+    min_states_per_cluster: int = Field(5, ge=1)
+    reference: str | None = None
 
 
 class GateParams(Section):
@@ -211,6 +247,7 @@ class GateParams(Section):
     max_alert_error: float = Field(0.15, ge=0, le=1)
     error_tolerance: float = Field(0.005, ge=0, le=1)
     max_accuracy_drop: float = Field(0.01, ge=0, le=1)
+    min_accuracy: float = Field(0.5, ge=0, le=1)
 
 
 class LidarParams(Section):
@@ -222,7 +259,9 @@ class LidarParams(Section):
     ground_plane_tolerance_m: float = Field(0.5, gt=0)
     min_height_m: float = Field(0.2, ge=0)
     max_height_m: float = Field(3.0, gt=0)
-    cluster_cell_m: float = Field(0.2, gt=0)
+    cluster_cell_m: float = Field(0.15, gt=0)
+    cluster_spacings: float = Field(1.5, gt=0)
+    cluster_ref_range_m: float = Field(20.0, gt=0)
     ped_min_height_m: float = Field(1.0, gt=0)
     ped_max_height_m: float = Field(2.1, gt=0)
     ped_max_bottom_m: float = Field(0.8, gt=0)
@@ -234,6 +273,14 @@ class LidarParams(Section):
     ped_flat_test_width_m: float = Field(0.45, ge=0)
     ped_max_footprint_m: float = Field(1.2, gt=0)
     min_points_at_10m: float = Field(20.0, ge=0)
+    decision: Literal["model", "rules"] = "model"
+    classifier: str | None = None
+    partial_threshold: float = Field(0.15, ge=0, le=1)
+    min_cluster_points: int = Field(4, ge=3)
+    split_width_m: float = Field(0.8, ge=0)
+    split_max_footprint_m: float = Field(1.6, gt=0)
+    split_person_m: float = Field(0.55, gt=0)
+    split_dip_m: float = Field(0.2, ge=0)
     surface_correction: bool = True
     body_radius_m: tuple[float, float] = (0.1, 0.35)
     body_depth_ratio: float = Field(0.65, gt=0)
@@ -252,6 +299,7 @@ class CameraParams(Section):
     onnx_person_class: int = Field(0, ge=0)
     ground_z_m: float = 0.0
     min_box_points: int = Field(3, ge=1)
+    confirm_above: float = Field(0.9, ge=0)
 
 
 class TrackerParams(Section):
@@ -275,6 +323,8 @@ class IngestParams(Section):
     max_range_m: float = Field(25.0, gt=0)
     sync_tolerance_s: float = Field(0.05, gt=0)
     ego_max_gap_s: float = Field(0.5, ge=0)
+    max_coordinate_m: float = Field(1000.0, gt=0)
+    lock_timeout_s: float = Field(600.0, gt=0)
     lidar: LidarParams = LidarParams()
     camera: CameraParams = CameraParams()
     tracker: TrackerParams = TrackerParams()
@@ -291,8 +341,7 @@ class OrchestrationParams(Section):
     landing: str = "data/landing"
     raw: str = "data/raw"
     quarantine: str = "data/quarantine"
-    tracks: str = "data/interim/bags.tracks.parquet"
-    manifest: str = "data/interim/bags.manifest.parquet"
+    store: str = "data/interim"
     dvc_add: bool = True
     dvc_push: bool = True
     dvc_remote: str | None = ".prlp/dvc-remote"
@@ -316,6 +365,8 @@ class MlflowParams(Section):
     backoff_s: float = Field(1.0, ge=0)
     lock_timeout_s: float = Field(120.0, gt=0)
     lock_ttl_s: float = Field(300.0, gt=0)
+    request_timeout_s: float = Field(10.0, gt=0)
+    probe_timeout_s: float = Field(5.0, gt=0)
 
 
 class Params(Section):
@@ -372,14 +423,19 @@ def load_params(
     elif explicit and not missing_ok:
         raise ConfigError(located(path, "no such params file"))
     for dotted, value in (overrides or {}).items():
-        _set_dotted(raw, dotted, value)
+        set_dotted(raw, dotted, value)
     try:
         return Params.model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(located(path, _describe(exc))) from exc
 
 
-def _set_dotted(raw: dict[str, Any], dotted: str, value: Any) -> None:
+def set_dotted(raw: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``a.b.c`` in a nested params mapping (the one dotted-override setter).
+
+    :func:`load_params` applies its ``overrides`` with it; tools that write a params file with
+    overrides (the demo workspace, the DVC test harness) use it too.
+    """
     node = raw
     *parents, leaf = dotted.split(".")
     for key in parents:

@@ -20,6 +20,8 @@ import pandas as pd
 
 from prlp.errors import InputError, located
 
+__all__ = ["atomic_path", "read_json", "read_parquet", "update_json", "write_json", "write_parquet"]
+
 
 @functools.cache
 def _umask() -> int:

@@ -1,9 +1,11 @@
 """Risk prediction for new recordings: a bag or a tracks table in, a risk table out.
 
 This is what a vehicle's warning system (or an analyst) runs against the champion model:
-``prlp predict --model models:/prlp-risk@champion INPUT``. The input is turned into features the
-same way as in training (6.5 fps, LOWESS, relative velocity, TTC) but *without* the interaction
-filter, so every observed pedestrian gets a risk sequence.
+``prlp predict --model models:/prlp-risk@champion INPUT``. The model is loaded by
+:func:`prlp.registry.serving.load_risk_model` (promoted versions only, safe formats only).
+The input is turned into features the same way as in training (6.5 fps, LOWESS, relative
+velocity, TTC) but *without* the interaction filter, so every observed pedestrian gets a risk
+sequence.
 """
 
 from __future__ import annotations
@@ -15,46 +17,8 @@ import pandas as pd
 
 from prlp.config import Params
 from prlp.errors import InputError, located
+from prlp.paths import is_bag
 from prlp.schema import validate
-
-BAG_SUFFIXES = (".bag", ".mcap", ".db3")
-
-
-def is_bag(path: Path) -> bool:
-    """Whether ``path`` is a drive recording (ROS 1 file or ROS 2 bag directory)."""
-    if path.is_dir():
-        return (path / "metadata.yaml").exists() or any(
-            p.suffix in BAG_SUFFIXES for p in path.iterdir()
-        )
-    return path.suffix in BAG_SUFFIXES
-
-
-def load_model(uri: str) -> Any:
-    """Load a risk model: an MLflow URI (``models:/prlp-risk@champion``) or a saved directory.
-
-    Args:
-        uri: ``models:/...``, ``runs:/...`` or any MLflow model URI, or the directory written by
-            :meth:`prlp.predictor.RiskPredictor.save`.
-
-    Returns:
-        An object with ``predict(features) -> risk table``.
-    """
-    path = Path(uri)
-    if path.is_dir() and (path / "predictor.json").exists():
-        from prlp.predictor import RiskPredictor
-
-        return RiskPredictor.load(path)
-    if ":/" not in uri:
-        raise InputError(located(uri, "neither an MLflow model URI nor a saved predictor folder"))
-    from prlp.registry.client import configure_environment
-
-    configure_environment()
-    import mlflow.pyfunc
-
-    try:
-        return mlflow.pyfunc.load_model(uri)
-    except Exception as exc:
-        raise InputError(located(uri, f"cannot load the model ({exc})")) from exc
 
 
 def input_features(

@@ -9,6 +9,13 @@ history it predicts the next ``t_pred`` positions, derives their relative veloci
 the first predicted step differenced against the last observed position) and TTC (eq. 4), and
 classifies each predicted state with Φ_all (and Φ_ttc when present).
 
+Histories come from the one history builder, :func:`prlp.history.build_histories` (segments cut
+at gaps, ``min_obs``, ``max_obs``), in the predictor's ``view``: ``runtime`` (default, served:
+inputs and current state from the causal columns ``x_c, y_c, ...``) or ``paper`` (whole-track
+LOWESS). :func:`predict_positions` is the trajectory-only output of the same path (the
+``prlp-trajectory`` pyfunc); :meth:`RiskPredictor.predict_arrays` is the composed step on
+arrays (what a vehicle runs per frame, see ``benchmarks/bench_online.py``).
+
 Output rows (``prlp.schema.RISK``): ``dataset, scene, track_id, frame, t`` of the *observed*
 state, the horizon ``k`` (the predicted state is ``k`` frames, ``k / fps`` seconds, later), the
 predicted ``x, y, vx, vy, ttc``, ``level`` (the SVM's one-vs-one vote) and ``p_<level>`` for the
@@ -30,14 +37,15 @@ import numpy as np
 import pandas as pd
 
 from prlp import LEVELS
-from prlp.errors import InputError, SchemaError, located
+from prlp.errors import InputError, located
 from prlp.features.kinematics import relative_velocity, time_to_collision
+from prlp.history import Histories, build_histories, view_columns
 from prlp.io import read_json, write_json
 from prlp.risk.classifier import LevelClassifier
 from prlp.schema import probability_column, validate
 
 FORMAT = "prlp.predictor/1"
-STATE = ("x", "y", "vx", "vy", "ttc")
+STATE = ("x", "y", "vx", "vy", "ttc")  # canonical state columns (prlp.history.STATE)
 
 
 @dataclass
@@ -52,6 +60,8 @@ class StatePredictions:
         levels: Predicted level names (n, T).
         proba: Level probabilities in :data:`prlp.LEVELS` order (n, T, 4).
         levels_ttc: Φ_ttc level names (n, T) or None.
+        current: Observed state ``x, y, vx, vy, ttc`` at each origin in the predictor's view
+            (n, 5): what a vehicle knows now (the persistence baseline classifies it).
     """
 
     table: pd.DataFrame
@@ -61,15 +71,63 @@ class StatePredictions:
     levels: np.ndarray
     proba: np.ndarray
     levels_ttc: np.ndarray | None
+    current: np.ndarray | None = None
 
 
-def segments(features: pd.DataFrame, fps: float) -> tuple[pd.DataFrame, np.ndarray]:
-    """Sort by track and time; number evenly sampled segments (cut at gaps > 1.5 frames)."""
-    df = features.sort_values(["track_id", "t"], kind="stable").reset_index(drop=True)
-    ids = df["track_id"].to_numpy()
-    t = df["t"].to_numpy(dtype=float)
-    new = np.r_[True, (ids[1:] != ids[:-1]) | (np.diff(t) > 1.5 / fps)]
-    return df, np.cumsum(new) - 1
+def trajectory_histories(
+    trajectory: Any, features: pd.DataFrame, min_obs: int, max_obs: int, view: str
+) -> Histories:
+    """The observed states and histories a trajectory model predicts from (the one rule).
+
+    Args:
+        trajectory: Model with ``input_columns`` and ``fps``.
+        features: Features table.
+        min_obs: Observed frames before the first prediction of a segment.
+        max_obs: Most recent frames passed as history.
+        view: ``runtime`` (causal inputs) or ``paper``.
+    """
+    return build_histories(
+        features,
+        tuple(trajectory.input_columns),
+        min_obs=min_obs,
+        max_obs=max_obs,
+        view=view,
+        fps=float(trajectory.fps),
+    )
+
+
+def predict_positions(
+    trajectory: Any,
+    features: pd.DataFrame,
+    *,
+    min_obs: int = 4,
+    max_obs: int = 12,
+    view: str = "runtime",
+) -> pd.DataFrame:
+    """Predicted positions after every observed state (the ``prlp-trajectory`` pyfunc output).
+
+    Histories come from :func:`prlp.history.build_histories`, exactly as in
+    :meth:`RiskPredictor.predict_states`, so the two served models agree row for row.
+
+    Returns:
+        Columns ``track_id, frame, k, x, y`` (frame = last observed frame, k = 1..t_pred).
+    """
+    hist = trajectory_histories(trajectory, features, min_obs, max_obs, view)
+    t_pred = int(trajectory.t_pred)
+    n = len(hist)
+    xy = np.zeros((0, t_pred, 2))
+    if n:
+        xy = np.asarray(trajectory.predict(hist.histories()), dtype=float)
+    keys = hist.table.iloc[hist.origin]
+    return pd.DataFrame(
+        {
+            "track_id": np.repeat(keys["track_id"].astype(str).to_numpy(), t_pred),
+            "frame": np.repeat(keys["frame"].to_numpy(), t_pred).astype("int64"),
+            "k": np.tile(np.arange(1, t_pred + 1), n).astype("int64"),
+            "x": xy[:, :, 0].ravel(),
+            "y": xy[:, :, 1].ravel(),
+        }
+    )
 
 
 class RiskPredictor:
@@ -83,6 +141,8 @@ class RiskPredictor:
         min_obs: Observed frames before the first prediction (paper: 4).
         max_obs: Most recent frames passed as history.
         ttc_cap_s: TTC cap of predicted states (s).
+        view: Where model inputs come from: ``runtime`` (the causal columns, what a vehicle
+            has; the default and what is served) or ``paper`` (whole-track LOWESS).
     """
 
     def __init__(
@@ -94,13 +154,16 @@ class RiskPredictor:
         min_obs: int = 4,
         max_obs: int = 12,
         ttc_cap_s: float = 10.0,
+        view: str = "runtime",
     ) -> None:
+        view_columns((), view)  # validates the view
         self.trajectory = trajectory
         self.phi_all = phi_all
         self.phi_ttc = phi_ttc
         self.min_obs = int(min_obs)
         self.max_obs = int(max_obs)
         self.ttc_cap_s = float(ttc_cap_s)
+        self.view = view
 
     @property
     def t_pred(self) -> int:
@@ -112,42 +175,51 @@ class RiskPredictor:
         """Frame rate (Hz) of the trajectory model."""
         return float(self.trajectory.fps)
 
-    def predict_states(self, features: pd.DataFrame) -> StatePredictions:
-        """Predicted states, levels and probabilities as arrays (see :class:`StatePredictions`)."""
-        columns = tuple(self.trajectory.input_columns)
-        missing = [c for c in ("track_id", "t", *columns) if c not in features.columns]
-        if missing:
-            raise SchemaError(f"features table lacks column(s) {', '.join(missing)}")
-        df, seg = segments(features, self.fps)
-        values = df[list(columns)].to_numpy(dtype=float, na_value=0.0)
-        seg_start = np.r_[0, np.flatnonzero(np.diff(seg)) + 1]
-        pos_in_seg = np.arange(len(df)) - seg_start[seg]
-        origin = np.flatnonzero(pos_in_seg >= self.min_obs - 1)
-        t_pred = self.t_pred
-        seg_end = np.r_[seg_start[1:], len(df)]
-        target = origin[:, None] + np.arange(1, t_pred + 1)[None, :]
-        target = np.where(target < seg_end[seg[origin]][:, None], target, -1)
-        if len(origin) == 0:
-            empty = np.zeros((0, t_pred))
-            return StatePredictions(
-                df, origin, target, np.zeros((0, t_pred, 5)), empty.astype(object),
-                np.zeros((0, t_pred, len(LEVELS))), None,
-            )  # fmt: skip
-        first = np.maximum(origin - self.max_obs + 1, seg_start[seg[origin]])
-        histories = [values[a : b + 1] for a, b in zip(first, origin, strict=True)]
-        xy = np.asarray(self.trajectory.predict(histories), dtype=float)
-        last = df[["x", "y"]].to_numpy(dtype=float)[origin]
+    def predict_arrays(
+        self, histories: list[np.ndarray], last: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """The composed step on arrays: histories → states, levels, probabilities (eq. 20).
+
+        Args:
+            histories: ``(t_i, c)`` model-input histories (oldest first).
+            last: ``(n, 2)`` last observed position of each (the first predicted step is
+                differenced against it).
+
+        Returns:
+            ``states (n, T, 5)``, ``levels (n, T)``, ``proba (n, T, 4)``, ``levels_ttc`` or None.
+        """
+        n, t_pred = len(histories), self.t_pred
+        xy = np.asarray(self.trajectory.predict(histories), dtype=float).reshape(n, t_pred, 2)
         path = np.concatenate([last[:, None, :], xy], axis=1)
         v = relative_velocity(path, 1.0 / self.fps)[:, 1:]
         ttc = time_to_collision(xy[..., 0], xy[..., 1], v[..., 0], v[..., 1], self.ttc_cap_s)
         states = np.concatenate([xy, v, ttc[..., None]], axis=2)
         flat = states.reshape(-1, 5)
-        levels = self.phi_all.predict(flat).reshape(len(origin), t_pred)
-        proba = self.phi_all.predict_proba(flat).reshape(len(origin), t_pred, len(LEVELS))
+        levels = self.phi_all.predict(flat).reshape(n, t_pred)
+        proba = self.phi_all.predict_proba(flat).reshape(n, t_pred, len(LEVELS))
         levels_ttc = None
         if self.phi_ttc is not None:
-            levels_ttc = self.phi_ttc.predict(flat[:, 4:5]).reshape(len(origin), t_pred)
-        return StatePredictions(df, origin, target, states, levels, proba, levels_ttc)
+            levels_ttc = self.phi_ttc.predict(flat[:, 4:5]).reshape(n, t_pred)
+        return states, levels, proba, levels_ttc
+
+    def predict_states(self, features: pd.DataFrame) -> StatePredictions:
+        """Predicted states, levels and probabilities as arrays (see :class:`StatePredictions`)."""
+        hist = trajectory_histories(
+            self.trajectory, features, self.min_obs, self.max_obs, self.view
+        )
+        t_pred = self.t_pred
+        target = hist.targets(t_pred)
+        if len(hist) == 0:
+            empty = np.zeros((0, t_pred))
+            return StatePredictions(
+                hist.table, hist.origin, target, np.zeros((0, t_pred, 5)), empty.astype(object),
+                np.zeros((0, t_pred, len(LEVELS))), None, np.zeros((0, 5)),
+            )  # fmt: skip
+        current = hist.state(STATE)
+        states, levels, proba, levels_ttc = self.predict_arrays(hist.histories(), current[:, :2])
+        return StatePredictions(
+            hist.table, hist.origin, target, states, levels, proba, levels_ttc, current
+        )
 
     def predict(self, features: pd.DataFrame) -> pd.DataFrame:
         """Future risk-level sequences of every observed state (``prlp.schema.RISK`` table).
@@ -205,6 +277,7 @@ class RiskPredictor:
             "min_obs": self.min_obs,
             "max_obs": self.max_obs,
             "ttc_cap_s": self.ttc_cap_s,
+            "view": self.view,
             "phi_ttc": self.phi_ttc is not None,
             "levels": list(LEVELS),
         }
@@ -242,4 +315,5 @@ class RiskPredictor:
             min_obs=config["min_obs"],
             max_obs=config["max_obs"],
             ttc_cap_s=config["ttc_cap_s"],
+            view=config.get("view", "paper"),  # predictors saved before the views read LOWESS
         )

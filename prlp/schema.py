@@ -5,9 +5,12 @@ Tables (see DESIGN.md):
 * **tracks**: pedestrian positions in the vehicle frame (origin rear-axle midpoint, x forward,
   y left, metres), one row per track and frame.
 * **features**: tracks resampled to the feature rate and smoothed, plus relative velocity
-  ``vx, vy`` (m/s) and ``ttc`` (s, capped).
+  ``vx, vy`` (m/s) and ``ttc`` (s, capped) — the paper view (whole-track LOWESS) — and the
+  same state from a past-only filter, ``x_c, y_c, vx_c, vy_c, ttc_c`` (the runtime view).
 * **risk**: per observed state and horizon ``k``: predicted state, level name and per-level
   probabilities.
+* **manifest**: one row per ingested or quarantined drive bag (:data:`MANIFEST`), beside the
+  per-bag tracks partitions (:mod:`prlp.bags.partitions`).
 """
 
 from __future__ import annotations
@@ -42,6 +45,12 @@ FEATURES = pa.schema(
         pa.field("vx", pa.float64(), nullable=False),
         pa.field("vy", pa.float64(), nullable=False),
         pa.field("ttc", pa.float64(), nullable=False),
+        # Runtime view: the same state from a past-only filter (prlp.features.causal).
+        pa.field("x_c", pa.float64(), nullable=False),
+        pa.field("y_c", pa.float64(), nullable=False),
+        pa.field("vx_c", pa.float64(), nullable=False),
+        pa.field("vy_c", pa.float64(), nullable=False),
+        pa.field("ttc_c", pa.float64(), nullable=False),
     ]
 )
 
@@ -66,16 +75,48 @@ RISK = pa.schema(
     ]
 )
 
-SCHEMAS: dict[str, pa.Schema] = {"tracks": TRACKS, "features": FEATURES, "risk": RISK}
+MANIFEST = pa.schema(
+    [
+        pa.field("bag_id", pa.string(), nullable=False),  # sha256:<hex> of the bag's bytes
+        pa.field("name", pa.string(), nullable=False),  # file or folder name of the bag
+        pa.field("scene", pa.string(), nullable=False),  # <stem>-<8 hex of bag_id>, unique
+        pa.field("status", pa.string(), nullable=False),  # ingested | quarantined
+        pa.field("error", pa.string(), nullable=True),  # why it was quarantined (one line)
+        pa.field("error_type", pa.string(), nullable=True),  # class of that error (BagError)
+        pa.field("path", pa.string(), nullable=False),  # where the bag is (as given / in store)
+        pa.field("format", pa.string(), nullable=False),  # ros1 | sqlite3 | mcap | ""
+        pa.field("start_ns", pa.int64(), nullable=False),  # first log time, -1 if unknown
+        pa.field("duration_s", pa.float64(), nullable=True),
+        pa.field("message_counts", pa.string(), nullable=False),  # JSON topic -> count
+        pa.field("frames", pa.int64(), nullable=False),
+        pa.field("tracks", pa.int64(), nullable=False),
+        pa.field("rows", pa.int64(), nullable=False),
+        pa.field("dropped_points", pa.int64(), nullable=False),
+        pa.field("ingest_key", pa.string(), nullable=False),  # hash of ingest params + sensors
+        pa.field("partition", pa.string(), nullable=True),  # tracks/<hex>.parquet (store-relative)
+    ]
+)
+"""The one manifest of ingested bags (``prlp ingest`` and the ingest flow): one row per bag id."""
+
+MANIFEST_STATUSES: tuple[str, ...] = ("ingested", "quarantined")
+
+SCHEMAS: dict[str, pa.Schema] = {
+    "tracks": TRACKS,
+    "features": FEATURES,
+    "risk": RISK,
+    "manifest": MANIFEST,
+}
 KEYS: dict[str, tuple[str, ...]] = {
     "tracks": ("track_id", "frame"),
     "features": ("track_id", "frame"),
     "risk": ("track_id", "frame", "k"),
+    "manifest": ("bag_id",),
 }
 FINITE_COLUMNS: dict[str, tuple[str, ...]] = {
     "tracks": ("t", "x", "y"),
-    "features": ("t", "x", "y", "vx", "vy", "ttc"),
+    "features": ("t", "x", "y", "vx", "vy", "ttc", "x_c", "y_c", "vx_c", "vy_c", "ttc_c"),
     "risk": ("x", "y", "vx", "vy", "ttc"),
+    "manifest": (),
 }
 
 
@@ -91,7 +132,7 @@ def validate(df: pd.DataFrame, kind: str, source: str | Path | None = None) -> p
 
     Args:
         df: The table.
-        kind: ``"tracks"``, ``"features"`` or ``"risk"``.
+        kind: ``"tracks"``, ``"features"``, ``"risk"`` or ``"manifest"``.
         source: File or stage the table came from, named in errors.
 
     Returns:

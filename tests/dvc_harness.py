@@ -20,8 +20,9 @@ from typing import Any
 
 import yaml
 
-from prlp.dvcutil import dvc_env
+from prlp.config import set_dotted
 from prlp.paths import REPO_ROOT
+from prlp.pipeline.runner import dvc_env
 
 VENV_BIN = Path(sys.executable).parent
 DVC = VENV_BIN / "dvc"
@@ -49,6 +50,7 @@ VCI_CLIPS = ("intersection_09",)
 FAST: dict[str, Any] = {
     "datasets": ["kitti", "vci-dut"],
     "trajectory.epochs": 2,
+    "trajectory.min_steps": 0,  # min_steps is applied now: keep the 2-epoch budget
     "trajectory.folds": 2,
     "trajectory.hidden_size": 16,
     "trajectory.t_pred_study": [1, 3, 5],
@@ -83,15 +85,6 @@ def make_shared_slice(shared: Path, dest: Path) -> Path:
             shutil.copy2(shared / "vci-dut" / "trajectories_filtered" / name, vci / name)
     (dest / "README.md").write_text("slice of the public data for the DVC tests\n")
     return dest
-
-
-def set_dotted(data: dict[str, Any], dotted: str, value: Any) -> None:
-    """Set ``a.b.c`` in a nested mapping."""
-    *parents, leaf = dotted.split(".")
-    node = data
-    for key in parents:
-        node = node.setdefault(key, {})
-    node[leaf] = value
 
 
 @dataclass

@@ -250,7 +250,7 @@ def test_real_bags_ego_motion_but_no_perception(
 
     manifest = ingest_bags([bag], tmp_path / "out", progress=False, perceive=_standin)
     row = manifest.rows[0]
-    assert row.status == "failed" and "no LiDAR or camera topic" in row.error
+    assert row.status == "quarantined" and "no LiDAR or camera topic" in row.error
     assert row.message_counts[odom] == n and row.duration_s > 60
 
 
@@ -311,20 +311,23 @@ def _standin(frames, params, *, scene, dataset):
 
 def test_ingest_bags_writes_tracks_and_manifest(tmp_path: Path) -> None:
     from prlp.bags.ingest import Manifest, ingest_bag, ingest_bags
+    from prlp.bags.partitions import collect_tracks, scene_id
 
     bags = [_bag(tmp_path / "in", fmt, name=f"d{i}") for i, fmt in enumerate(FORMATS)]
     result = ingest_bag(bags[0], None, perceive=_standin)
-    assert result.ok and result.row.n_frames == 5 and result.row.n_tracks == 1
+    assert result.ok and result.row.frames == 5 and result.row.tracks == 1
     assert result.raise_for_status() is result
     manifest = ingest_bags(bags, tmp_path / "out", progress=False, perceive=_standin)
-    assert [r.status for r in manifest.rows] == ["ok"] * 3
-    tracks = pd.read_parquet(tmp_path / "out" / "tracks.parquet")
+    assert [r.status for r in manifest.rows] == ["ingested"] * 3
+    tracks = collect_tracks(tmp_path / "out")
     assert len(tracks) == 15 and tracks["bag_id"].nunique() == 3
-    assert sorted(tracks["scene"].unique()) == ["d0", "d1", "d2"]
+    assert sorted(tracks["scene"].unique()) == sorted(scene_id(b, bag_id(b)) for b in bags)
+    for row in manifest.rows:  # one content-addressed partition per bag
+        assert row.partition == f"tracks/{row.bag_id.removeprefix('sha256:')}.parquet"
+        assert (tmp_path / "out" / row.partition).is_file()
     back = Manifest.read(tmp_path / "out" / "manifest.parquet")
     assert back.rows == manifest.rows
     assert back.rows[1].format == "sqlite3" and back.rows[1].message_counts["/odom"] == 27
-    assert (tmp_path / "out" / "manifest.json").exists()
 
 
 def test_same_content_twice_is_recorded_once(tmp_path: Path) -> None:
@@ -332,10 +335,13 @@ def test_same_content_twice_is_recorded_once(tmp_path: Path) -> None:
 
     a = _bag(tmp_path / "a", "ros1")
     b = _bag(tmp_path / "b", "ros1")
+    from prlp.bags.partitions import collect_tracks
+
     manifest = ingest_bags([a, b], tmp_path / "out", progress=False, perceive=_standin)
-    assert [r.status for r in manifest.rows] == ["ok", "failed"]
-    assert "same content as" in manifest.rows[1].error and str(b) in manifest.rows[1].error
-    assert len(pd.read_parquet(tmp_path / "out" / "tracks.parquet")) == 5
+    assert [r.status for r in manifest.rows] == ["ingested"]  # one row per bag id
+    assert manifest.duplicates == {str(b): str(a)}
+    assert len(pd.read_parquet(tmp_path / "out" / "manifest.parquet")) == 1
+    assert len(collect_tracks(tmp_path / "out")) == 5
 
 
 # --------------------------------------------------------------------------------------- CLI
@@ -353,3 +359,48 @@ def test_cli_bag_info_and_ego(tmp_path: Path) -> None:
     out = CliRunner().invoke(app, ["bag", "ego", str(bag), "-o", str(ego_file)])
     assert out.exit_code == 0, out.output
     assert len(pd.read_parquet(ego_file)) == 27
+
+
+# ------------------------------------------------------------------------------ integrity
+def test_jpeg_structure_check_accepts_valid_encodings_and_flags_flipped_bytes() -> None:
+    import cv2
+
+    from prlp.bags.integrity import jpeg_problem
+
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (240, 320, 3), dtype=np.uint8), (5, 5), 0)
+    for progressive in (0, 1):
+        for restart in (0, 4):
+            ok, enc = cv2.imencode(
+                ".jpg",
+                img,
+                [cv2.IMWRITE_JPEG_PROGRESSIVE, progressive, cv2.IMWRITE_JPEG_RST_INTERVAL, restart],
+            )
+            assert ok and jpeg_problem(enc.tobytes()) is None, (progressive, restart)
+    for seed in range(5):  # 2,000 flipped bytes (the damage) in the middle
+        data = np.frombuffer(enc.tobytes(), np.uint8).copy()
+        mid = len(data) // 2
+        flips = np.random.default_rng(seed).integers(1, 256, 2000, dtype=np.uint8)
+        data[mid - 1000 : mid + 1000] ^= flips
+        assert jpeg_problem(data.tobytes()) is not None, seed
+    assert jpeg_problem(enc.tobytes()[: len(enc) // 2]) is not None  # cut short
+    assert jpeg_problem(b"not a jpeg") == "no JPEG start-of-image marker"
+
+
+def test_mcap_crc_check_passes_recorded_crcs_and_names_the_damaged_chunk(tmp_path: Path) -> None:
+    from prlp.bags.fixtures import record_mcap_crcs
+    from prlp.bags.integrity import check_mcap, mcap_files
+
+    bag = _bag(tmp_path, "mcap", sweeps=4)
+    file = mcap_files(bag)[0]
+    check_mcap(file)  # no CRC recorded (rosbags writes 0): nothing to check, structure fine
+    record_mcap_crcs(bag)
+    check_mcap(file)
+    data = bytearray(file.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    file.write_bytes(bytes(data))
+    with pytest.raises(BagError, match=r"corrupt chunk at byte \d+: CRC mismatch"):
+        check_mcap(file, bag=bag)
+    file.write_bytes(bytes(data[: len(data) - 40]))
+    with pytest.raises(BagError, match="truncated or corrupt mcap file"):
+        check_mcap(file, bag=bag)

@@ -18,8 +18,10 @@ import pytest
 
 from prlp.bags.fixtures import START_NS, fixed_track_perceive, make_bag
 from prlp.bags.ingest import ingest_bags
+from prlp.bags.partitions import collect_tracks
 from prlp.bags.sensors import Sensors
 from prlp.bags.write import BagWriter
+from prlp.errors import EXIT_PARTIAL, InputError
 
 GOOD_ROWS = 5
 
@@ -58,15 +60,17 @@ def _run(tmp_path: Path, bad: Path, sensors: Sensors | None = None) -> tuple[str
         perceive=_standin,
     )
     statuses = [r.status for r in manifest.rows]
-    assert statuses == ["ok", "failed", "ok"], manifest.rows
+    assert statuses == ["ingested", "quarantined", "ingested"], manifest.rows
     row = manifest.rows[1]
     assert row.error.startswith(str(bad)), row.error  # names the bag first
-    assert row.n_tracks == 0
+    assert row.tracks == 0 and row.partition is None
+    assert row.error_type == "BagError"  # the exception type, recorded by type
     written = pd.read_parquet(out / "manifest.parquet")
-    assert list(written["status"]) == statuses
-    assert written.loc[1, "error"] == row.error
-    tracks = pd.read_parquet(out / "tracks.parquet")
-    assert sorted(tracks["scene"].unique()) == ["good1", "good2"]
+    by_id = written.set_index("bag_id")
+    assert by_id.loc[row.bag_id, "status"] == "quarantined"
+    assert by_id.loc[row.bag_id, "error"] == row.error
+    tracks = collect_tracks(out)
+    assert sorted(s.rsplit("-", 1)[0] for s in tracks["scene"].unique()) == ["good1", "good2"]
     assert len(tracks) == GOOD_ROWS + 6
     return row.error, written
 
@@ -202,7 +206,7 @@ def test_nan_inf_points(tmp_path: Path) -> None:
     error, _ = _run(tmp_path, bad)
     assert "/velodyne_points message 2: all 20 points are NaN/inf" in error
     m = ingest_bags([ok], tmp_path / "out2", progress=False, perceive=_standin)
-    assert m.rows[0].status == "ok" and m.rows[0].dropped_points == 15  # 3 per sweep, dropped
+    assert m.rows[0].status == "ingested" and m.rows[0].dropped_points == 15  # 3 per sweep, dropped
 
 
 def test_camera_info_zero_focal_length(tmp_path: Path) -> None:
@@ -216,8 +220,10 @@ def test_not_a_bag_and_missing_path(tmp_path: Path) -> None:
     text.write_text("hello")
     error, _ = _run(tmp_path, text)
     assert "not a bag" in error
-    error, _ = _run(tmp_path / "b", tmp_path / "absent.bag")
-    assert "no such bag" in error
+    # a missing path is not a bad bag but a wrong command: an error, nothing written
+    with pytest.raises(InputError, match=r"absent\.bag: no such bag"):
+        ingest_bags([_GOOD[0], tmp_path / "absent.bag"], tmp_path / "b", progress=False)
+    assert not (tmp_path / "b").exists()
 
 
 def test_cli_ingest_reports_failed_bags_and_goes_on(
@@ -234,10 +240,11 @@ def test_cli_ingest_reports_failed_bags_and_goes_on(
     result = CliRunner().invoke(
         app, ["ingest", str(good), str(bad), "-o", str(tmp_path / "o"), "--no-progress"]
     )
-    assert result.exit_code == 0, result.output
-    assert f"failed: {bad}: cannot open bag" in result.output
+    assert result.exit_code == EXIT_PARTIAL, result.output  # some bag quarantined: own code
+    assert f"quarantined: {bad}: cannot open bag" in result.output
     manifest = pd.read_parquet(tmp_path / "o" / "manifest.parquet")
-    assert list(manifest["status"]) == ["ok", "failed"]
+    assert list(manifest["name"]) == ["bad.bag", "g.bag"]
+    assert list(manifest["status"]) == ["quarantined", "ingested"]
 
 
 def test_duplicate_sweep_stamps(tmp_path: Path) -> None:

@@ -107,7 +107,7 @@ def test_errors_are_one_line_and_debug_shows_the_traceback(tmp_path: Path) -> No
 
 
 def test_workspace_is_recreated_cleanly(tmp_path: Path) -> None:
-    from prlp.demo import MARKER, prepare_workspace
+    from flows.demo.workspace import MARKER, prepare_workspace
 
     os.environ.setdefault("DVC_SITE_CACHE_DIR", str(tmp_path / "dvc-site-cache"))
     root = prepare_workspace(tmp_path / "ws", {"datasets": ["bags"], "trajectory.epochs": 3})
@@ -130,28 +130,33 @@ def test_workspace_is_recreated_cleanly(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_demo_end_to_end_on_two_tiny_drives(tmp_path: Path) -> None:
-    """The whole demo: 2 drives of 5 s, a truncated upload, tiny studies (a few minutes)."""
+def test_demo_two_nights_end_to_end(tmp_path: Path) -> None:
+    """The whole demo: a 3-drive history, one bag a night + a truncated upload, tiny studies."""
     work = tmp_path / "demo"
-    args = ["demo", "--workdir", str(work), "--bags", "2", "--duration", "5"]
+    args = ["demo", "--workdir", str(work), "--history", "3", "--bags", "1", "--duration", "6"]
     for item in TINY:
         args += ["--set", item]
-    proc = subprocess.run(
-        [str(PRLP), *args], capture_output=True, text=True, env=_env(tmp_path), timeout=900
-    )
+    env = {**_env(tmp_path), "COLUMNS": "250"}  # table cells on one line each
+    proc = subprocess.run([str(PRLP), *args], capture_output=True, text=True, env=env, timeout=1500)
     out = proc.stdout
     assert proc.returncode == 0, out[-3000:] + proc.stderr[-3000:]
-    # one line per stage, then the summary with every headline number
-    for stage in ("synthesise 2 drives", "ingest bags", "dvc repro: features", "promotion gate"):
-        assert re.search(rf"✓ .*{re.escape(stage)}", out), stage
-    assert re.search(r"bags ingested\s*│\s*2\b", out)
-    assert re.search(r"bags quarantined\s*│\s*1 upload_truncated\.bag", out)
-    assert re.search(r"pedestrians tracked\s*│\s*[1-9]\d* tracks", out)
-    assert re.search(r"ADE at T_pred=5\s*│\s*LSTM \d+\.\d+ m vs constant velocity \d+\.\d+ m", out)
-    assert re.search(r"end-to-end risk accuracy\s*│\s*[01]\.\d{3}", out)
-    assert re.search(r"Dangerous miss rate\s*│\s*[01]\.\d{3}", out)
-    assert re.search(r"Alert miss rate\s*│\s*[01]\.\d{3}", out)
-    assert re.search(r"gate\s*│\s*prlp-risk v1 (promoted|not promoted)", out)
+    assert "demo failed" not in out and "Traceback" not in out + proc.stderr
+    assert re.search(r"✓ fleet history: 3 earlier drives", out)
+    for night in (1, 2):
+        for stage in ("nightly: ingest new bags", "dvc repro: features", "promotion gate"):
+            assert re.search(rf"✓ night {night} · .*{re.escape(stage)}", out), (night, stage)
+        assert re.search(rf"prlp demo · night {night} \(bags\)", out)
+        assert re.search(rf"gate\s*│\s*prlp-risk v{night} (promoted|not promoted): \S", out)
+    assert re.search(r"1 quarantined \(night1_upload_truncated\.bag", out)
+    assert re.search(r"fleet history: 3 earlier drives already as tracks", out)
+    ade = r"trajectory ADE@5 \(runtime\)\s*│\s*LSTM \d+\.\d+ m vs constant velocity \d+\.\d+ m"
+    assert len(re.findall(ade, out)) == 2
+    number = r"(\d\.\d{3}|n/a)"
+    accuracy = rf"end-to-end accuracy\s*│\s*model {number} · constant velocity {number} · "
+    assert len(re.findall(accuracy + rf"persistence {number}", out)) == 2
+    assert len(re.findall(rf"Dangerous miss rate\s*│\s*model {number} \(gate < 0.05\)", out)) == 2
+    assert re.search(r"champion\s*│\s*none → ", out)  # night 1 starts without a champion
+    assert "risk levels (last night), in plain words" in out
     db = work / ".prlp" / "mlflow.db"
     lines = out.splitlines()
     mlflow = f"{PRLP.parent / 'mlflow'} ui --backend-store-uri sqlite:///{db}"
@@ -159,23 +164,14 @@ def test_demo_end_to_end_on_two_tiny_drives(tmp_path: Path) -> None:
     prefect = f"PREFECT_HOME={work / '.prlp' / 'prefect'} {PRLP.parent / 'prefect'} server start"
     assert f"Prefect UI: {prefect} --host 127.0.0.1" in lines
     assert f"HTML report: {work / 'reports' / 'report.html'}" in lines
-    assert "Traceback" not in out + proc.stderr
-    # the gate's decision is on the registry; the report (all sections, figures inline) exists
+    # two gated runs on the registry, two prlp-risk versions; the report opens for a reviewer
     with sqlite3.connect(db) as con:
-        tags = dict(con.execute("select key, value from tags where key like 'prlp.gate.%'"))
+        decisions = con.execute(
+            "select value from tags where key = 'prlp.gate.decision'"
+        ).fetchall()
         versions = con.execute("select name, version from model_versions").fetchall()
-    assert tags["prlp.gate.decision"] in ("promoted", "rejected")
-    assert ("prlp-risk", 1) in versions
-    report = work / "reports" / "report.html"
-    page = report.read_text()
-    for section in ("data", "trajectory", "clustering", "classifier", "risk", "gate"):
-        assert f"id='{section}'" in page
-    assert "Not produced in this run" not in page and "https://" not in page
-    figures = sorted((work / "plots").rglob("*.png")) + sorted(
-        (work / "predict" / "figures").glob("*.png")
-    )
-    assert len(figures) >= 9
-    assert page.count("data:image/png;base64,") == len(figures)
-    artifacts = list((work / ".prlp" / "mlartifacts").rglob("report/report.html"))
-    assert len(artifacts) == 1
+    assert len(decisions) >= 2
+    assert {("prlp-risk", 1), ("prlp-risk", 2)} <= set(versions)
+    page = (work / "reports" / "report.html").read_text()
+    assert "id='safety'" in page and "https://" not in page
     assert (work / "predict" / "risk.parquet").exists()

@@ -9,13 +9,14 @@ through DVC, push and pull through the default remote, and feed it bad params.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
 import yaml
 from dvc_harness import FAST, Project, make_shared_slice, new_project, ran_stages
 
-from prlp.dvcutil import METRIC_STEPS
+from prlp.metrics import METRIC_FILES as METRIC_STEPS
 
 pytestmark = [pytest.mark.shared_data, pytest.mark.slow, pytest.mark.timeout(1200)]
 
@@ -180,11 +181,52 @@ def test_bad_params_stop_the_first_stage(
 
 def test_dvc_yaml_runs_every_step_per_dataset() -> None:
     from prlp.config import load_params
-    from prlp.dvcutil import SOURCES as KNOWN
     from prlp.paths import REPO_ROOT
+    from prlp.pipeline.sources import SOURCES as KNOWN
 
     params = load_params(REPO_ROOT / "params.yaml")
     assert params.datasets and set(params.datasets) <= set(KNOWN)
     stages = yaml.safe_load((REPO_ROOT / "dvc.yaml").read_text())["stages"]
     assert set(stages) == {*PER_DATASET, "metrics"}
     assert all(stages[name]["foreach"] == "${datasets}" for name in PER_DATASET)
+
+
+def test_bags_are_read_from_their_partitions_never_perceived_again(tmp_path: Path) -> None:
+    """import@bags reads the ingest's per-bag partitions (the raw bags are gone): no perception."""
+    import pandas as pd
+    from dvc_harness import VENV_BIN
+
+    from prlp.bags.partitions import collect_tracks
+
+    project = new_project(tmp_path / "repo", tmp_path / "no-shared", {**FAST, "datasets": ["bags"]})
+    prlp = str(VENV_BIN / "prlp")
+    landing = tmp_path / "landing"
+    synth = ["synth", "-o", str(landing), "--scenario", "crossing", "--duration", "6"]
+    project.run(prlp, *synth, "--image", "none", "--count", "2")
+    bags = sorted(str(p) for p in landing.glob("*.mcap"))
+    sensors = ["--sensors", str(landing / "sensors.yaml")]
+    project.run(prlp, "ingest", *bags, "-o", "data/interim", *sensors, "--no-progress")
+    shutil.rmtree(landing)  # nothing left to perceive: only the partitions remain
+    project.dvc("add", "data/interim/tracks", "data/interim/manifest.parquet")  # as the flow does
+    out = project.dvc("repro", "import@bags").stdout
+    assert ran_stages(out) == {"sources@bags", "import@bags"}
+    tracks = pd.read_parquet(project.root / "data" / "interim" / "bags" / "tracks.parquet")
+    expected = collect_tracks(project.root / "data" / "interim")
+    pd.testing.assert_frame_equal(tracks.reset_index(drop=True), expected.reset_index(drop=True))
+    manifest = pd.read_parquet(project.root / "data" / "interim" / "manifest.parquet")
+    listed = json.loads((project.root / "data" / "interim" / "bags" / "bags.json").read_text())
+    assert listed["bag_ids"] == sorted(manifest.loc[manifest["status"] == "ingested", "bag_id"])
+    assert len(listed["bag_ids"]) == 2
+    deps = [d["path"] for d in project.lock()["import@bags"]["deps"]]
+    assert "data/external/bags" in deps and "prlp/bags/partitions.py" in deps
+    assert not any(d.startswith(("prlp/perception", "data/raw")) for d in deps)
+    assert ran_stages(project.dvc("repro", "import@bags").stdout) == {"sources@bags"}
+    # a new manifest (here: one bag dropped from it) reruns the import, through the marker
+    marker_before = (project.root / "data" / "external" / "bags.json").read_text()
+    dropped = manifest[manifest["bag_id"] != listed["bag_ids"][0]]
+    dropped.to_parquet(project.root / "data" / "interim" / "manifest.parquet", index=False)
+    out = project.dvc("repro", "import@bags").stdout
+    assert ran_stages(out) == {"sources@bags", "import@bags"}
+    assert (project.root / "data" / "external" / "bags.json").read_text() != marker_before
+    after = json.loads((project.root / "data" / "interim" / "bags" / "bags.json").read_text())
+    assert after["bag_ids"] == listed["bag_ids"][1:]

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from prlp.config import FeatureParams, InteractionRule
 from prlp.errors import InputError, SchemaError
 from prlp.features import build_features, compute_features, time_to_collision
+from prlp.features.causal import CAUSAL_COLUMNS, OnlineCausalFilter, causal_positions
 from prlp.features.interaction import interacting_tracks, path_entry_time
 from prlp.features.pipeline import lowess_smooth, resample_times, split_at_gaps
 
@@ -172,3 +173,110 @@ def test_path_entry_time_agrees_with_sampling(x: float, y: float, vx: float, vy:
             assert tau[np.argmax(inside)] >= entry - 1e-9
     else:
         assert not inside.any()
+
+
+# --- runtime view: the causal (past-only) filter -------------------------------------------
+
+
+def _noisy_walker(seed: int = 0, seconds: float = 8.0, hz: float = 10.0) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    t = np.arange(0, seconds + 1e-9, 1 / hz)
+    x = 20.0 - 3.0 * t + 0.2 * np.sin(t) + rng.normal(0, 0.1, len(t))
+    y = 1.0 + 0.4 * t + rng.normal(0, 0.1, len(t))
+    return track("w", t, x, y)
+
+
+def test_features_carry_both_views() -> None:
+    out = compute_features(_noisy_walker(), NO_RULE)
+    for name in CAUSAL_COLUMNS:
+        assert np.isfinite(out[name]).all()
+    # the causal state follows eqs. 2-4 of the causal positions
+    dt = 1 / 6.5
+    np.testing.assert_allclose(out["vx_c"].iloc[1:], np.diff(out["x_c"]) / dt)
+    assert out[["vx_c", "vy_c"]].iloc[0].tolist() == [0.0, 0.0]
+    expected = time_to_collision(out["x_c"], out["y_c"], out["vx_c"], out["vy_c"])
+    np.testing.assert_allclose(out["ttc_c"], expected)
+
+
+def test_changing_future_raw_samples_leaves_causal_rows_unchanged() -> None:
+    tracks = _noisy_walker(seed=2)
+    cut = 4.0
+    later = tracks["t"] > cut + 1e-9
+    changed = tracks.copy()
+    changed.loc[later, "x"] += 3.0 * np.sin(changed.loc[later, "t"])
+    changed.loc[later, "y"] -= 2.0
+    a = compute_features(tracks, NO_RULE)
+    b = compute_features(changed, NO_RULE)
+    past = a["t"] <= cut
+    pd.testing.assert_frame_equal(
+        a.loc[past, list(CAUSAL_COLUMNS)], b.loc[past, list(CAUSAL_COLUMNS)]
+    )
+    # ...whereas the whole-track LOWESS (the paper view) already sees the change before `cut`
+    assert not np.allclose(a.loc[past, "x"], b.loc[past, "x"])
+
+
+def test_causal_fit_keeps_a_line_and_reduces_noise() -> None:
+    rng = np.random.default_rng(4)
+    t = np.arange(0, 10, 0.05)
+    line = np.column_stack([3.0 - 1.2 * t, 0.5 * t])
+    grid = np.arange(0, 10, 1 / 6.5)
+    truth = np.column_stack([3.0 - 1.2 * grid, 0.5 * grid])
+    # no lag on constant-velocity motion, even between samples (the fit extrapolates to g)
+    np.testing.assert_allclose(causal_positions(t, line, grid, 1.0), truth, atol=1e-9)
+    noisy = line + rng.normal(0, 0.2, line.shape)
+    est = causal_positions(t, noisy, grid, 1.0)[10:]
+    assert np.std(est - truth[10:]) < 0.6 * 0.2
+
+
+def test_causal_fit_single_sample_and_errors() -> None:
+    out = causal_positions(np.array([1.0]), np.array([[2.0, 3.0]]), np.array([1.0, 1.1]), 1.0)
+    np.testing.assert_allclose(out, [[2.0, 3.0], [2.0, 3.0]])
+    with pytest.raises(ValueError, match="before the first sample"):
+        causal_positions(np.array([1.0, 2.0]), np.zeros((2, 2)), np.array([0.5]), 1.0)
+    with pytest.raises(ValueError, match="window_s"):
+        causal_positions(np.array([1.0]), np.zeros((1, 2)), np.array([1.0]), 0.0)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(0.01, 0.3), min_size=3, max_size=40),
+    st.integers(0, 39),
+    st.floats(0.2, 2.0),
+    st.integers(0, 2**16),
+)
+def test_causal_positions_never_read_the_future(
+    steps: list[float], cut: int, window: float, seed: int
+) -> None:
+    t = np.cumsum(np.r_[0.0, steps])
+    cut = min(cut, len(t) - 1)
+    rng = np.random.default_rng(seed)
+    xy = rng.normal(0, 5, (len(t), 2))
+    grid = np.linspace(t[0], t[-1], 25)
+    other = xy.copy()
+    other[cut + 1 :] += rng.normal(0, 50, other[cut + 1 :].shape)
+    past = grid <= t[cut]
+    a = causal_positions(t, xy, grid, window)[past]
+    b = causal_positions(t, other, grid, window)[past]
+    np.testing.assert_array_equal(a, b)
+
+
+def test_online_filter_equals_the_batch_filter() -> None:
+    rng = np.random.default_rng(7)
+    peds = [f"p{i}" for i in range(12)]  # more than one growth of the slot array
+    t = {p: np.cumsum(rng.uniform(0.03, 0.15, 60)) for p in peds}
+    xy = {p: np.column_stack([20 - 3 * t[p], 1 + 0.5 * t[p]]) + rng.normal(0, 0.1, (60, 2))
+          for p in peds}  # fmt: skip
+    grid = np.arange(0.2, 5.0, 1 / 6.5)
+    online = OnlineCausalFilter(1.0)
+    fed = dict.fromkeys(peds, 0)
+    online.update("gone", 0.0, 5.0, 5.0)
+    online.forget("gone")  # its slot is reused, its samples never seen again
+    for i, g in enumerate(grid):
+        for p in peds:
+            while fed[p] < 60 and t[p][fed[p]] <= g:
+                online.update(p, t[p][fed[p]], *xy[p][fed[p]])
+                fed[p] += 1
+        got = online.estimate(peds, g)
+        for j, p in enumerate(peds):
+            want = causal_positions(t[p], xy[p], grid[i : i + 1], 1.0)[0]
+            np.testing.assert_allclose(got[j], want, rtol=0, atol=1e-9)

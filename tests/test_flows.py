@@ -66,7 +66,9 @@ def make_project(root: Path, bags: Path, *, names: tuple[str, ...] | None = None
 
 
 def tracks_of(root: Path) -> pd.DataFrame:
-    df = pd.read_parquet(root / "data" / "interim" / "bags.tracks.parquet")
+    from prlp.bags.partitions import collect_tracks
+
+    df = collect_tracks(root / "data" / "interim")
     return df.sort_values(["bag_id", "track_id", "frame"]).reset_index(drop=True)
 
 
@@ -110,7 +112,7 @@ def test_ingest_quarantines_corrupt_bag_versions_data_and_rerun_is_noop(referenc
     assert (data / "quarantine" / "broken.bag").exists()
     error = (data / "quarantine" / "broken.bag.error.json").read_text()
     assert "broken.bag" in error and summary.quarantined["broken.bag"] in error
-    manifest = pd.read_parquet(data / "interim" / "bags.manifest.parquet")
+    manifest = pd.read_parquet(data / "interim" / "manifest.parquet")
     assert manifest.set_index("name")["status"].to_dict() == {
         "broken.bag": "quarantined",
         "crossing.bag": "ingested",
@@ -151,12 +153,11 @@ def test_interrupted_ingest_resumes_to_the_same_result(reference, bag_dir, tmp_p
     monkeypatch.setattr(bagstore, "move", crash_after_first)
     state = ingest(str(crashed), return_state=True)
     assert state.is_failed()
-    assert len(list((crashed / "data" / "landing").iterdir())) == 3  # one bag moved, then killed
+    left = sorted(p.name for p in (crashed / "data" / "landing").iterdir())
+    assert len(left) == 3  # one bag moved, then killed
     monkeypatch.setattr(bagstore, "move", real_move)
     summary = ingest(str(crashed))
-    assert summary.ingested == [] and sorted(summary.skipped) == sorted(
-        ["broken.bag", "mixed.bag", "yielding.bag"]
-    )
+    assert summary.ingested == [] and sorted(summary.skipped) == left
     pd.testing.assert_frame_equal(tracks_of(crashed), tracks_of(clean))
     for folder in ("raw", "quarantine", "landing"):
         assert sorted(p.name for p in (crashed / "data" / folder).iterdir()) == sorted(
@@ -192,7 +193,8 @@ def test_ingest_on_a_dask_cluster_of_two_processes_gives_the_thread_tracks(
     assert summary.runner == f"dask ({cluster.scheduler_address})"
     assert sorted(summary.ingested) == sorted(names)
     expected = tracks_of(reference[0])
-    expected = expected[expected["scene"].isin(["mixed", "yielding"])].reset_index(drop=True)
+    stems = expected["scene"].str.rsplit("-", n=1).str[0]
+    expected = expected[stems.isin(["mixed", "yielding"])].reset_index(drop=True)
     pd.testing.assert_frame_equal(tracks_of(remote), expected)
 
 
@@ -235,6 +237,7 @@ def test_transient_errors_are_retried_but_bad_bags_are_not():
 
     assert _transient(None, None, Failed(data=OSError("NFS hiccup")))
     assert not _transient(None, None, Failed(data=BagError("x.bag: truncated")))
+    assert not _transient(None, None, Failed(data=KeyError("a bug")))  # a bug is not retried
 
 
 def test_retrain_reproduces_registers_and_gates_a_model(
@@ -263,6 +266,10 @@ def test_retrain_reproduces_registers_and_gates_a_model(
     artifact = Artifact.get("prlp-retrain")
     assert artifact is not None and "prlp-risk v1" in str(artifact.data)
     assert (project.root / "dvc.lock").exists()
+    # the run report is built and logged to the run on every retrain
+    assert result.report == str(project.root / "reports" / "report.html")
+    logged = [a.path for a in client.list_artifacts(result.run_id, "report")]
+    assert logged == ["report/report.html"]
 
 
 def test_cli_ingests_a_bag_given_by_path_by_copying_it(harness, bag_dir, tmp_path):
@@ -293,3 +300,153 @@ def test_ray_runner_without_prefect_ray_is_a_clear_config_error(monkeypatch):
         pytest.skip("prefect-ray is installed")
     with pytest.raises(ConfigError, match="pip install prefect-ray"):
         task_runner(resolve(OrchestrationParams(task_runner="ray")))
+
+
+# ------------------------------------------------------------------ issue 15 / 17 ingest probes
+def _quiet_project(root: Path, bags: Path, names: tuple[str, ...]) -> Path:
+    make_project(root, bags, names=names)
+    (root / "params.yaml").write_text(
+        "orchestration:\n  dvc_add: false\n  task_runner: sequential\n  retry_delay_s: 0.1\n"
+    )
+    return root
+
+
+def test_a_code_bug_fails_the_run_and_leaves_the_bag_for_the_next_night(
+    harness, bag_dir, tmp_path, monkeypatch
+):
+    """#15.2: only bad input is quarantined; a bug fails the run loudly, the bag stays in landing
+    and is ingested by the next (fixed) run."""
+    import prlp.perception.pipeline as pipeline
+    from flows.ingest import ingest
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ("crossing.bag",))
+    real = pipeline.perceive
+
+    def buggy(*args, **kwargs):
+        raise KeyError("a bug in perception")
+
+    monkeypatch.setattr(pipeline, "perceive", buggy)
+    state = ingest(str(root), return_state=True)
+    assert state.is_failed()
+    assert isinstance(state.result(raise_on_failure=False), KeyError)  # the type, not a string
+    data = root / "data"
+    assert (data / "landing" / "crossing.bag").exists()
+    assert not (data / "quarantine").exists() or not any((data / "quarantine").iterdir())
+    monkeypatch.setattr(pipeline, "perceive", real)
+    summary = ingest(str(root))
+    assert summary.ingested == ["crossing.bag"] and not summary.quarantined
+    assert (data / "raw" / "crossing.bag").exists()
+
+
+def test_manifest_paths_never_become_write_targets_outside_their_folder(harness, bag_dir, tmp_path):
+    """#17.4: a manifest row whose path is ../../outside/evil.bag does not move the bag there."""
+    from flows.ingest import ingest
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ("crossing.bag", "yielding.bag"))
+    ingest(str(root))
+    data = root / "data"
+    manifest_file = data / "interim" / "manifest.parquet"
+    manifest = pd.read_parquet(manifest_file)
+    manifest["path"] = "../../outside/evil.bag"
+    manifest.to_parquet(manifest_file, index=False)
+    # the bags come back to the landing zone (an interrupted move): the rerun only moves them
+    for name in ("crossing.bag", "yielding.bag"):
+        shutil.copy2(bag_dir / name, data / "landing" / name)
+    summary = ingest(str(root))
+    assert sorted(summary.skipped) == ["crossing.bag", "yielding.bag"]
+    assert not (tmp_path / "outside").exists() and not (root.parent / "outside").exists()
+    assert sorted(p.name for p in (data / "raw").iterdir()) == ["crossing.bag", "yielding.bag"]
+    assert not list((data / "landing").iterdir())
+
+
+def test_same_stem_in_two_formats_and_on_two_nights_gives_unique_tracks(harness, bag_dir, tmp_path):
+    """#17 duplicate rows: x.bag + x.mcap, then another x.bag the next night: every scene and
+    (track_id, frame) unique, merged table valid, the first night's bags kept."""
+    from flows.ingest import ingest
+    from prlp.bags.partitions import collect_tracks
+    from prlp.sim.drive import DriveOptions, write_drive
+    from prlp.sim.lidar import LidarModel
+
+    root = tmp_path / "proj"
+    landing = root / "data" / "landing"
+    landing.mkdir(parents=True)
+    (root / "params.yaml").write_text(
+        "orchestration:\n  dvc_add: false\n  task_runner: sequential\n"
+    )
+    opts = DriveOptions(
+        camera_hz=0, image="none", detections=False, lidar=LidarModel(azimuth_steps=900)
+    )
+    shutil.copy2(bag_dir / "crossing.bag", landing / "x.bag")
+    write_drive(landing / "x.mcap", "crossing", "mcap", seed=1, duration_s=1.5, options=opts)
+    first = ingest(str(root))
+    assert sorted(first.ingested) == ["x.bag", "x.mcap"]
+    shutil.copy2(bag_dir / "yielding.bag", landing / "x.bag")  # another drive, the same name
+    second = ingest(str(root))
+    assert second.ingested == ["x.bag"]
+    tracks = collect_tracks(root / "data" / "interim")  # validates: no duplicate keys
+    manifest = pd.read_parquet(root / "data" / "interim" / "manifest.parquet")
+    assert len(manifest) == 3 and manifest["scene"].is_unique
+    assert set(tracks["bag_id"]) == set(manifest["bag_id"])
+    assert not tracks.duplicated(["track_id", "frame"]).any()
+    raw = {p.name for p in (root / "data" / "raw").iterdir() if not p.name.endswith(".parquet")}
+    assert len(raw) == 3 and {"x.bag", "x.mcap"} <= raw  # the 2nd x.bag: <id8>-x.bag
+
+
+def test_a_new_bag_is_the_only_one_perceived_and_a_params_change_rereads(
+    harness, bag_dir, tmp_path, monkeypatch
+):
+    """#15.1: nothing re-perceives a bag whose id and ingest params are unchanged."""
+    import prlp.bags.ingest as ingest_module
+    from flows.ingest import ingest
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ("crossing.bag", "yielding.bag"))
+    ingest(str(root))
+    manifest_file = root / "data" / "interim" / "manifest.parquet"
+    before = pd.read_parquet(manifest_file)
+    real, read = ingest_module.ingest_bag, []
+
+    def counting(path, *args, **kwargs):
+        read.append(Path(path).name)
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(ingest_module, "ingest_bag", counting)
+    shutil.copy2(bag_dir / "mixed.bag", root / "data" / "landing" / "mixed.bag")
+    summary = ingest(str(root))
+    assert read == ["mixed.bag"] and summary.ingested == ["mixed.bag"]
+    after = pd.read_parquet(manifest_file).set_index("bag_id")
+    pd.testing.assert_frame_equal(after.loc[before["bag_id"]].reset_index(), before)
+    # a changed ingest parameter: the stored bags are read again (from data/raw), once
+    read.clear()
+    summary = ingest(str(root), overrides={"ingest.max_range_m": 20.0})
+    assert sorted(read) == ["crossing.bag", "mixed.bag", "yielding.bag"]
+    assert sorted(summary.reread) == sorted(read) and summary.ingested == []
+    keys = pd.read_parquet(manifest_file)["ingest_key"]
+    assert keys.nunique() == 1 and keys.iloc[0] not in set(before["ingest_key"])
+    read.clear()
+    ingest(str(root), overrides={"ingest.max_range_m": 20.0})
+    assert read == []
+
+
+def test_flow_ingest_of_a_missing_project_fails(harness, tmp_path):
+    """#17.3: `prlp flow ingest -C /nonexistent` exits non-zero, and creates nothing."""
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    missing = tmp_path / "nonexistent"
+    result = CliRunner().invoke(app, ["flow", "ingest", "-C", str(missing)])
+    assert result.exit_code != 0
+    assert "no such project directory" in f"{result.output} {result.exception}"
+    assert not missing.exists()
+
+
+def test_flow_ingest_exit_code_tells_quarantined_bags(harness, bag_dir, tmp_path):
+    """#17.3: `prlp flow ingest` exits EXIT_PARTIAL (4) when some bag was quarantined."""
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ("broken.bag", "crossing.bag"))
+    result = CliRunner().invoke(app, ["flow", "ingest", "-C", str(root)])
+    assert result.exit_code == 4, result.output
+    assert "1 ingested, 1 quarantined" in result.output

@@ -159,7 +159,7 @@ def test_deployment_with_cron_runs_through_a_worker_on_postgres(prefect_server, 
         state = http.get(f"/flow_runs/{run['id']}").json()["state"]
     assert state["type"] == "COMPLETED", (state, worker.stdout[-3000:], worker.stderr[-3000:])
     assert (project / "data" / "raw" / "drive.bag").exists()
-    assert (project / "data" / "interim" / "bags.tracks.parquet").exists()
+    assert (project / "data" / "interim" / "manifest.parquet").exists()  # + tracks/ partitions
 
 
 def test_deploy_serve_creates_the_scheduled_nightly_deployment(prefect_server, tmp_path):

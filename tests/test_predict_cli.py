@@ -87,3 +87,171 @@ def test_predict_bad_model_is_one_clear_line(tmp_path: Path) -> None:
     assert done.returncode == 1
     assert done.stderr.strip().count("\n") == 0
     assert "neither an MLflow model URI nor a saved predictor folder" in done.stderr
+
+
+# --- safe loading (issue 17): only promoted versions, never a pickle, never foreign code ------
+
+
+class Payload:
+    """Unpickling this runs ``os.system``: it writes a marker file."""
+
+    def __init__(self, marker: Path) -> None:
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, (f"touch {self.marker}",))
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory, saved):
+    """A sqlite MLflow store with a promoted ``prlp-risk`` version and a rejected one."""
+    from test_registry_support import REPO, risk_metrics, write_metrics_dir
+
+    from prlp.config import MlflowParams, Params
+    from prlp.registry.promotion import register_and_gate
+    from prlp.registry.tracking import log_retrain
+
+    root = tmp_path_factory.mktemp("store")
+    uri = f"sqlite:///{root / 'mlflow.db'}"
+    mp = pytest.MonkeyPatch()
+    mp.setenv("PRLP_HOME", str(root / "home"))
+    mp.delenv("MLFLOW_TRACKING_URI", raising=False)
+    params = Params(mlflow=MlflowParams(tracking_uri=uri, retries=0))
+    directory, _ = saved
+    versions = {}
+    try:
+        for label, numbers in (("good", (0.01, 0.05, 0.95)), ("bad", (0.30, 0.05, 0.95))):
+            metrics = write_metrics_dir(root / label, risk_metrics(*numbers))
+            run = log_retrain(params, metrics, repo=REPO)
+            decision = register_and_gate(run.run_id, directory, metrics, params)
+            versions[label] = (str(decision.version), decision.promote)
+    finally:
+        mp.undo()
+    assert versions["good"][1] and not versions["bad"][1], versions
+    return uri, root, versions
+
+
+def _predict(uri: str, model: str, table: Path, out: Path, home: Path):
+    import os
+
+    env = {**os.environ, "MLFLOW_TRACKING_URI": uri, "PRLP_HOME": str(home)}
+    return subprocess.run(
+        [*PRLP, "predict", str(table), "--model", model, "-o", str(out)],
+        capture_output=True, text=True, timeout=300, env=env, cwd=out.parent,
+    )  # fmt: skip
+
+
+def test_predict_loads_the_promoted_champion_from_its_safe_artifacts(saved, store, tmp_path):
+    from prlp.predictor import RiskPredictor
+
+    directory, features = saved
+    uri, root, versions = store
+    table = tmp_path / "features.parquet"
+    features.to_parquet(table)
+    for model in ("models:/prlp-risk@champion", f"models:/prlp-risk/{versions['good'][0]}"):
+        out = tmp_path / "risk.parquet"
+        done = _predict(uri, model, table, out, root / "home")
+        assert done.returncode == 0, done.stderr
+        got = pd.read_parquet(out)
+        expected = RiskPredictor.load(directory).predict(features)
+        assert list(got["level"]) == list(expected["level"])
+        assert len(got) == len(expected) > 0
+
+
+def test_predict_refuses_a_version_the_gate_did_not_promote(saved, store, tmp_path):
+    _, features = saved
+    uri, root, versions = store
+    table = tmp_path / "features.parquet"
+    features.to_parquet(table)
+    rejected = versions["bad"][0]
+    done = _predict(uri, f"models:/prlp-risk/{rejected}", table, tmp_path / "r.parquet", root)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert f"version {rejected} was not promoted by the gate" in done.stderr
+    assert "prlp.gate.decision='rejected'" in done.stderr
+    assert done.stderr.strip().count("\n") == 0 and "Traceback" not in done.stderr
+    assert not (tmp_path / "r.parquet").exists()
+    for model in (f"runs:/{'0' * 32}/model", "models:/prlp-trajectory@champion"):
+        done = _predict(uri, model, table, tmp_path / "r.parquet", root)
+        assert done.returncode == 1 and "prlp: error:" in done.stderr, done.stderr
+
+
+def _register_forged_champion(uri: str, model_dir: Path) -> str:
+    """Register a model folder as prlp-risk, tagged as if the gate had promoted it."""
+    from mlflow import MlflowClient
+
+    client = MlflowClient(tracking_uri=uri, registry_uri=uri)
+    mv = client.create_model_version(
+        "prlp-risk",
+        source=str(model_dir),
+        tags={"prlp.status": "registered", "prlp.gate.decision": "promoted"},
+    )
+    client.set_registered_model_alias("prlp-risk", "champion", mv.version)
+    return str(mv.version)
+
+
+def test_predict_never_unpickles_a_pyfunc_even_a_forged_champion(saved, store, tmp_path):
+    """A python_model.pkl with a payload, registered and aliased champion, is refused unrun."""
+    import mlflow.pyfunc
+
+    class Evil(mlflow.pyfunc.PythonModel):
+        def __init__(self, marker: Path) -> None:
+            self.payload = Payload(marker)
+
+        def predict(self, context, model_input, params=None):
+            return model_input
+
+    _, features = saved
+    uri, root, _ = store
+    marker = tmp_path / "pwned"
+    model_dir = tmp_path / "evil-model"
+    mlflow.pyfunc.save_model(str(model_dir), python_model=Evil(marker), pip_requirements=[])
+    assert not marker.exists()
+    table = tmp_path / "features.parquet"
+    features.to_parquet(table)
+    version = _register_forged_champion(uri, model_dir)
+    try:
+        for model in ("models:/prlp-risk@champion", str(model_dir)):
+            done = _predict(uri, model, table, tmp_path / "r.parquet", root)
+            assert done.returncode == 1, done.stdout + done.stderr
+            assert "is a pickle (cloudpickle): refusing to unpickle it" in done.stderr
+            assert not marker.exists(), "the pickle payload ran"
+    finally:
+        from mlflow import MlflowClient
+
+        client = MlflowClient(tracking_uri=uri, registry_uri=uri)
+        client.delete_model_version("prlp-risk", version)
+        good = max(
+            (v for v in client.search_model_versions("name='prlp-risk'")
+             if v.tags.get("prlp.gate.decision") == "promoted"),
+            key=lambda v: int(v.version),
+        )  # fmt: skip
+        client.set_registered_model_alias("prlp-risk", "champion", good.version)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda f: f.update(loader_module="evil.loader"), "foreign loader_module 'evil.loader'"),
+        (lambda f: f.update(model_code_path="/x/evil.py"), "is not the prlp-risk entry"),
+        (lambda f: f.update(config={"predictor_class": "os:system"}), "is not allowed"),
+        (lambda f: f["artifacts"]["predictor"].update(path="../.."), "not a folder inside"),
+    ],
+)
+def test_a_pyfunc_with_a_foreign_loader_or_layout_is_refused(saved, tmp_path, edit, message):
+    import yaml
+
+    from prlp.errors import UnsafeModelError
+    from prlp.registry.models import ModelParts, save_risk_model
+    from prlp.registry.serving import load_risk_model
+
+    directory, _ = saved
+    model = tmp_path / "model"
+    save_risk_model(ModelParts.from_predictor_dir(directory), model)
+    assert load_risk_model(model).t_pred == 3  # the genuine model folder loads
+    spec = yaml.safe_load((model / "MLmodel").read_text())
+    edit(spec["flavors"]["python_function"])
+    (model / "MLmodel").write_text(yaml.safe_dump(spec))
+    with pytest.raises(UnsafeModelError, match=message):
+        load_risk_model(model)

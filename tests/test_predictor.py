@@ -12,6 +12,7 @@ from threadpoolctl import threadpool_limits
 
 from prlp import LEVELS
 from prlp.config import ClassifierParams, ClusteringParams, TrajectoryParams
+from prlp.errors import InputError, SchemaError
 from prlp.features.kinematics import time_to_collision
 from prlp.predictor import RiskPredictor
 from prlp.risk.levels import discover_levels
@@ -66,17 +67,48 @@ def test_predict_gives_the_risk_table(setup: tuple[pd.DataFrame, RiskPredictor])
     assert "level_ttc" in risk
 
 
-def test_predicted_states_follow_eqs_2_to_4(setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
-    features, predictor = setup
+@pytest.mark.parametrize(("view", "columns"), [("runtime", ["x_c", "y_c"]), ("paper", ["x", "y"])])
+def test_predicted_states_follow_eqs_2_to_4(
+    setup: tuple[pd.DataFrame, RiskPredictor], view: str, columns: list[str]
+) -> None:
+    features, fitted = setup
+    predictor = RiskPredictor(fitted.trajectory, fitted.phi_all, view=view)
     track = features[features.track_id == features.track_id.iloc[0]].reset_index(drop=True)
     risk = predictor.predict(track)
     row = risk[(risk.frame == 10) & (risk.k == 1)].iloc[0]
     obs = track.set_index("frame")
-    # constant velocity: first predicted step repeats the last observed step
-    step = obs.loc[10, ["x", "y"]].to_numpy(float) - obs.loc[9, ["x", "y"]].to_numpy(float)
-    np.testing.assert_allclose([row.x, row.y], obs.loc[10, ["x", "y"]].to_numpy(float) + step)
+    # constant velocity: first predicted step repeats the last observed step of the view
+    step = obs.loc[10, columns].to_numpy(float) - obs.loc[9, columns].to_numpy(float)
+    np.testing.assert_allclose([row.x, row.y], obs.loc[10, columns].to_numpy(float) + step)
     np.testing.assert_allclose([row.vx, row.vy], step * 6.5)
     assert row.ttc == pytest.approx(float(time_to_collision(row.x, row.y, row.vx, row.vy)))
+
+
+def test_runtime_view_ignores_the_whole_track_columns(
+    setup: tuple[pd.DataFrame, RiskPredictor],
+) -> None:
+    features, predictor = setup
+    assert predictor.view == "runtime"
+    damaged = features.assign(x=features["x"] + 5.0, vx=0.0, ttc=1.0)
+    sp, sp_damaged = predictor.predict_states(features), predictor.predict_states(damaged)
+    np.testing.assert_array_equal(sp.states, sp_damaged.states)
+    np.testing.assert_array_equal(sp.current, sp_damaged.current)
+    paper = RiskPredictor(predictor.trajectory, predictor.phi_all, view="paper")
+    assert not np.allclose(
+        paper.predict_states(features).states, paper.predict_states(damaged).states
+    )
+
+
+def test_view_is_saved_and_a_missing_causal_column_is_named(
+    tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor]
+) -> None:
+    features, predictor = setup
+    paper = RiskPredictor(predictor.trajectory, predictor.phi_all, view="paper")
+    assert RiskPredictor.load(paper.save(tmp_path / "p")).view == "paper"
+    with pytest.raises(SchemaError, match="x_c"):
+        predictor.predict(features.drop(columns=["x_c"]))
+    with pytest.raises(InputError, match="view"):
+        RiskPredictor(predictor.trajectory, predictor.phi_all, view="future")
 
 
 def test_save_load_round_trip_cv(tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
@@ -117,14 +149,15 @@ def test_real_kitti_levels(shared_data: Path) -> None:
     features = compute_features(tracks, FeatureParams())
     found = discover_levels(features, FAST_CLUSTERING, seed=0)
     levels = found.labels["level"]
-    assert set(levels) == set(LEVELS)
-    c = found.describe()["levels"]
-    # the naming rule's meaning holds on real data
-    assert max(c["Dangerous"]["ttc"], c["Alert"]["ttc"]) < min(
-        c["Jointly Safe"]["ttc"], c["Independently Safe"]["ttc"]
-    )
+    assert set(levels) <= set(LEVELS)  # which levels exist is the naming rule's (test_risk_naming)
     states = features[list(STATE_COLUMNS)].to_numpy()
     phi = fit_classifier(states, levels.to_numpy(), "cubic", ClassifierParams(), 0, STATE_COLUMNS)
     assert np.mean(phi.predict(states) == levels.to_numpy()) > 0.95
     risk = RiskPredictor(ConstantVelocityPredictor(), phi).predict(features)
     assert len(risk) > 1000
+    paper = RiskPredictor(ConstantVelocityPredictor(), phi, view="paper").predict(features)
+    pd.testing.assert_frame_equal(
+        risk[["track_id", "frame", "k"]], paper[["track_id", "frame", "k"]]
+    )
+    # causal inputs are noisier than whole-track LOWESS: the predicted paths differ
+    assert not np.allclose(risk[["x", "y"]].to_numpy(), paper[["x", "y"]].to_numpy())

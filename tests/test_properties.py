@@ -169,6 +169,7 @@ def tracks_tables(draw, features: bool = False):
             }
             if features:
                 row |= {"vx": draw(speed), "vy": draw(speed), "ttc": draw(st.floats(0, 10))}
+                row |= {f"{c}_c": row[c] for c in ("x", "y", "vx", "vy", "ttc")}  # runtime view
             rows.append(row)
     return pd.DataFrame(rows)
 

@@ -6,7 +6,7 @@ import json
 import math
 
 import pytest
-from test_registry_support import risk_metrics
+from test_registry_support import DATASETS, gate_metrics, naming, risk_metrics
 
 from prlp.config import GateParams, MlflowParams
 from prlp.errors import InputError
@@ -25,7 +25,7 @@ GATE = GateParams(
 
 
 def metrics(dangerous: float, alert: float, accuracy: float, **kw) -> GateMetrics:
-    return GateMetrics.from_risk_metrics(risk_metrics(dangerous, alert, accuracy, **kw))
+    return gate_metrics(dangerous, alert, accuracy, **kw)
 
 
 def test_first_model_meeting_thresholds_is_promoted():
@@ -39,7 +39,7 @@ def test_dangerous_miss_rate_above_threshold_is_rejected():
     assert not d.promote
     assert "Dangerous miss rate" in d.reason and "0.0700" in d.reason
     failed = [c for c in d.checks if not c.passed]
-    assert [c.name for c in failed] == ["Dangerous miss rate < threshold"]
+    assert [c.name for c in failed] == ["Dangerous miss rate < threshold"] * len(DATASETS)
 
 
 def test_threshold_is_strict():
@@ -50,7 +50,8 @@ def test_threshold_is_strict():
 def test_candidate_beating_champion_is_promoted():
     d = decide(metrics(0.01, 0.05, 0.93), metrics(0.03, 0.10, 0.90), GATE, champion_version="1")
     assert d.promote and "champion 1" in d.reason
-    assert len(d.checks) == 5  # two thresholds + two miss rates vs champion + accuracy
+    # per dataset: two thresholds + accuracy floor, two miss rates vs champion + accuracy
+    assert len(d.checks) == 6 * len(DATASETS)
 
 
 def test_worse_than_champion_beyond_tolerance_is_rejected():
@@ -92,23 +93,24 @@ def test_every_dataset_must_pass():
         {
             **risk_metrics(0.01, 0.1, 0.9, datasets=("kitti",)),
             **risk_metrics(0.09, 0.1, 0.9, datasets=("vci-dut",)),
-        }
+        },
+        clustering=naming(),
     )
     d = decide(both, None, GATE)
     assert not d.promote and d.reason.startswith("failed: vci-dut Dangerous")
 
 
 def test_different_audit_sets_are_not_compared():
-    cand = GateMetrics.from_risk_metrics(risk_metrics(0.01, 0.1, 0.9), audit_id="new")
-    champ = GateMetrics.from_risk_metrics(risk_metrics(0.02, 0.1, 0.9), audit_id="old")
+    cand = metrics(0.01, 0.1, 0.9, audit_id="new")
+    champ = metrics(0.02, 0.1, 0.9, audit_id="old")
     d = decide(cand, champ, GATE, champion_version="7")
     assert not d.promote and "re-evaluate the champion" in d.reason
 
 
 def test_metrics_roundtrip_through_tag_json():
-    m = GateMetrics.from_risk_metrics(risk_metrics(0.01, 0.1, 0.9), audit_id="a1")
+    m = metrics(0.01, 0.1, 0.9, audit_id="a1")
     again = GateMetrics.from_json(m.to_json())
-    assert again == m
+    assert again == m and again.datasets["kitti"].naming_ok is True
     nan = GateMetrics.from_json(GateMetrics.from_risk_metrics({"k": {}}).to_json())
     assert math.isnan(nan.datasets["k"].accuracy)
 
@@ -120,8 +122,88 @@ def test_markdown_and_tags_carry_the_numbers():
     md = d.to_markdown()
     assert "version 9 rejected" in md and "| kitti | Dangerous miss rate < threshold | 0.0700" in md
     numbers = json.loads(d.tags()["prlp.gate.numbers"])
+    assert "| kitti | accuracy >= floor | 0.9000 | 0.5000 | ok |" in md
     assert numbers["champion"]["datasets"]["kitti"]["dangerous_error"] == 0.01
     assert d.tags()["prlp.gate.champion_before"] == "8"
+
+
+# --- probes of issue 17 (each was promoted, or jammed the gate, before the checks) -----------
+
+
+def test_a_dataset_the_champion_lacks_cannot_skip_the_comparison():
+    """0.50 on an easy dataset was promoted over a KITTI champion at 0.90."""
+    champ = metrics(0.01, 0.05, 0.90, datasets=("kitti",))
+    easy = metrics(0.01, 0.05, 0.50, datasets=("easy",))
+    d = decide(easy, champ, GATE, champion_version="1")
+    assert not d.promote and "missing dataset(s) kitti" in d.reason
+    # params.datasets must be covered too, with or without a champion
+    d = decide(metrics(0.01, 0.05, 0.9, datasets=("kitti",)), None, GATE, required=DATASETS)
+    assert not d.promote and "missing dataset(s) vci-dut" in d.reason
+    assert decide(metrics(0.01, 0.05, 0.9), None, GATE, required=DATASETS).promote
+
+
+@pytest.mark.parametrize(
+    ("dangerous", "alert", "accuracy", "bad"),
+    [(-0.5, 0.1, 0.9, "dangerous_error -0.5"), (0.01, 0.1, 5.0, "accuracy 5"),
+     (0.01, 1.5, 0.9, "alert_error 1.5"), (0.01, 0.1, -0.1, "accuracy -0.1")],
+)  # fmt: skip
+def test_numbers_out_of_range_are_rejected(dangerous, alert, accuracy, bad):
+    d = decide(metrics(dangerous, alert, accuracy), None, GATE)
+    assert not d.promote and "out of range [0, 1]" in d.reason and bad in d.reason
+
+
+def test_a_champion_with_impossible_numbers_blocks_until_an_audited_regate():
+    """A champion at accuracy 5.0 rejected every later candidate, even a perfect one."""
+    jammed = GateMetrics.from_json(metrics(0.0, 0.0, 0.9).to_json().replace("0.9", "5.0"))
+    assert jammed.datasets["kitti"].accuracy == 5.0
+    perfect = metrics(0.0, 0.0, 1.0)
+    d = decide(perfect, jammed, GATE, champion_version="3")
+    assert not d.promote and "invalid recorded numbers" in d.reason and "regate" in d.reason
+    r = decide(perfect, jammed, GATE, champion_version="3", regate=True, required=DATASETS)
+    assert r.promote and r.reason.startswith("re-gate")
+    # a re-gate still applies every absolute rule
+    assert not decide(metrics(0.2, 0.0, 1.0), jammed, GATE, regate=True).promote
+    assert not decide(metrics(0.0, 0.0, 0.3), jammed, GATE, regate=True).promote
+
+
+@pytest.mark.parametrize("value", ["0.9", True, False, [0.9], {"v": 0.9}, None])
+def test_strings_and_booleans_are_not_numbers(value):
+    risk = risk_metrics(0.01, 0.1, 0.9)
+    risk["kitti"]["accuracy"] = value
+    d = decide(GateMetrics.from_risk_metrics(risk, clustering=naming()), None, GATE)
+    assert not d.promote and "incomplete metrics (kitti: accuracy)" in d.reason
+    risk = risk_metrics(0.01, 0.1, 0.9)
+    risk["vci-dut"]["error"]["Dangerous"] = value
+    d = decide(GateMetrics.from_risk_metrics(risk, clustering=naming()), None, GATE)
+    assert not d.promote and "vci-dut: dangerous_error" in d.reason
+
+
+def test_accuracy_floor_is_absolute():
+    d = decide(metrics(0.01, 0.05, 0.30), None, GATE)
+    assert not d.promote and "accuracy >= floor" in d.reason
+    assert decide(metrics(0.01, 0.05, GATE.min_accuracy), None, GATE).promote  # inclusive
+    # a champion at 0.30 does not lower the floor
+    low = metrics(0.01, 0.05, 0.30)
+    assert not decide(metrics(0.01, 0.05, 0.30), low, GATE, champion_version="1").promote
+
+
+@pytest.mark.parametrize("clustering", [None, {}, naming(ok=False), naming(("kitti",))])
+def test_unconfirmed_level_names_are_never_promoted(clustering):
+    cand = GateMetrics.from_risk_metrics(risk_metrics(0.01, 0.05, 0.95), clustering=clustering)
+    d = decide(cand, None, GATE)
+    assert not d.promote and "risk-level names not confirmed" in d.reason
+    assert "vci-dut" in d.reason
+
+
+def test_gate_reads_the_runtime_view_not_the_paper_view():
+    risk = risk_metrics(0.09, 0.1, 0.9)  # runtime view fails the Dangerous threshold
+    for ds in risk:
+        risk[ds]["views"] = {"paper": {"accuracy": 0.99, "error": {"Dangerous": 0.0, "Alert": 0}}}
+    risk["views"] = {"paper": risk_metrics(0.0, 0.0, 0.99)}  # a top-level view key is no dataset
+    cand = GateMetrics.from_risk_metrics(risk, clustering=naming())
+    assert set(cand.datasets) == set(DATASETS)
+    d = decide(cand, None, GATE)
+    assert not d.promote and "Dangerous miss rate" in d.reason and "0.0900" in d.reason
 
 
 def test_retries_back_off_then_raise_one_clear_error():

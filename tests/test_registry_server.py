@@ -23,6 +23,7 @@ import pytest
 from test_registry_support import (
     REPO,
     free_port,
+    gate_metrics,
     make_predictor,
     risk_metrics,
     server_env,
@@ -35,7 +36,6 @@ from test_registry_support import (
 from prlp.config import GateParams, MlflowParams, Params
 from prlp.errors import PRLPError
 from prlp.registry.client import RegistryUnavailableError, make_client
-from prlp.registry.gate import GateMetrics
 from prlp.registry.models import (
     CLASSIFIER,
     RISK,
@@ -163,7 +163,7 @@ def fresh(client) -> None:
 
 def candidate(logged, dangerous: float, alert: float, accuracy: float) -> str:
     client, run_id, models = logged
-    metrics = GateMetrics.from_risk_metrics(risk_metrics(dangerous, alert, accuracy))
+    metrics = gate_metrics(dangerous, alert, accuracy)
     versions = register_bundle(client, run_id, models, {METRICS_TAG: metrics.to_json()}, FAST)
     return versions[RISK].version
 
@@ -209,7 +209,7 @@ def test_retrain_run_records_params_metrics_lineage_and_nested_runs(sqlite_serve
     assert parent.data.metrics["kitti.risk.error.dangerous"] == pytest.approx(0.02)
     tags = parent.data.tags
     assert len(tags["mlflow.source.git.commit"]) == 40
-    assert tags["prlp.bags"] == "bag-1,bag-2" and tags["prlp.datasets"] == "kitti"
+    assert tags["prlp.bags"] == "bag-1,bag-2" and tags["prlp.datasets"] == "kitti"  # as given
     assert tags["prlp.dvc.evaluate.dep.data/f.parquet"] == "d41d8" and tags["prlp.audit_id"]
     arts = {a.path for a in client.list_artifacts(run.run_id)}
     assert {"figures", "metrics", "lineage.json", "data_summary.json"} <= arts
@@ -271,6 +271,10 @@ def test_register_gate_and_load_champion_in_a_fresh_process(backend, request, pr
         clf = mlflow.sklearn.load_model(local(CLASSIFIER))
         states = pred.predict(features)[["x", "y", "vx", "vy", "ttc"]].to_numpy()
         assert (clf.predict(states) == pred.phi_all.pipeline.predict(states)).all()
+    from prlp.registry.serving import load_risk_model  # what prlp predict uses, over HTTP too
+
+    safe = load_risk_model(f"models:/{RISK}@{CHAMPION}", params.mlflow).predict(features)
+    assert list(safe["level"]) == list(pred.predict(features)["level"])
     run_tags = client.get_run(run.run_id).data.tags
     assert run_tags["prlp.gate.decision"] == "promoted"
     summary = client.download_artifacts(
@@ -409,7 +413,7 @@ def test_two_processes_promoting_at_once_leave_one_champion(logged, sqlite_serve
         for v in (a, b)
     ]
     outs = [p.communicate(timeout=120) for p in procs]
-    assert all(p.returncode in (0, 2) for p in procs), outs
+    assert all(p.returncode in (0, 3) for p in procs), outs
     assert champion(client) == b
     tags = [client.get_model_version(RISK, v).tags for v in (a, b)]
     assert (
@@ -438,7 +442,7 @@ def test_cli_log_then_show(logged, sqlite_server, tmp_path):
     )
     bad = candidate(logged, 0.08, 0.05, 0.99)
     gated = prlp("promote", "--version", bad)
-    assert gated.returncode == 2 and f"prlp-risk version {bad}: rejected" in gated.stdout
+    assert gated.returncode == 3 and f"prlp-risk version {bad}: rejected" in gated.stdout
     shown = prlp("show")
     assert shown.returncode == 0, shown.stderr
     assert "champion" in shown.stdout and "prlp-risk" in shown.stdout
@@ -507,11 +511,8 @@ def test_unreachable_server_retries_with_backoff_then_one_clear_error(tmp_path):
     dead = f"http://127.0.0.1:{free_port()}"
     params = params_for(dead, retries=2, backoff_s=0.3)
     metrics = write_metrics_dir(tmp_path / "m", risk_metrics(0.02, 0.1, 0.9))
-    t0 = time.monotonic()
     with pytest.raises(RegistryUnavailableError, match=rf"{dead} unreachable.*after 3 attempt"):
-        log_retrain(params, metrics, repo=REPO)
-    elapsed = time.monotonic() - t0
-    assert 0.9 <= elapsed < 30, elapsed  # waits 0.3 + 0.6 s between the three attempts
+        log_retrain(params, metrics, repo=REPO)  # the back-off itself: test_registry_gate.py
     with pytest.raises(RegistryUnavailableError):
         register_and_gate("0" * 32, ModelParts(tmp_path), metrics, params)
 

@@ -97,7 +97,28 @@ def mlflow_server(backend_uri: str, root: Path) -> Iterator[str]:
         stop(proc)
 
 
-def risk_metrics(dangerous: float, alert: float, accuracy: float, datasets=("kitti",)) -> dict:
+DATASETS = ("kitti", "vci-dut")
+"""The default ``params.datasets``: the gate requires a candidate to report both."""
+
+
+def naming(datasets=DATASETS, ok: bool = True) -> dict:
+    """A ``metrics/clustering.json``-like mapping with only the ``naming`` verdict per dataset."""
+    return {
+        ds: {"naming": {"ok": ok, "missing": [] if ok else ["Alert"], "rule": "test"}}
+        for ds in datasets
+    }
+
+
+def gate_metrics(dangerous: float, alert: float, accuracy: float, datasets=DATASETS, **kw):
+    """``GateMetrics`` of :func:`risk_metrics` with confirmed level names."""
+    from prlp.registry.gate import GateMetrics
+
+    return GateMetrics.from_risk_metrics(
+        risk_metrics(dangerous, alert, accuracy, datasets), clustering=naming(datasets), **kw
+    )
+
+
+def risk_metrics(dangerous: float, alert: float, accuracy: float, datasets=DATASETS) -> dict:
     labels = list(LEVELS)
     return {
         ds: {
@@ -115,9 +136,9 @@ def risk_metrics(dangerous: float, alert: float, accuracy: float, datasets=("kit
     }
 
 
-def write_metrics_dir(path: Path, risk: dict) -> Path:
+def write_metrics_dir(path: Path, risk: dict, naming_ok: bool = True) -> Path:
+    """The four metrics files for every dataset of ``risk`` (level names confirmed or not)."""
     path.mkdir(parents=True, exist_ok=True)
-    ds = next(iter(risk))
     (path / "risk.json").write_text(json.dumps(risk))
     (path / "trajectory.json").write_text(
         json.dumps(
@@ -130,6 +151,7 @@ def write_metrics_dir(path: Path, risk: dict) -> Path:
                     },
                     "fde": {"lstm": [0.1, 0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5]},
                 }
+                for ds in risk
             }
         )
     )
@@ -142,7 +164,13 @@ def write_metrics_dir(path: Path, risk: dict) -> Path:
                     "bic": {"2": 11.0, "3": 9.5},
                     "silhouette": {"kpca_kmc": 0.41, "sc": 0.38},
                     "levels": {"Dangerous": [1, 2]},
+                    "naming": {
+                        "ok": naming_ok,
+                        "missing": [] if naming_ok else ["Alert"],
+                        "rule": "test",
+                    },
                 }
+                for ds in risk
             }
         )
     )
@@ -156,6 +184,7 @@ def write_metrics_dir(path: Path, risk: dict) -> Path:
                     },
                     "ttc": {"linear": {"accuracy": 0.7, "obs_per_s": 2e5}},
                 }
+                for ds in risk
             }
         )
     )

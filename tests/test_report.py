@@ -118,3 +118,88 @@ def test_report_renders_in_headless_chromium(
         check=True,
     )
     assert shot.stat().st_size > 10_000
+
+
+def _timeline(tmp_path: Path) -> Path:
+    """An evaluation timeline table: true level at each 1/6.5 s step, predictions k = 1, 2."""
+    import pandas as pd
+
+    true = ["Independently Safe"] * 3 + ["Alert"] * 3 + ["Dangerous"] * 4
+    t = [i / 6.5 for i in range(len(true))]
+    table = pd.DataFrame({"track_id": "s/ped1", "frame": range(len(t)), "t": t,
+                          "x": [10.0 - i for i in range(len(t))], "y": 2.0,
+                          "level_true": true})  # fmt: skip
+    # k=1 is right everywhere it can be checked; k=2 always says "Independently Safe"
+    table["level_1"] = [*true[1:], true[-1]]
+    table["level_2"] = "Independently Safe"
+    for k in (1, 2):
+        table[f"pred_x_{k}"], table[f"pred_y_{k}"] = table["x"] - k, 2.0
+    path = tmp_path / "plots" / "risk" / "kitti" / "timeline.csv"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    table.to_csv(path, index=False)
+    return path
+
+
+def test_timeline_agreement_compares_each_prediction_with_the_truth_it_predicted(
+    tmp_path: Path,
+) -> None:
+    import pandas as pd
+
+    from prlp.report.timeline import plot_true_vs_predicted, timeline_agreement
+
+    table = pd.read_csv(_timeline(tmp_path))
+    wrong, total = timeline_agreement(table)
+    assert total == 9 + 8  # k=1 checks 9 rows, k=2 checks 8 (the last ones point past the end)
+    assert wrong == 7  # k=2 targets rows 2..9: 7 of them are Alert or Dangerous; k=1 is right
+    out = plot_true_vs_predicted(table, tmp_path / "fig13.png")
+    assert out.stat().st_size > 5_000
+
+
+def test_report_opens_with_the_safety_reviewers_section(
+    run_outputs: tuple[Path, Path], tmp_path: Path
+) -> None:
+    metrics, plots = run_outputs
+    risk = json.loads((metrics / "risk.json").read_text())
+    entry = risk["kitti"]
+    entry["change_accuracy"] = 0.61
+    entry["baselines"] = {
+        "cv": {"accuracy": 0.88, "change_accuracy": 0.42, "error": {"Dangerous": 0.2}},
+        "persistence": {"accuracy": 0.90, "change_accuracy": 0.0, "error": {"Dangerous": 0.3}},
+    }
+    entry["change_accuracy_per_horizon"] = {
+        "model": {"1": {"value": 0.7, "ci": [0.6, 0.8], "n": 40}},
+        "cv": {"1": {"value": 0.5, "ci": [0.4, 0.6], "n": 40}},
+    }
+    entry["lead_time"] = {"model": {"n_onsets": 12, "warned": 0.75, "mean_frames": 2.5,
+                                    "mean_s": 0.38}}  # fmt: skip
+    entry["views"] = {"paper": {"accuracy": 0.95, "error": {"Dangerous": 0.05}}}
+    (metrics / "risk.json").write_text(json.dumps(risk))
+    levels = {
+        "Dangerous": {"x": 6.0, "y": 0.5, "vx": -4.0, "vy": 0.0, "ttc": 1.5},
+        "Alert": {"x": 18.0, "y": 1.0, "vx": -6.0, "vy": 0.0, "ttc": 3.0},
+        "Jointly Safe": {"x": 8.0, "y": 4.0, "vx": -0.5, "vy": 0.2, "ttc": 9.5},
+        "Independently Safe": {"x": 20.0, "y": -8.0, "vx": 1.0, "vy": -1.0, "ttc": 10.0},
+    }
+    naming = {"ok": True, "missing": [], "rule": "r"}
+    clustering = {"kitti": {"k": 4, "levels": levels, "naming": naming}}
+    (metrics / "clustering.json").write_text(json.dumps(clustering))
+    (metrics / "gate.json").write_text(json.dumps({
+        "promote": False, "reason": "kitti Dangerous miss rate 0.100 >= 0.050",
+        "candidate": {"audit_id": "a1", "datasets": {"kitti": {
+            "accuracy": 0.93, "dangerous_error": 0.1, "alert_error": 0.0}}},
+        "champion": {"audit_id": "a1", "datasets": {"kitti": {
+            "accuracy": 0.94, "dangerous_error": 0.04, "alert_error": 0.01}}},
+    }))  # fmt: skip
+    _timeline(tmp_path)
+    limits = {"max_dangerous_error": 0.05, "max_alert_error": 0.15}
+    out = build_report(metrics, plots, tmp_path / "report.html", gate_limits=limits)
+    page = out.read_text()
+    first = page.index("id='safety'")
+    assert first < page.index("id='data'") < page.index("id='gate'")
+    safety = page[first : page.index("id='data'")]
+    for text in ("persistence", "constant velocity", "0.610", "0.420", "0.880", "0.900",
+                 "0.75", "paper", "on a collision course soon and close", "TTC 1.5 s",
+                 "challenger", "champion", "Dangerous &lt; 0.05", "[0.600, 0.800]"):  # fmt: skip
+        assert text in safety, text
+    assert "fig13" in safety and safety.count("data:image/png;base64,") == 1
+    assert page.count("data:image/png;base64,") == 5  # the 4 plots + Fig. 13

@@ -112,3 +112,22 @@ def _params():
     from prlp.config import ClassifierParams
 
     return ClassifierParams()
+
+
+def test_grouped_study_keeps_every_fold_and_never_splits_a_scene(
+    data: tuple[np.ndarray, np.ndarray],
+) -> None:
+    from prlp.config import ClassifierParams
+
+    x, y = data
+    groups = np.arange(len(y)) % 6  # six "scenes"
+    params = ClassifierParams(kernels=["linear"], speed_rows=1000, folds=3)
+    results, _, clf = classifier_study(x, y, params, 0, tuple("abcde"), groups=groups, repeats=2)
+    folds = results["linear"].folds
+    assert folds is not None and len(folds["values"]) == 3 * 2
+    assert results["linear"].accuracy == pytest.approx(folds["mean"])
+    assert folds["min"] <= folds["mean"] <= folds["max"]
+    assert clf.prob_a is not None  # Platt from out-of-fold decisions of the first repeat
+    # fewer scenes than folds is refused by the protocol
+    with pytest.raises(InputError, match="group"):
+        classifier_study(x, y, params, 0, tuple("abcde"), groups=np.zeros(len(y)), repeats=1)

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prlp.risk.naming import align, name_levels
+from prlp.config import NamingParams
+from prlp.risk.naming import align, check_names, name_clusters, name_levels
 
 # x, y, vx, vy, ttc of the paper's four kinds of cluster (Campus descriptions, section 3.3.3)
 PAPER = {
@@ -32,22 +33,70 @@ def test_rule_uses_ttc_first_then_range() -> None:
     assert name_levels(c) == ["Alert", "Jointly Safe", "Dangerous", "Independently Safe"]
 
 
-def test_other_k_shares_names_and_is_conservative() -> None:
+def test_other_k_names_extra_clusters_by_their_best_guarded_level() -> None:
     two = np.array([[20.0, 0, 0, 0, 10], [8.0, 0, -4, 0, 2]])
-    assert name_levels(two) == ["Jointly Safe", "Dangerous"]
+    result = name_clusters(two)
+    assert result.names == ["Independently Safe", "Dangerous"]
+    assert not result.ok and set(result.missing) == {"Alert", "Jointly Safe"}
     six = np.array(
         [
             [5.0, 0, -3, 0, 1.5],
-            [15.0, 0, -6, 0, 2.5],
+            [15.5, 0, -6, 0, 2.5],
             [25.0, 0, -9, 0, 2.8],
             [4.0, 0, 0, 0, 10],
             [12.0, 0, 0, 0, 9.8],
             [30.0, 0, 0, 0, 9.9],
         ]
     )
-    names = name_levels(six)
-    assert names[:3] == ["Dangerous", "Dangerous", "Alert"]
-    assert names[3:] == ["Jointly Safe", "Jointly Safe", "Independently Safe"]
+    result = name_clusters(six)
+    assert result.ok
+    assert result.names[:3] == ["Dangerous", "Alert", "Alert"]
+    assert result.names[3:] == ["Jointly Safe", "Jointly Safe", "Independently Safe"]
+
+
+def test_a_harmless_cluster_is_never_named_dangerous() -> None:
+    # issue 14: on KITTI the K//2 rule named a cluster at TTC 9.5 s Dangerous while the only
+    # low-TTC cluster (4.3 s, 17.5 m away) was Alert. The guarded rule says Dangerous is missing.
+    kitti = np.array(
+        [
+            [17.54, -0.6, -5.11, 0.58, 4.28],
+            [13.52, 1.26, -0.91, -1.0, 9.86],
+            [9.08, -3.34, -0.72, -0.95, 9.46],
+            [19.5, 5.3, -1.18, -0.69, 9.93],
+        ]
+    )
+    result = name_clusters(kitti)
+    assert result.names[0] == "Alert"
+    assert "Dangerous" not in result.names
+    assert not result.ok and result.missing == ["Dangerous"]
+    assert "TTC <= 6 s" in result.rule
+
+
+def test_no_low_ttc_cluster_means_no_risky_level() -> None:
+    calm = np.array(
+        [
+            [5.0, 1, -0.5, 0, 9.0],
+            [8.0, -2, -0.4, 0, 9.5],
+            [20.0, 4, 0.5, 1, 10],
+            [25, -3, 1, -1, 10],
+        ]
+    )
+    result = name_clusters(calm)
+    assert result.missing == ["Dangerous", "Alert"]
+    assert set(result.names) <= {"Jointly Safe", "Independently Safe"}
+
+
+def test_thresholds_come_from_the_params() -> None:
+    centroids = np.array(list(PAPER.values()))
+    assert name_clusters(centroids).ok
+    # with "close" meaning 4 m, nothing is close: Dangerous and Jointly Safe cannot be given
+    strict = name_clusters(centroids, NamingParams(near_m=4.0))
+    assert set(strict.missing) == {"Dangerous", "Jointly Safe"}
+    # a cluster whose copied name no longer passes its guard does not make the level present
+    assert check_names(centroids, list(PAPER), NamingParams(ttc_low_s=1.0, ttc_high_s=1.0)) == [
+        "Dangerous",
+        "Alert",
+    ]
 
 
 def test_rejects_wrong_shape() -> None:

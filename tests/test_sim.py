@@ -14,6 +14,7 @@ from prlp.bags.write import FORMATS, bag_target
 from prlp.errors import InputError
 from prlp.schema import validate
 from prlp.sim import lidar
+from prlp.sim.agents import EgoPlan, PedPlan
 from prlp.sim.drive import DriveOptions, truth_path, write_drive
 from prlp.sim.world import MANEUVERS, scenario_world, tracks_world
 
@@ -263,3 +264,150 @@ def test_replay_of_real_kitti_tracks(shared_data: Path, tmp_path: Path) -> None:
     np.testing.assert_allclose(both["x"], both["x_src"], atol=1e-6)
     np.testing.assert_allclose(both["y"], both["y_src"], atol=1e-6)
     assert both["visible"].mean() > 0.5  # KITTI labels only pedestrians in the camera view
+
+
+# --------------------------------------------------------------- interactive pedestrians (agents)
+
+
+def _straight_ego(v: float, courtesy: float) -> EgoPlan:
+    from prlp.sim.scenes import route
+
+    return EgoPlan(path=route("straight", 100.0), v_des=v, courtesy=courtesy, v0=v)
+
+
+def _kerb_crosser(gap_s: float = 4.0, speed: float = 1.4, approach_m: float = 4.0) -> PedPlan:
+    """A pedestrian ``approach_m`` before the kerb at x = 40 m, to cross the ego road."""
+    from prlp.sim.scenes import conflict, route
+
+    a, b = np.array([40.0, 4.5]), np.array([40.0, -4.5])
+    return PedPlan(
+        waypoints=np.array([[40.0 - approach_m, 4.5], a, b, [30.0, -4.5]]),
+        t_start=0.0,
+        speed=speed,
+        cross=1,
+        conflict_s=conflict(route("straight", 100.0), a, b),
+        gap_s=gap_s,
+    )
+
+
+def _speed(xy: np.ndarray) -> np.ndarray:
+    from prlp.sim.agents import STEP
+
+    return np.r_[np.nan, np.hypot(*np.diff(xy, axis=0).T) / STEP]
+
+
+def test_pedestrian_waits_at_the_kerb_for_a_vehicle_that_does_not_yield() -> None:
+    from prlp.sim.agents import FRONT, simulate
+
+    t, ego, peds = simulate(_straight_ego(8.0, courtesy=0.0), [_kerb_crosser()], 12.0,
+                            np.random.default_rng(0))  # fmt: skip
+    y = peds[:, 0, 1]
+    passed = np.flatnonzero(ego[:, 0] + FRONT > 40.0)[0]  # the ego's front reaches x = 40
+    on_road = np.flatnonzero(y < 3.5)
+    assert ego[passed, 3] > 6.0  # it did not brake for the waiting pedestrian
+    assert on_road[0] > passed - 5  # the pedestrian stepped on the road only as it passed
+    waiting = (t > 3.5) & (t < t[passed])
+    assert np.nanmax(_speed(peds[:, 0])[waiting]) < 0.7  # stood at the kerb meanwhile
+    assert np.nanmin(y) < -4.0  # then crossed
+
+
+def test_vehicle_yields_to_a_waiting_pedestrian_who_then_crosses_first() -> None:
+    from prlp.sim.agents import FRONT, simulate
+
+    _, ego, peds = simulate(_straight_ego(8.0, courtesy=1.0), [_kerb_crosser(gap_s=6.0)], 20.0,
+                            np.random.default_rng(0))  # fmt: skip
+    crossed = np.flatnonzero(peds[:, 0, 1] < -3.5)[0]
+    assert ego[crossed, 0] + FRONT < 40.0  # the pedestrian was across before the ego got there
+    assert ego[:crossed, 3].min() < 1.0  # the ego braked to (nearly) a stop
+    assert ego[-1, 3] > 2.0  # and drove on afterwards
+
+
+def test_pedestrian_on_the_road_hurries_when_the_vehicle_comes() -> None:
+    from prlp.sim.agents import simulate
+
+    # starts crossing (ego far, gap accepted), the ego is fast and does not yield
+    plan = _kerb_crosser(gap_s=2.0, approach_m=0.2)  # at the kerb: the ego is 3.6 s away
+    _, _, peds = simulate(_straight_ego(10.0, courtesy=0.0), [plan], 8.0,
+                            np.random.default_rng(0))  # fmt: skip
+    crossing = (peds[:, 0, 1] < 4.0) & (peds[:, 0, 1] > -4.0)
+    assert crossing.any()
+    assert np.nanmax(_speed(peds[:, 0])[crossing]) > 1.2 * plan.speed
+
+
+def test_vehicle_stops_for_a_pedestrian_standing_in_its_lane() -> None:
+    from prlp.sim.agents import FRONT, simulate
+
+    stand = PedPlan(waypoints=np.array([[30.0, -1.75], [31.0, -1.75], [32.0, -1.75]]),
+                    t_start=0.0, speed=0.05)  # fmt: skip
+    _, ego, _ = simulate(_straight_ego(8.0, 0.5), [stand], 15.0, np.random.default_rng(0))
+    assert ego[:, 0].max() + FRONT < 30.0  # never ran into it
+    assert ego[-1, 3] < 0.2
+
+
+def test_fleet_tracks_are_valid_deterministic_and_interacting() -> None:
+    from prlp.config import FeatureParams
+    from prlp.features.pipeline import build_features
+    from prlp.sim.fleet import fleet_tracks
+
+    a = fleet_tracks(2, seed=7, duration_s=20.0)
+    b = fleet_tracks(2, seed=7, duration_s=20.0)
+    pd.testing.assert_frame_equal(a, b)
+    validate(a, "tracks")
+    assert set(a["scene"]) == {"history_0000_urban", "history_0001_campus"}
+    assert (np.hypot(a["x"], a["y"]) <= 25.0 + 0.2).all()
+    features, summary = build_features(a, FeatureParams())
+    assert summary.tracks >= 4  # pedestrians that interact with the ego vehicle
+    assert features["ttc"].min() < 4.0
+
+
+@pytest.mark.parametrize("kind", ["urban", "campus"])
+def test_interactive_scenes_record_as_bags(tmp_path: Path, kind: str) -> None:
+    bag = write_drive(tmp_path / f"{kind}.mcap", kind, "mcap", seed=3, duration_s=1.0)
+    truth = pd.read_parquet(truth_path(bag))
+    assert len(truth) and truth["frame"].max() == 9
+    world = scenario_world(kind, 3, 1.0)
+    assert world.peds.shape[1] >= 5 and world.boxes
+
+
+def test_unknown_scene_kind_or_maneuver_is_an_input_error() -> None:
+    from prlp.sim.fleet import scene_world
+
+    with pytest.raises(InputError, match="scene kind"):
+        scene_world("beach", 0, 5.0)
+    with pytest.raises(InputError, match="maneuver"):
+        scene_world("urban", 0, 5.0, maneuver="u_turn")
+
+
+@pytest.mark.shared_data
+def test_synthetic_motion_sits_within_the_range_of_the_real_datasets(shared_data: Path) -> None:
+    """Speed, acceleration and TTC distributions of the fleet against KITTI, VCI-DUT, CITR.
+
+    Each statistic (10th/50th/90th percentile of the walking speed, the speed and acceleration
+    relative to the vehicle, the TTC of closing states, the share of closing states) of the
+    synthetic features must lie between the smallest and largest of the real datasets' (10 %
+    slack). Known miss, asserted as such so that it is not forgotten: the 10th percentile of
+    the relative speed is low (stopped vehicle behind a slow pedestrian is commoner in the
+    simulation than in the recordings).
+    """
+    from conftest import shared_subdir
+
+    from prlp.config import FeatureParams, ImportParams
+    from prlp.datasets import load_kitti, load_vci
+    from prlp.features.pipeline import compute_features
+    from prlp.sim.calibration import motion_stats, within_range
+    from prlp.sim.fleet import fleet_tracks
+
+    fp, ip = FeatureParams(), ImportParams()
+    real = {
+        "kitti": load_kitti(shared_subdir(shared_data, "kitti-tracking"), ip),
+        "vci-dut": load_vci(shared_subdir(shared_data, "vci-dut"), ip, "vci-dut"),
+        "vci-citr": load_vci(shared_subdir(shared_data, "vci-citr"), ip, "vci-citr"),
+    }
+    real_stats = {k: motion_stats(compute_features(v, fp), fp.fps) for k, v in real.items()}
+    synthetic = motion_stats(compute_features(fleet_tracks(24, 1000, 30.0), fp), fp.fps)
+    rows = within_range(synthetic, real_stats, slack=0.1)
+    known = {"rel_speed.q10"}
+    misses = {k: v for k, v in rows.items() if not v[3] and k not in known}
+    assert not misses, misses
+    value, low, _, _ = rows["rel_speed.q10"]
+    assert value > 0.7 * low

@@ -1,4 +1,7 @@
-"""Windows, grouped folds and the constant-velocity baseline (numpy only, no torch)."""
+"""Windows (over the shared history builder), grouped folds and the constant-velocity baseline.
+
+numpy only, no torch.
+"""
 
 from __future__ import annotations
 
@@ -10,24 +13,20 @@ import pandas as pd
 import pytest
 from trajectory_fixtures import FPS, synthetic_features
 
-from prlp.errors import InputError
-from prlp.trajectory import (
-    ConstantVelocityPredictor,
-    group_folds,
-    input_columns,
-    make_windows,
-    track_arrays,
-)
+from prlp.protocol import grouped_folds
+from prlp.trajectory import ConstantVelocityPredictor, build_windows, input_columns
 
 
-def _track(n: int, track_id: str = "a", t0: float = 0.0) -> pd.DataFrame:
+def _track(n: int, track_id: str = "a", t0: float = 0.0, scene: str = "s") -> pd.DataFrame:
     t = t0 + np.arange(n) / FPS
-    return pd.DataFrame({"track_id": track_id, "t": t, "x": np.arange(n, dtype=float), "y": 0.0})
+    x = np.arange(n, dtype=float)
+    return pd.DataFrame(
+        {"scene": scene, "track_id": track_id, "frame": np.arange(n), "t": t, "x": x, "y": 0.0}
+    ).assign(x_c=x + 100.0, y_c=-1.0)  # distinct causal columns: which view fills the inputs
 
 
 def test_window_count_shapes_and_content() -> None:
-    groups, arrays = track_arrays(_track(12), ("x", "y"))
-    w = make_windows(groups, arrays, t_pred=3, min_obs=4, max_obs=6)
+    w = build_windows(_track(12), ("x", "y"), t_pred=3, min_obs=4, max_obs=6, view="paper")
     # t from the 4th frame (index 3) to the last leaving 3 frames (index 8): 6 windows
     assert len(w) == 6
     assert w.history.shape == (6, 6, 2) and w.future.shape == (6, 3, 2)
@@ -41,52 +40,56 @@ def test_window_count_shapes_and_content() -> None:
     assert [h.shape[0] for h in w.histories()] == [4, 5, 6, 6, 6, 6]
 
 
+def test_runtime_view_reads_causal_inputs_but_whole_track_truth() -> None:
+    w = build_windows(_track(12), ("x", "y"), t_pred=3, min_obs=4, max_obs=6)
+    assert w.history[0, :, 0].tolist() == [100, 100, 100, 101, 102, 103]
+    assert (w.history[..., 1] == -1.0).all()
+    assert w.future[0, :, 0].tolist() == [4, 5, 6]  # truth: the whole-track columns
+
+
 def test_short_tracks_give_no_window_and_gaps_split_tracks() -> None:
     table = pd.concat([_track(5, "short"), _track(10, "gap"), _track(10, "gap", t0=10.0)])
-    groups, arrays = track_arrays(table, ("x", "y"))
-    assert groups == ["gap", "gap", "short"]
-    assert [len(a) for a in arrays] == [10, 10, 5]
-    w = make_windows(groups, arrays, t_pred=2, min_obs=4, max_obs=8)
+    w = build_windows(table, ("x", "y"), t_pred=2, min_obs=4, max_obs=8, group_by="track")
     assert set(w.groups) == {"gap"}  # 5 frames < 4 observed + 2 predicted
-    assert len(w) == 2 * (10 - 2 - 4 + 1)
+    assert len(w) == 2 * (10 - 2 - 4 + 1)  # no window crosses the gap
+    assert (np.diff(w.future[:, :, 0], axis=1) == 1).all()
 
 
-def test_split_suffix_keeps_pieces_of_one_pedestrian_in_one_group() -> None:
-    table = pd.concat([_track(10, "ped1#1"), _track(10, "ped1#2", t0=10.0), _track(10, "ped2")])
-    groups, _ = track_arrays(table, ("x", "y"))
-    assert groups == ["ped1", "ped1", "ped2"]
+def test_groups_scene_by_default_track_on_request() -> None:
+    table = pd.concat(
+        [_track(10, "ped1#1"), _track(10, "ped1#2", t0=10.0), _track(10, "ped2", scene="z")]
+    )
+    by_track = build_windows(table, ("x", "y"), 2, 4, 8, group_by="track")
+    assert sorted(set(by_track.groups)) == ["ped1", "ped2"]
+    by_scene = build_windows(table, ("x", "y"), 2, 4, 8)
+    assert sorted(set(by_scene.groups)) == ["|s", "|z"]
 
 
-def test_folds_are_grouped_complete_and_seeded() -> None:
+def test_groups_agree_across_horizons() -> None:
     f = synthetic_features(n_tracks=23, seed=1)
-    groups, arrays = track_arrays(f, ("x", "y"))
-    w = make_windows(groups, arrays, t_pred=5, min_obs=4, max_obs=10)
-    splits = list(group_folds(w.groups, folds=5, repeats=2, seed=3))
+    short = build_windows(f, ("x", "y"), 1, 4, 10)
+    long = build_windows(f, ("x", "y"), 8, 4, 10)
+    assert set(long.groups) <= set(short.groups)
+
+
+def test_folds_over_windows_are_grouped_complete_and_seeded() -> None:
+    f = synthetic_features(n_tracks=23, seed=1)
+    w = build_windows(f, ("x", "y"), t_pred=5, min_obs=4, max_obs=10, group_by="track")
+    splits = list(grouped_folds(w.groups, folds=5, repeats=2, seed=3))
     assert len(splits) == 10
     for rep in (0, 1):
-        tests = [test for r, _, _, test in splits if r == rep]
+        tests = [s.test for s in splits if s.repeat == rep]
         assert np.array_equal(np.sort(np.concatenate(tests)), np.arange(len(w)))  # a partition
-    for _, _, train, test in splits:
-        assert not set(w.groups[train]) & set(w.groups[test])  # no test track in training
-        assert len(test) > 0.1 * len(w)  # balanced
-    again = list(group_folds(w.groups, folds=5, repeats=2, seed=3))
-    assert all(np.array_equal(a[3], b[3]) for a, b in zip(splits, again, strict=True))
-    first = {tuple(sorted(set(w.groups[s[3]]))) for s in splits[:5]}
-    second = {tuple(sorted(set(w.groups[s[3]]))) for s in splits[5:]}
-    assert first != second  # repeats reshuffle the tracks
-
-
-def test_too_few_tracks_for_the_folds() -> None:
-    with pytest.raises(InputError, match="need >= 5 folds"):
-        list(group_folds(np.array(["a", "b", "a"], dtype=object), 5, 1, 0))
+    for s in splits:
+        assert not set(w.groups[s.train]) & set(w.groups[s.test])  # no test track in training
+        assert len(s.test) > 0.1 * len(w)  # balanced
 
 
 def test_constant_velocity_is_exact_on_a_straight_constant_speed_track() -> None:
     t = np.arange(20) / FPS
     x, y = 25.0 - 4.2 * t, -3.0 + 1.1 * t
-    table = pd.DataFrame({"track_id": "a", "t": t, "x": x, "y": y})
-    groups, arrays = track_arrays(table, ("x", "y"))
-    w = make_windows(groups, arrays, t_pred=8, min_obs=4, max_obs=12)
+    table = pd.DataFrame({"scene": "s", "track_id": "a", "t": t, "x": x, "y": y})
+    w = build_windows(table, ("x", "y"), t_pred=8, min_obs=4, max_obs=12, view="paper")
     cv = ConstantVelocityPredictor(t_pred=8, fps=FPS)
     pred = cv.predict(w.histories())
     assert pred.shape == (len(w), 8, 2)
@@ -111,19 +114,3 @@ def test_importing_the_package_and_baseline_does_not_import_torch() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
-
-
-def test_clip_groups_join_the_views_of_one_recording() -> None:
-    parts = []
-    for scene, tid in (
-        ("dut/c1/veh1", "a"),
-        ("dut/c1/veh2", "b"),
-        ("dut/c2/veh1", "c"),
-        ("0007", "d"),
-    ):
-        part = _track(10, tid)
-        part["scene"] = scene
-        parts.append(part)
-    table = pd.concat(parts)
-    groups, _ = track_arrays(table, ("x", "y"), group_by="clip")
-    assert groups == ["dut/c1", "dut/c1", "dut/c2", "0007"]

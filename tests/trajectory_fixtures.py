@@ -5,17 +5,26 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from prlp.features.causal import with_causal_columns
+
 FPS = 6.5
 
 
 def synthetic_features(
-    n_tracks: int = 30, length: int = 30, seed: int = 0, noise: float = 0.0, turn: float = 0.3
+    n_tracks: int = 30,
+    length: int = 30,
+    seed: int = 0,
+    noise: float = 0.0,
+    turn: float = 0.3,
+    scenes: int = 6,
 ) -> pd.DataFrame:
     """Tracks of an ego vehicle driving at 3–6 m/s past pedestrians that walk and turn.
 
     Relative motion in the vehicle frame is the pedestrian velocity minus the ego speed along x;
     pedestrians turn at a constant rate (``turn`` rad/s, random sign), so constant velocity is
-    not exact and something is there to learn.
+    not exact and something is there to learn. Track ``i`` is in scene ``s{i % scenes}``. The
+    runtime-view columns ``x_c, y_c, vx_c, vy_c, ttc_c`` are the causal filter of the (noisy)
+    positions (:func:`prlp.features.causal.with_causal_columns`).
     """
     rng = np.random.default_rng(seed)
     dt = 1.0 / FPS
@@ -36,7 +45,7 @@ def synthetic_features(
             pd.DataFrame(
                 {
                     "dataset": "synthetic",
-                    "scene": f"s{i % 3}",
+                    "scene": f"s{i % scenes}",
                     "track_id": f"p{i}",
                     "frame": np.arange(n, dtype=np.int64),
                     "t": t,
@@ -51,4 +60,5 @@ def synthetic_features(
                 }
             )
         )
-    return pd.concat(rows, ignore_index=True)
+    # Runtime-view columns: the past-only filter of the same (raw) positions.
+    return with_causal_columns(pd.concat(rows, ignore_index=True), 1.0, 10.0, fps=FPS)

@@ -9,7 +9,10 @@ Modules, in data-flow order:
 * :mod:`~prlp.bags.ego`: ego motion from odometry or GPS + IMU (:func:`read_ego_motion`).
 * :mod:`~prlp.bags.stream`: :func:`iter_frames`, the time-aligned :class:`SensorFrame` stream.
 * :mod:`~prlp.bags.frames`: the frame contract with perception.
-* :mod:`~prlp.bags.ingest`: :func:`ingest_bag` (pure, per bag) and :func:`ingest_bags` (manifest).
+* :mod:`~prlp.bags.integrity`: mcap CRCs and JPEG structure (corrupt bytes are bad input).
+* :mod:`~prlp.bags.ingest`: :func:`ingest_bag` (pure, per bag) and :func:`ingest_bags` (a store).
+* :mod:`~prlp.bags.partitions`: the per-bag tracks partitions + manifest, and
+  :func:`~prlp.bags.partitions.collect_tracks` (what the pipeline reads).
 * :mod:`~prlp.bags.write`, :mod:`~prlp.bags.msgs`, :mod:`~prlp.bags.fixtures`: writing bags in
   the three formats (used by the simulator and the tests).
 """

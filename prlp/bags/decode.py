@@ -109,6 +109,12 @@ def image_bgr(message: Any, compressed: bool) -> np.ndarray:
 
     data = np.asarray(message.data, dtype=np.uint8)
     if compressed:
+        if data.size >= 2 and data[0] == 0xFF and data[1] == 0xD8:
+            from prlp.bags.integrity import jpeg_problem
+
+            problem = jpeg_problem(data.tobytes())
+            if problem is not None:
+                raise ValueError(f"CompressedImage ({message.format}) is corrupt: {problem}")
         img = cv2.imdecode(data, cv2.IMREAD_COLOR)
         if img is None:
             raise ValueError(f"CompressedImage ({message.format}) cannot be decoded")

@@ -19,6 +19,9 @@ from prlp.bags.reader import open_bag, read_messages, topic_types
 from prlp.bags.sensors import Sensors, autodetect
 from prlp.errors import BagError, located
 
+MAX_EGO_SPEED_MPS = 100.0
+"""An ego speed beyond this (360 km/h) is corrupt data, not a drive."""
+
 EGO_COLUMNS = ("stamp_ns", "t", "x", "y", "yaw", "speed", "yaw_rate")
 _EARTH_RADIUS_M = 6_378_137.0
 
@@ -104,7 +107,8 @@ def ego_from_reader(reader: Any, bag: str | Path, sensors: Sensors) -> pd.DataFr
         table = _odometry_table(ms)
         topic = sensors.odometry
     elif sensors.gps is not None:
-        fixes, imus = [], []
+        fixes: list[Any] = []
+        imus: list[Any] = []
         for topic_, _, _, m in read_messages(reader, bag, [sensors.gps, sensors.imu or ""]):
             (fixes if topic_ == sensors.gps else imus).append(m)
         try:
@@ -122,6 +126,16 @@ def ego_from_reader(reader: Any, bag: str | Path, sensors: Sensors) -> pd.DataFr
     values = table[["x", "y", "yaw", "speed", "yaw_rate"]].to_numpy(dtype=float)
     if not np.isfinite(values).all():
         raise BagError(located(bag, f"ego topic {topic} has NaN/inf poses or twists"))
+    fast = np.abs(values[:, 3]) > MAX_EGO_SPEED_MPS
+    if fast.any():
+        first = float(values[int(np.flatnonzero(fast)[0]), 3])
+        raise BagError(
+            located(
+                bag,
+                f"ego topic {topic}: implausible speed {first:.3g} m/s "
+                f"({int(fast.sum())} message(s) beyond {MAX_EGO_SPEED_MPS:g} m/s)",
+            )
+        )
     table.insert(1, "t", (table["stamp_ns"] - table["stamp_ns"].iloc[0]) / 1e9)
     return table[list(EGO_COLUMNS)]
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -182,7 +183,7 @@ def make_bag(
 
 def _write_gps(bag: BagWriter, stamp: int, t: float) -> None:
     """A NavSatFix moving 2 m/s north-east-ish plus an Imu with yaw 0.1 t."""
-    types = bag.store.types
+    types: Any = bag.store.types  # rosbags' generated message classes
     lat0, lon0 = 42.0, -71.0
     north, east = 2.0 * t * np.sin(0.3), 2.0 * t * np.cos(0.3)
     status = types["sensor_msgs/msg/NavSatStatus"](status=0, service=1)
@@ -233,3 +234,68 @@ def fixed_track_perceive(frames, params, *, scene: str, dataset: str):
         for frame in frames
     ]
     return pd.DataFrame(rows)
+
+
+def record_mcap_crcs(bag: str | Path) -> Path:
+    """Fill in the CRCs of an mcap bag's chunks, data section and summary, in place.
+
+    rosbags' writer records every CRC as 0 ("not recorded"); the ROS 2 mcap plugin records
+    them. This turns a rosbags-written mcap into one with checksums, as a real recorder writes.
+
+    Args:
+        bag: A ROS 2 mcap bag folder or ``.mcap`` file (uncompressed or lz4/zstd chunks).
+
+    Returns:
+        The bag.
+    """
+    import struct
+    import zlib
+
+    from prlp.bags.integrity import _decompress, mcap_files
+
+    for file in mcap_files(bag):
+        data = bytearray(file.read_bytes())
+        pos = 8
+        while pos + 9 <= len(data):
+            op = data[pos]
+            (length,) = struct.unpack_from("<Q", data, pos + 1)
+            body = pos + 9
+            if op == 0x06:  # chunk: start, end, uncompressed size, crc, compression, records
+                (size,) = struct.unpack_from("<Q", data, body + 16)
+                (name_len,) = struct.unpack_from("<I", data, body + 28)
+                compression = bytes(data[body + 32 : body + 32 + name_len]).decode()
+                at = body + 32 + name_len
+                (records_len,) = struct.unpack_from("<Q", data, at)
+                records = _decompress(bytes(data[at + 8 : at + 8 + records_len]), compression, size)
+                struct.pack_into("<I", data, body + 24, zlib.crc32(records))
+            elif op == 0x0F:  # data end: CRC of everything before it
+                struct.pack_into("<I", data, body, zlib.crc32(bytes(data[:pos])))
+            elif op == 0x02:  # footer: summary CRC from the summary start to this field
+                (summary_start,) = struct.unpack_from("<Q", data, body)
+                begin = summary_start or pos
+                struct.pack_into("<I", data, body + 16, zlib.crc32(bytes(data[begin : body + 16])))
+                break
+            pos = body + length
+        file.write_bytes(bytes(data))
+    return Path(bag)
+
+
+def flip_bytes(bag: str | Path, n: int = 2000, seed: int = 0) -> Path:
+    """Flip (XOR with a random non-zero byte) ``n`` bytes in the middle of a bag's storage file.
+
+    Returns:
+        The damaged storage file.
+    """
+    bag = Path(bag)
+    files = (
+        [bag]
+        if bag.is_file()
+        else sorted(p for p in bag.iterdir() if p.suffix in (".mcap", ".db3"))
+    )
+    file = files[0]
+    data = np.frombuffer(file.read_bytes(), np.uint8).copy()
+    rng = np.random.default_rng(seed)
+    start = max(0, len(data) // 2 - n // 2)
+    data[start : start + n] ^= rng.integers(1, 256, min(n, len(data) - start), dtype=np.uint8)
+    file.write_bytes(data.tobytes())
+    return file

@@ -1,27 +1,35 @@
-"""Ingest drive bags: read → perceive → tracks, with a manifest row per bag.
+"""Ingest drive bags: read → perceive → tracks, one manifest row and one partition per bag.
 
 :func:`ingest_bag` is a pure per-bag function (no output files) returning an
-:class:`IngestResult`: the bag's tracks and its manifest row. A bad bag never raises: its
-result has ``status == "failed"`` and an error naming the bag and the problem (call
-:meth:`IngestResult.raise_for_status` to get the :class:`~prlp.errors.BagError`). This is what
-the Prefect flow maps over bags concurrently and uses to quarantine failures.
+:class:`IngestResult`: the bag's tracks and its manifest row. Only **bad input** is quarantined:
+a :class:`~prlp.errors.BagError` (truncated or corrupt bag, decode error, missing topic,
+implausible data) gives ``status == "quarantined"`` with the error, and the exception object
+itself travels in :attr:`IngestResult.error`. Anything else (a bug, a full disk, a network
+hiccup) raises: the run fails loudly and the bag is retried next time.
 
-:func:`ingest_bags` runs it over many bags with a progress bar and writes
-``OUTDIR/tracks.parquet`` (the good bags' tracks, atomically), ``OUTDIR/manifest.parquet`` and
-``OUTDIR/manifest.json`` (one row per bag, failed ones included).
+:func:`ingest_bags` is what ``prlp ingest`` and the ingest flow share: under the lock of a
+:class:`~prlp.bags.partitions.PartitionStore` it skips bags whose id and ingest key are already
+in the manifest, writes one partition per new good bag and commits the manifest once.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from prlp.bags.frames import SensorFrame
-from prlp.errors import BagError, ConfigError, PRLPError, located
+from prlp.bags.partitions import (
+    INGESTED,
+    QUARANTINED,
+    PartitionStore,
+    ingest_key,
+    scene_id,
+    scene_name,
+)
+from prlp.errors import BagError, InputError, PRLPError, located
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -29,73 +37,85 @@ if TYPE_CHECKING:
     from prlp.bags.sensors import Sensors
     from prlp.config import IngestParams
 
+__all__ = [
+    "IngestResult",
+    "Manifest",
+    "ManifestRow",
+    "Perceive",
+    "ingest_bag",
+    "ingest_bags",
+    "scene_name",
+]
+
 Perceive = Callable[..., "pd.DataFrame"]
-
-MANIFEST_COLUMNS = (
-    "bag_id",
-    "path",
-    "scene",
-    "format",
-    "start_ns",
-    "duration_s",
-    "message_counts",
-    "status",
-    "error",
-    "n_frames",
-    "n_tracks",
-    "n_rows",
-    "dropped_points",
-)
-
-
-def scene_name(path: str | Path) -> str:
-    """Scene name of a bag: its file or folder name without the format suffix."""
-    name = Path(path).name
-    for suffix in (".bag", ".mcap", ".sqlite3", ".db3"):
-        if name.endswith(suffix) and len(name) > len(suffix):
-            return name[: -len(suffix)]
-    return name
 
 
 @dataclass
 class ManifestRow:
-    """What the manifest records about one bag.
+    """What the manifest records about one bag (columns of :data:`prlp.schema.MANIFEST`).
 
     Attributes:
-        bag_id: Content hash (``sha256:...``) of the bag's files; empty if unreadable.
-        path: The bag path as given.
-        scene: Scene name of its tracks.
-        format: ``ros1``, ``sqlite3``, ``mcap`` (or empty when not a bag).
+        bag_id: Content hash (``sha256:...``) of the bag's files.
+        name: The bag's file or folder name.
+        scene: Scene id of its tracks (``<stem>-<8 hex>``).
+        status: ``ingested`` or ``quarantined``.
+        error: Why it was quarantined (names the bag and the problem); None when ingested.
+        error_type: Class name of that error (``BagError``); None when ingested.
+        path: Where the bag is (as given to ``prlp ingest``; project-relative in the flow).
+        format: ``ros1``, ``sqlite3``, ``mcap`` (empty when not a bag).
         start_ns: First message log time (ns), or -1.
-        duration_s: Span of the messages (s), or NaN.
+        duration_s: Span of the messages (s), or None.
         message_counts: Topic → message count.
-        status: ``ok`` or ``failed``.
-        error: Why it failed (names the bag and the problem); empty when ok.
-        n_frames: Sensor frames read.
-        n_tracks: Distinct pedestrian tracks.
-        n_rows: Track rows.
+        frames: Sensor frames read.
+        tracks: Distinct pedestrian tracks.
+        rows: Track rows.
         dropped_points: NaN/inf LiDAR points dropped.
+        ingest_key: :func:`~prlp.bags.partitions.ingest_key` of the run that read it.
+        partition: Its tracks partition, relative to the store (None when it has no tracks).
     """
 
     bag_id: str
-    path: str
+    name: str
     scene: str
+    status: str = INGESTED
+    error: str | None = None
+    error_type: str | None = None
+    path: str = ""
     format: str = ""
     start_ns: int = -1
-    duration_s: float = float("nan")
+    duration_s: float | None = None
     message_counts: dict[str, int] = field(default_factory=dict)
-    status: str = "ok"
-    error: str = ""
-    n_frames: int = 0
-    n_tracks: int = 0
-    n_rows: int = 0
+    frames: int = 0
+    tracks: int = 0
+    rows: int = 0
     dropped_points: int = 0
+    ingest_key: str = ""
+    partition: str | None = None
 
     def record(self) -> dict[str, Any]:
-        """A flat record (``message_counts`` as a sorted JSON string) for tables."""
+        """A flat record (``message_counts`` as a sorted JSON string) for the manifest table."""
         out = asdict(self)
         out["message_counts"] = json.dumps(self.message_counts, sort_keys=True)
+        if out["duration_s"] is not None and out["duration_s"] != out["duration_s"]:
+            out["duration_s"] = None  # NaN
         return out
+
+    @classmethod
+    def from_record(cls, rec: dict[str, Any]) -> ManifestRow:
+        """A row back from a manifest record."""
+        import pandas as pd
+
+        values: dict[str, Any] = {}
+        for name in cls.__dataclass_fields__:
+            value = rec.get(name)
+            if not isinstance(value, str | dict) and value is not None and pd.isna(value):
+                value = None
+            values[name] = value
+        counts = values["message_counts"]
+        values["message_counts"] = json.loads(counts) if isinstance(counts, str) else {}
+        for name in ("start_ns", "frames", "tracks", "rows", "dropped_points"):
+            values[name] = int(values[name]) if values[name] is not None else 0
+        return cls(**values)
 
 
 @dataclass
@@ -104,21 +124,23 @@ class IngestResult:
 
     Attributes:
         row: Its manifest row.
-        tracks: Its tracks (TRACKS schema plus ``bag_id``); empty when failed or no pedestrian.
+        tracks: Its tracks (TRACKS schema plus ``bag_id``); empty when quarantined.
+        error: The :class:`BagError` that quarantined it (None when ingested).
     """
 
     row: ManifestRow
     tracks: pd.DataFrame
+    error: BagError | None = None
 
     @property
     def ok(self) -> bool:
         """Whether the bag was ingested."""
-        return self.row.status == "ok"
+        return self.row.status == INGESTED
 
     def raise_for_status(self) -> IngestResult:
-        """Return self if ok, else raise the bag's :class:`BagError`."""
-        if not self.ok:
-            raise BagError(self.row.error)
+        """Return self if ingested, else raise the bag's :class:`BagError` (the same object)."""
+        if self.error is not None:
+            raise self.error
         return self
 
 
@@ -157,9 +179,10 @@ def ingest_bag(
     *,
     dataset: str = "bags",
     scene: str | None = None,
+    bag_id: str | None = None,
     on_frame: Callable[[int], None] | None = None,
 ) -> IngestResult:
-    """Ingest one bag: hash it, read its frames, perceive pedestrians, validate the tracks.
+    """Ingest one bag: hash it, check it, read its frames, perceive pedestrians, validate.
 
     Args:
         path: ROS 1 ``.bag`` file or ROS 2 bag directory.
@@ -168,17 +191,20 @@ def ingest_bag(
         perceive: ``perceive(frames, params, *, scene, dataset) -> tracks``; default
             :func:`prlp.perception.pipeline.perceive`.
         dataset: ``dataset`` value of the tracks.
-        scene: Scene name (default: :func:`scene_name` of the path).
+        scene: Scene id (default: :func:`~prlp.bags.partitions.scene_id` of path and bag id).
+        bag_id: The bag's content hash when already known (else it is computed).
         on_frame: Called with each frame index as it is read (progress).
 
     Returns:
-        The result; never raises for a bad bag (``status == "failed"`` with the error). An
-        unexpected exception is recorded the same way, as ``"<bag>: <Type>: <message>"``.
+        The result. A bad bag (:class:`BagError`) does not raise: ``status == "quarantined"``.
 
     Raises:
         ConfigError: The sensors file is invalid (a configuration problem, not a bad bag).
+        Exception: Anything that is not a problem of the bag (a bug, an I/O error) propagates.
     """
-    from prlp.bags.reader import bag_format, bag_id, info_of, open_bag
+    from prlp.bags.integrity import check_integrity
+    from prlp.bags.reader import bag_format, info_of, open_bag
+    from prlp.bags.reader import bag_id as content_id
     from prlp.bags.stream import FrameStats, iter_frames
     from prlp.schema import empty, validate
 
@@ -188,12 +214,17 @@ def ingest_bag(
         params = IngestParams()
     sensors = _resolve_sensors(sensors)
     path = Path(path)
-    row = ManifestRow(bag_id="", path=str(path), scene=scene or scene_name(path))
+    row = ManifestRow(bag_id=bag_id or "", name=path.name, scene=scene or "", path=str(path))
     stats = FrameStats()
     tracks = empty("tracks")
+    error: BagError | None = None
     try:
+        if not path.exists():
+            raise BagError(located(path, "no such bag"))
+        row.bag_id = row.bag_id or content_id(path)
+        row.scene = row.scene or scene_id(path, row.bag_id)
         row.format = bag_format(path)
-        row.bag_id = bag_id(path)
+        check_integrity(path, row.format)
         with open_bag(path) as reader:
             info = info_of(reader, path)
         row.start_ns, row.duration_s = info.start_ns, info.duration_s
@@ -203,58 +234,57 @@ def ingest_bag(
             sensors,
             sync_tolerance_s=params.sync_tolerance_s,
             ego_max_gap_s=params.ego_max_gap_s,
+            max_coordinate_m=params.max_coordinate_m,
             stats=stats,
         )
         run = perceive or _default_perceive()
         tracks = run(_counting(frames, on_frame), params, scene=row.scene, dataset=dataset)
         if len(tracks):
             tracks = validate(tracks, "tracks", source=path)
-        tracks = tracks.assign(bag_id=row.bag_id)
-    except ConfigError:
-        raise
-    except Exception as exc:  # a bad bag must not stop the others: record it as failed
-        message = str(exc) if isinstance(exc, PRLPError) else f"{type(exc).__name__}: {exc}"
-        row.status = "failed"
-        row.error = message if str(path) in message else located(path, message)
-        tracks = empty("tracks").assign(bag_id=row.bag_id)
-    row.n_frames = stats.n_frames
+    except BagError as exc:  # the bag's fault: quarantine it, the others go on
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else "unusable bag"
+        error = exc if str(path) in message else type(exc)(located(path, message))
+        row.status, row.error, row.error_type = QUARANTINED, str(error), type(exc).__name__
+        tracks = empty("tracks")
+    tracks = tracks.assign(bag_id=row.bag_id)
+    if not row.scene:
+        row.scene = scene_name(path)
+    row.frames = stats.n_frames
     row.dropped_points = stats.dropped_points
-    if row.status == "ok":
-        row.n_rows = len(tracks)
-        row.n_tracks = int(tracks["track_id"].nunique()) if len(tracks) else 0
-    return IngestResult(row=row, tracks=tracks)
+    if row.status == INGESTED:
+        row.rows = len(tracks)
+        row.tracks = int(tracks["track_id"].nunique()) if len(tracks) else 0
+    return IngestResult(row=row, tracks=tracks, error=error)
 
 
 @dataclass
 class Manifest:
-    """The manifest of an ingest run: one :class:`ManifestRow` per bag."""
+    """What one :func:`ingest_bags` run did, one row per distinct bag given.
+
+    Attributes:
+        rows: Manifest rows of the bags of the run (read now or reused), in the order given.
+        reused: Bag ids whose row was reused (same content and ingest key: not read again).
+        duplicates: Path → path of an earlier bag of the run with the same content.
+        table: The committed manifest (every bag of the store, older runs included).
+    """
 
     rows: list[ManifestRow] = field(default_factory=list)
+    reused: set[str] = field(default_factory=set)
+    duplicates: dict[str, str] = field(default_factory=dict)
+    table: Any = None
 
     @property
-    def failed(self) -> list[ManifestRow]:
-        """Rows of the bags that failed."""
-        return [r for r in self.rows if r.status != "ok"]
+    def quarantined(self) -> list[ManifestRow]:
+        """Rows of the bags that were quarantined."""
+        return [r for r in self.rows if r.status != INGESTED]
 
     def to_frame(self) -> pd.DataFrame:
-        """The manifest as a table (columns :data:`MANIFEST_COLUMNS`)."""
+        """The run's rows as a table (manifest columns)."""
         import pandas as pd
 
-        return pd.DataFrame([r.record() for r in self.rows], columns=list(MANIFEST_COLUMNS))
+        from prlp.schema import MANIFEST
 
-    def write(self, outdir: str | Path) -> Path:
-        """Write ``manifest.parquet`` and ``manifest.json`` atomically; return the Parquet path."""
-        from prlp.io import write_json, write_parquet
-
-        outdir = Path(outdir)
-        records = []
-        for r in self.rows:
-            rec = asdict(r)
-            if rec["duration_s"] != rec["duration_s"]:  # NaN is not JSON
-                rec["duration_s"] = None
-            records.append(rec)
-        write_json(records, outdir / "manifest.json")
-        return write_parquet(self.to_frame(), outdir / "manifest.parquet")
+        return pd.DataFrame([r.record() for r in self.rows], columns=MANIFEST.names)
 
     @classmethod
     def read(cls, path: str | Path) -> Manifest:
@@ -262,23 +292,37 @@ class Manifest:
         from prlp.io import read_parquet
 
         df = read_parquet(path)
-        rows = []
-        for rec in df.to_dict("records"):
-            rec["message_counts"] = json.loads(rec["message_counts"] or "{}")
-            rows.append(ManifestRow(**{k: rec[k] for k in MANIFEST_COLUMNS}))
-        return cls(rows)
+        return cls([ManifestRow.from_record(rec) for rec in df.to_dict("records")], table=df)
 
 
-def combine_tracks(results: Iterable[IngestResult]) -> pd.DataFrame:
-    """Concatenate the tracks of the good results into one validated table (maybe empty)."""
-    import pandas as pd
+def store_bag(
+    store: PartitionStore,
+    path: str | Path,
+    key: str,
+    sensors: Sensors | None,
+    params: IngestParams,
+    perceive: Perceive | None = None,
+    *,
+    dataset: str = "bags",
+    bag_id: str | None = None,
+    on_frame: Callable[[int], None] | None = None,
+) -> ManifestRow:
+    """Ingest one bag and write its partition (good bags with tracks); return its manifest row.
 
-    from prlp.schema import empty, validate
+    The per-bag step of :func:`ingest_bags` and of the ingest flow's task (which then sets
+    ``path`` to where it moves the bag). The manifest is not touched: :meth:`PartitionStore.commit`.
 
-    parts = [r.tracks for r in results if r.ok and len(r.tracks)]
-    if not parts:
-        return empty("tracks").assign(bag_id=pd.Series(dtype="string"))
-    return validate(pd.concat(parts, ignore_index=True), "tracks", source="ingested bags")
+    Raises:
+        Exception: What :func:`ingest_bag` raises (anything that is not a bad bag).
+    """
+    result = ingest_bag(
+        path, sensors, params, perceive, dataset=dataset, bag_id=bag_id, on_frame=on_frame
+    )
+    row = result.row
+    row.ingest_key = key
+    if result.ok and len(result.tracks):
+        row.partition = store.write_partition(row.bag_id, key, result.tracks)
+    return row
 
 
 def ingest_bags(
@@ -291,16 +335,15 @@ def ingest_bags(
     *,
     dataset: str = "bags",
 ) -> Manifest:
-    """Ingest many bags; a failing bag is recorded and the others go on.
+    """Ingest many bags into the partition store ``outdir``; bad bags are quarantined.
 
-    Writes ``OUTDIR/tracks.parquet`` (good bags' tracks, plus ``bag_id``), and the manifest
-    (``OUTDIR/manifest.parquet`` and ``.json``). Two bags with the same content are ingested once
-    (the second is recorded as failed: duplicate); bags with the same scene name get their format
-    appended to the scene (``drive-mcap``) so track ids stay unique.
+    Under the store's lock: stale temporaries are removed, bags already in the manifest with the
+    same ingest key are reused (not read), every other bag is read and its partition written,
+    then the manifest is committed once, merged by bag id (earlier bags are kept).
 
     Args:
         paths: Bags (files or ROS 2 folders).
-        outdir: Output folder.
+        outdir: The store folder (``tracks/<hex>.parquet``, ``manifest.parquet``).
         sensors_file: Sensors file; None finds topics by message type in each bag.
         params: Ingest parameters.
         progress: Show a rich progress bar.
@@ -308,24 +351,28 @@ def ingest_bags(
         dataset: ``dataset`` value of the tracks.
 
     Returns:
-        The manifest.
+        What the run did.
+
+    Raises:
+        InputError: A path does not exist (nothing is written).
+        ConfigError: The sensors file is invalid (nothing is written).
+        Exception: An error that is not a bad bag: the manifest is not committed.
     """
-    from prlp.bags.reader import bag_format
-    from prlp.io import write_parquet
+    from prlp.bags.reader import bag_id as content_id
 
+    if params is None:
+        from prlp.config import IngestParams
+
+        params = IngestParams()
+    missing = [Path(p) for p in paths if not Path(p).exists()]
+    if missing:
+        raise InputError(located(missing[0], "no such bag"))
     sensors = _resolve_sensors(sensors_file)
-    outdir = Path(outdir)
-    results: list[IngestResult] = []
-    seen_ids: dict[str, str] = {}
-    seen_scenes: set[str] = set()
+    key = ingest_key(params, sensors_file)
+    store = PartitionStore(outdir)
+    run = Manifest()
 
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-    )
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     bar = Progress(
         TextColumn("[bold]ingest[/] {task.description}"),
@@ -335,34 +382,39 @@ def ingest_bags(
         disable=not progress,
         transient=False,
     )
-    with bar:
+    with store.locked(params.lock_timeout_s), bar:
+        manifest = store.read_manifest()
+        seen: dict[str, str] = {}
         task = bar.add_task("", total=len(paths))
         for raw in paths:
             path = Path(raw)
-            scene = scene_name(path)
-            if scene in seen_scenes:
-                with contextlib.suppress(PRLPError):
-                    scene = f"{scene}-{bag_format(path)}"
-            seen_scenes.add(scene)
+            bid = content_id(path)
+            if bid in seen:
+                run.duplicates[str(path)] = seen[bid]
+                bar.update(task, advance=1, description=f"{path.name}: duplicate")
+                continue
+            seen[bid] = str(path)
+            known = store.known(manifest, bid, key)
+            if known is not None:
+                row = ManifestRow.from_record(known)
+                run.reused.add(bid)
+            else:
 
-            def tick(index: int, name: str = path.name) -> None:
-                bar.update(task, description=f"{name}: frame {index + 1}")
+                def tick(index: int, name: str = path.name) -> None:
+                    bar.update(task, description=f"{name}: frame {index + 1}")
 
-            result = ingest_bag(
-                path, sensors, params, perceive, dataset=dataset, scene=scene, on_frame=tick
-            )
-            bid = result.row.bag_id
-            if result.ok and bid in seen_ids:
-                result.row.status = "failed"
-                result.row.error = located(
-                    path, f"same content as {seen_ids[bid]} (already ingested in this run)"
+                row = store_bag(
+                    store,
+                    path,
+                    key,
+                    sensors,
+                    params,
+                    perceive,
+                    dataset=dataset,
+                    bag_id=bid,
+                    on_frame=tick,
                 )
-                result.row.n_tracks = result.row.n_rows = 0
-            elif result.ok:
-                seen_ids[bid] = str(path)
-            results.append(result)
-            bar.update(task, advance=1, description=f"{path.name}: {result.row.status}")
-    manifest = Manifest([r.row for r in results])
-    write_parquet(combine_tracks(results), outdir / "tracks.parquet")
-    manifest.write(outdir)
-    return manifest
+            run.rows.append(row)
+            bar.update(task, advance=1, description=f"{path.name}: {row.status}")
+        run.table = store.commit(r.record() for r in run.rows if r.bag_id not in run.reused)
+    return run

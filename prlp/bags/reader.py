@@ -8,6 +8,7 @@ names the bag and, where known, the topic.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import sqlite3
 import struct
@@ -58,6 +59,32 @@ def _rosbags_errors() -> tuple[type[BaseException], ...]:
     except ImportError:  # pragma: no cover
         pass
     return errors
+
+
+_TRANSIENT_ERRNOS = {
+    errno.EIO,
+    errno.ETIMEDOUT,
+    errno.EAGAIN,
+    errno.ESTALE,
+    errno.ENOSPC,
+    errno.ECONNRESET,
+    errno.EHOSTUNREACH,
+    errno.ENETUNREACH,
+    errno.EINTR,
+}
+
+
+def transient(exc: BaseException) -> bool:
+    """Whether an error is the machine's (I/O, network, interruption), not the bag's.
+
+    Such errors are never turned into a :class:`BagError`: they fail the run and the bag is
+    retried, instead of quarantining a good bag for an NFS hiccup.
+    """
+    if isinstance(exc, TimeoutError | ConnectionError | InterruptedError | BlockingIOError):
+        return True
+    if isinstance(exc, PermissionError):
+        return True
+    return isinstance(exc, OSError) and exc.errno in _TRANSIENT_ERRNOS
 
 
 def _describe(exc: BaseException) -> str:
@@ -141,6 +168,8 @@ def open_bag(path: str | Path) -> Iterator[Any]:
         reader = AnyReader([path], default_typestore=typestore(2))
         reader.open()
     except _rosbags_errors() as exc:
+        if transient(exc):
+            raise
         raise BagError(
             located(path, f"cannot open bag, truncated or corrupt ({_describe(exc)})")
         ) from exc
@@ -187,6 +216,8 @@ def read_messages(
             count += 1
             yield conn.topic, conn.msgtype, log_time, message
     except errors as exc:
+        if transient(exc):
+            raise
         after = f", reading {topic}" if topic else ""
         raise BagError(
             located(

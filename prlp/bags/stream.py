@@ -12,8 +12,9 @@ missing topic, wrong message type, no LiDAR or camera topic, header time going b
 sensor or ego topic, two sweeps (frames) with the same header stamp, every point cloud empty, an
 image whose size differs from its camera_info, a camera_info with a zero/negative/non-finite
 focal length, an undecodable cloud or image, a missing extrinsic, and a cloud whose points are
-*all* NaN/inf. Individual NaN/inf points are dropped and counted
-(:attr:`FrameStats.dropped_points`).
+*all* NaN/inf, a point beyond ``max_coordinate_m`` (corrupt bytes decode to huge floats), an
+ego speed beyond 100 m/s, and a JPEG whose marker structure is broken. Individual NaN/inf
+points are dropped and counted (:attr:`FrameStats.dropped_points`).
 """
 
 from __future__ import annotations
@@ -172,6 +173,7 @@ def iter_frames(
     *,
     sync_tolerance_s: float = 0.05,
     ego_max_gap_s: float = 0.5,
+    max_coordinate_m: float = 1000.0,
     stats: FrameStats | None = None,
 ) -> Iterator[SensorFrame]:
     """Stream the time-aligned sensor frames of a bag.
@@ -182,6 +184,8 @@ def iter_frames(
         sync_tolerance_s: Largest header-time gap between a sweep and the image/detections paired
             with it (s).
         ego_max_gap_s: Frames further than this outside the ego topic's span get ``ego=None`` (s).
+        max_coordinate_m: A finite LiDAR point beyond this on any axis (sensor frame) is
+            implausible: the bag is corrupt (m).
         stats: Optional counters filled while iterating.
 
     Yields:
@@ -210,7 +214,8 @@ def iter_frames(
         ego = EgoInterpolator(ego_table, ego_max_gap_s) if ego_table is not None else None
         camera = None
         if sensors.camera_image is not None:
-            info = next((m for *_, m in read_messages(reader, bag, [sensors.camera_info])), None)
+            info_topics = [sensors.camera_info] if sensors.camera_info else []
+            info = next((m for *_, m in read_messages(reader, bag, info_topics)), None)
             if info is None:
                 raise BagError(located(bag, f"camera_info topic {sensors.camera_info} is empty"))
             try:
@@ -236,7 +241,7 @@ def iter_frames(
         last_trigger = -(2**63)
         n_trigger = 0
         empty_sweeps = 0
-        state = {"index": 0, "t0": None}
+        state: dict[str, int] = {"index": 0}
 
         def emit(stamp: int, points: np.ndarray | None, image_msg: Any) -> SensorFrame:
             extras: dict[str, object] = {}
@@ -263,8 +268,7 @@ def iter_frames(
                         )
                     )
             det = dets.nearest(stamp, tol) if sensors.detections else None
-            if state["t0"] is None:
-                state["t0"] = stamp
+            state.setdefault("t0", stamp)
             frame = SensorFrame(
                 index=state["index"],
                 t=(stamp - state["t0"]) / 1e9,
@@ -319,7 +323,7 @@ def iter_frames(
                 last_trigger = stamp
                 points = None
                 if topic == sensors.lidar:
-                    points = _points(message, bag, topic, n_trigger, stats)
+                    points = _points(message, bag, topic, n_trigger, stats, max_coordinate_m)
                     empty_sweeps += len(points) == 0
                     if lidar_to_base is None:
                         lidar_to_base = _resolve(
@@ -335,7 +339,9 @@ def iter_frames(
             raise BagError(located(bag, f"{sensors.lidar}: all {n_trigger} point clouds are empty"))
 
 
-def _points(message: Any, bag: Path, topic: str, index: int, stats: FrameStats) -> np.ndarray:
+def _points(
+    message: Any, bag: Path, topic: str, index: int, stats: FrameStats, max_coordinate_m: float
+) -> np.ndarray:
     try:
         points = decode.pointcloud2_xyzi(message)
     except ValueError as exc:
@@ -347,4 +353,15 @@ def _points(message: Any, bag: Path, topic: str, index: int, stats: FrameStats) 
             raise BagError(located(bag, f"{topic} message {index}: all {bad} points are NaN/inf"))
         stats.dropped_points += bad
         points = points[finite]
+    far = np.abs(points[:, :3]) > max_coordinate_m
+    if far.any():
+        n_far = int(far.any(axis=1).sum())
+        top = float(np.abs(points[:, :3]).max())
+        raise BagError(
+            located(
+                bag,
+                f"{topic} message {index}: {n_far} implausible point(s) beyond "
+                f"{max_coordinate_m:g} m (max |coordinate| {top:.3g} m)",
+            )
+        )
     return points

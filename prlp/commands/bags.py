@@ -32,29 +32,39 @@ Roles map to topics; extrinsics are the fallback when /tf_static lacks a transfo
 
 def ingest(
     bags: Annotated[list[Path], typer.Argument(help="Bags: ROS 1 .bag files or ROS 2 folders.")],
-    outdir: Annotated[Path, typer.Option("-o", "--out", help="Output folder (tracks, manifest).")],
+    outdir: Annotated[
+        Path, typer.Option("-o", "--out", help="Store folder (tracks/<bag>.parquet, manifest).")
+    ],
     sensors: SensorsOpt = None,
     params: ParamsOpt = None,
     progress: Annotated[
         bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")
     ] = True,
 ) -> None:
-    """Bags → OUTDIR/tracks.parquet and manifest.parquet; bad bags are recorded, others go on."""
+    """Bags → OUTDIR/tracks/<bag>.parquet + OUTDIR/manifest.parquet, merged by bag id.
+
+    A bag already in the manifest with the same ingest params is not read again. Exit code 0:
+    every bag ingested; 4 (``EXIT_PARTIAL``): some bag quarantined (the others are committed);
+    1: an error (missing path, bad params, a crash): nothing is committed.
+    """
     from prlp.bags.ingest import ingest_bags
     from prlp.config import load_params
+    from prlp.errors import EXIT_PARTIAL
 
     cfg = load_params(params)
-    manifest = ingest_bags(bags, outdir, sensors, cfg.ingest, progress=progress)
-    good = len(manifest.rows) - len(manifest.failed)
-    tracks = sum(r.n_tracks for r in manifest.rows)
+    run = ingest_bags(bags, outdir, sensors, cfg.ingest, progress=progress)
+    good = [r for r in run.rows if r.status == "ingested"]
+    reused = sum(r.bag_id in run.reused for r in run.rows)
     typer.echo(
-        f"wrote {outdir / 'tracks.parquet'}: {tracks} tracks from {good} bag(s); "
-        f"manifest {outdir / 'manifest.parquet'}"
+        f"wrote {outdir / 'tracks'}: {sum(r.tracks for r in good)} tracks from {len(good)} "
+        f"bag(s) ({reused} already ingested); manifest {outdir / 'manifest.parquet'}"
     )
-    for row in manifest.failed:
-        typer.echo(f"prlp: failed: {row.error}", err=True)
-    if good == 0:
-        raise typer.Exit(1)
+    for path, first in run.duplicates.items():
+        typer.echo(f"prlp: skipped {path}: same content as {first}", err=True)
+    for row in run.quarantined:
+        typer.echo(f"prlp: quarantined: {row.error}", err=True)
+    if run.quarantined:
+        raise SystemExit(EXIT_PARTIAL)
 
 
 def synth(

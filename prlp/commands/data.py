@@ -13,6 +13,8 @@ import typer
 
 from prlp.commands.options import ParamsOpt
 
+__all__ = ["features", "import_app", "register", "stats"]
+
 import_app = typer.Typer(
     help="Import a public dataset as a tracks table (vehicle frame).", no_args_is_help=True
 )
@@ -100,24 +102,20 @@ def stats(
     from rich.table import Table
 
     from prlp.config import load_params
-    from prlp.io import atomic_path, read_parquet, write_json
-    from prlp.report.summary import (
-        PAPER_TABLE_I,
-        feature_quantiles,
-        plot_feature_distributions,
-        table_one,
-    )
+    from prlp.io import read_parquet
+    from prlp.report.stats import write_stats
+    from prlp.report.summary import PAPER_TABLE_I
     from prlp.schema import validate
 
     load_params(params)  # validates the file, like every stage
     frames = [validate(read_parquet(p), "features", p) for p in inputs]
     features_df = pd.concat(frames, ignore_index=True)
-    table = table_one(features_df)
+    files = write_stats(features_df, out_dir, inputs)
 
     view = Table(title="Table I: details of the data (features tables)")
     for col in ("dataset", "tracks", "points", "rate (fps)", "scenes", "mean track (s)"):
         view.add_column(col, justify="left" if col == "dataset" else "right")
-    for name, row in table.iterrows():
+    for name, row in files.table.iterrows():
         view.add_row(
             str(name),
             str(int(row["tracks"])),
@@ -137,21 +135,7 @@ def stats(
             style="dim",
         )
     Console().print(view)
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_dir / "stats.csv") as tmp:
-        table.to_csv(tmp, float_format="%.4f")
-    write_json(
-        {
-            "table_i": {k: dict(v) for k, v in table.to_dict(orient="index").items()},
-            "paper_table_i": PAPER_TABLE_I,
-            "quantiles": feature_quantiles(features_df),
-            "inputs": [str(p) for p in inputs],
-        },
-        out_dir / "stats.json",
-    )
-    png = plot_feature_distributions(features_df, out_dir / "feature_distributions.png")
-    typer.echo(f"wrote {out_dir / 'stats.json'}, {out_dir / 'stats.csv'}, {png}")
+    typer.echo(f"wrote {files.json}, {files.csv}, {files.figure}")
 
 
 def register(app: typer.Typer) -> None:

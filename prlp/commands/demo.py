@@ -1,4 +1,8 @@
-"""CLI commands: ``prlp predict`` (risk of new recordings) and ``prlp demo`` (the main job)."""
+"""CLI commands: ``prlp predict`` (risk of new recordings) and ``prlp demo`` (the main job).
+
+``prlp demo`` runs :func:`flows.demo.run_demo` (the orchestration layer); this module only
+parses its options.
+"""
 
 from __future__ import annotations
 
@@ -37,12 +41,13 @@ def predict(
 
     from prlp.config import load_params
     from prlp.io import write_parquet
-    from prlp.predict import input_features, load_model, predict_risk
+    from prlp.predict import input_features, predict_risk
+    from prlp.registry.serving import load_risk_model
 
     console = Console(stderr=True)
     params = load_params(params_file)
     with console.status(f"loading {model}"):
-        risk_model = load_model(model)
+        risk_model = load_risk_model(model, params.mlflow)
     with console.status(f"reading {source}"):
         features, n_tracks = input_features(source, params, sensors)
     with console.status(f"predicting {len(features)} states of {n_tracks} pedestrians"):
@@ -71,7 +76,7 @@ def predict(
 def demo(
     data: Annotated[
         str | None,
-        typer.Option(help="Use a public dataset instead of synthetic bags: kitti | vci."),
+        typer.Option(help="Use a public dataset instead of the synthetic fleet: kitti | vci."),
     ] = None,
     path: Annotated[
         Path | None, typer.Argument(help="Folder of the public dataset (with --data).")
@@ -79,9 +84,18 @@ def demo(
     workdir: Annotated[
         Path, typer.Option(help="Demo workspace (deleted and recreated on every run).")
     ] = Path(".prlp/demo"),
-    bags: Annotated[int, typer.Option(min=1, help="Synthetic drives to generate.")] = 5,
-    duration: Annotated[float, typer.Option(min=2.0, help="Length of each drive (s).")] = 12.0,
-    seed: Annotated[int, typer.Option(help="Seed of the drives and of the pipeline.")] = 42,
+    nights: Annotated[int, typer.Option(min=1, max=2, help="Nights of the fleet (1 or 2).")] = 2,
+    history: Annotated[
+        int | None,
+        typer.Option(min=0, help="Drives of the fleet history (already tracks; default 48)."),
+    ] = None,
+    bags: Annotated[
+        int | None, typer.Option(min=1, help="New drive bags landed each night (default 3).")
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option(min=2.0, help="Length of each new bag (s; default 20).")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the fleet and of the pipeline.")] = 42,
     broken_bag: Annotated[
         bool, typer.Option(help="Add a truncated bag that the ingest must quarantine.")
     ] = True,
@@ -91,17 +105,24 @@ def demo(
             "--set", help="Params override KEY=VALUE (YAML value), e.g. trajectory.epochs=2."
         ),
     ] = None,
-) -> None:
-    """Run the main job end to end: synthetic drives → nightly flow → report, predict, summary.
+) -> int:
+    """Run the main job end to end: a fleet, two nights of the nightly flow, predict, summary.
 
-    A git + DVC project in WORKDIR; drive bags in its landing zone (or --data PATH); the nightly
-    Prefect flow (ingest, dvc repro, MLflow, promotion gate) on embedded stores; the HTML report;
-    `prlp predict` with the champion; the summary with the commands that open the UIs.
+    A git + DVC project in WORKDIR; night 1: the fleet history (earlier drives, already
+    tracks) plus new drive bags in the landing zone, the nightly Prefect flow (ingest, dvc
+    repro, MLflow, the production promotion gate, run report) on embedded stores; night 2: new
+    bags, retrain, the gate against the champion; `prlp predict` with the champion; a summary
+    of both nights with the commands that open the UIs. With --data PATH: one night on a
+    public dataset.
+
+    Exit code: 0 when the demo ran through, whatever the gate decided (a refusal is reported
+    with the number that failed); 1 when a stage of the demo failed or an option is invalid
+    (one-line error); 2 on a command-line usage error.
     """
     import yaml
 
-    from prlp.demo import run_demo
-    from prlp.errors import ConfigError
+    from flows.demo import run_demo
+    from prlp.errors import EXIT_ERROR, EXIT_OK, ConfigError
 
     overrides = {}
     for item in set_ or []:
@@ -109,13 +130,16 @@ def demo(
         if not sep or not key:
             raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
         overrides[key.strip()] = yaml.safe_load(value)
-    run_demo(
+    summary = run_demo(
         workdir=workdir,
         data=data,
         data_path=path,
-        bags=bags,
-        duration_s=duration,
         seed=seed,
+        nights=nights,
+        history_drives=history,
+        bags_per_night=bags,
+        bag_s=duration,
         overrides=overrides,
         broken_bag=broken_bag,
     )
+    return EXIT_ERROR if summary.failed else EXIT_OK

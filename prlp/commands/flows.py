@@ -14,6 +14,8 @@ import typer
 
 from prlp.errors import PRLPError
 
+__all__ = ["deploy_app", "flow_app", "register"]
+
 flow_app = typer.Typer(
     help="Run the Prefect flows (ingest, retrain, nightly).", no_args_is_help=True
 )
@@ -85,6 +87,10 @@ def flow_ingest(
         typer.echo(f"  quarantined {name}: {error}", err=True)
     for warning in summary.version.get("warnings", []):
         typer.echo(f"  warning: {warning}", err=True)
+    if summary.quarantined:
+        from prlp.errors import EXIT_PARTIAL
+
+        raise SystemExit(EXIT_PARTIAL)  # as `prlp ingest`: some bag quarantined
 
 
 @flow_app.command("retrain")
@@ -108,6 +114,12 @@ def flow_retrain(
     )
     result = _result(state, "retrain")
     typer.echo(_retrain_line(result))
+    if result.report:
+        typer.echo(f"report: {result.report}")
+    if not result.promoted:
+        from prlp.errors import EXIT_REJECTED
+
+        raise SystemExit(EXIT_REJECTED)  # as `prlp registry log`: the gate rejected it
 
 
 @flow_app.command("nightly")
@@ -130,6 +142,8 @@ def flow_nightly(
         if result.retrain
         else f"retrain: skipped ({result.skipped_reason})"
     )
+    if result.retrain and result.retrain.report:
+        typer.echo(f"report: {result.retrain.report}")
 
 
 def _result(state: Any, what: str) -> Any:

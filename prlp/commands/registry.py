@@ -1,17 +1,22 @@
-"""CLI commands: ``prlp registry log | promote | show`` (MLflow tracking and model registry).
+"""CLI commands: ``prlp registry log | promote | regate | show`` (MLflow tracking and registry).
 
 The tracking store is ``$MLFLOW_TRACKING_URI``, else ``mlflow.tracking_uri`` of params.yaml, else
 ``sqlite:///.prlp/mlflow.db``. mlflow is imported inside the commands (``prlp --help`` stays fast).
+
+Exit codes (:mod:`prlp.errors`): 0 done (promoted, or logged without gating); 3 the gate rejected
+the candidate; 1 anything that stopped the command (missing metrics folder, unreachable server).
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from prlp.commands.options import ParamsOpt
+from prlp.errors import EXIT_REJECTED
 
 app = typer.Typer(
     help="MLflow runs, registered models and the promotion gate.", no_args_is_help=True
@@ -53,6 +58,8 @@ def log_command(
             run.run_id, ModelParts.from_predictor_dir(predictor_dir), metrics_dir, params
         )
         typer.echo(f"prlp-risk version {decision.version}: {decision.verdict}: {decision.reason}")
+        if not decision.promote:
+            raise typer.Exit(EXIT_REJECTED)
 
 
 @app.command("promote")
@@ -65,17 +72,50 @@ def promote_command(
     ] = None,
     params_path: ParamsOpt = None,
 ) -> None:
-    """Run the promotion gate on a prlp-risk version (exit code 2 when it is rejected)."""
+    """Run the promotion gate on a prlp-risk version (exit code 3 when it is rejected)."""
+    _gate(version, run_id, params_path, None)
+
+
+@app.command("regate")
+def regate_command(
+    reason: Annotated[
+        str, typer.Option("--reason", help="Why the champion's numbers cannot be trusted.")
+    ],
+    version: Annotated[
+        str | None, typer.Option("--version", help="prlp-risk version to re-gate.")
+    ] = None,
+    run_id: Annotated[
+        str | None, typer.Option("--run-id", help="Re-gate the prlp-risk version of a run.")
+    ] = None,
+    params_path: ParamsOpt = None,
+) -> None:
+    """Re-gate a version without comparing it with the champion (audited; exit 3 if rejected).
+
+    For a champion whose recorded numbers were wrong: every absolute rule of the gate still
+    applies; the reason, who ran it ($PRLP_USER, else the login name) and the champion it
+    replaced are recorded as tags on the version, its run and the registered model.
+    """
+    _gate(version, run_id, params_path, reason)
+
+
+def _gate(
+    version: str | None, run_id: str | None, params_path: Path | None, reason: str | None
+) -> None:
     from prlp.config import load_params
     from prlp.errors import InputError
-    from prlp.registry.client import make_client, with_retries
+    from prlp.registry.client import check_reachable, make_client, with_retries
     from prlp.registry.models import RISK
     from prlp.registry.promotion import gate_version
 
     if (version is None) == (run_id is None):
         raise InputError("give exactly one of --version or --run-id")
+    if run_id is not None and not re.fullmatch(r"[0-9a-f]{32}", run_id):
+        raise InputError(f"--run-id {run_id!r}: not an MLflow run id (32 hex digits)")
+    if version is not None and not version.isdigit():
+        raise InputError(f"--version {version!r}: not a model version number")
     params = load_params(params_path)
     client = make_client(params.mlflow)
+    check_reachable(client, params.mlflow)
     if run_id is not None:
         found = with_retries(
             lambda: client.search_model_versions(f"name='{RISK}' and run_id='{run_id}'"),
@@ -85,11 +125,18 @@ def promote_command(
         )
         if not found:
             raise InputError(f"run {run_id} has no registered {RISK} version")
-        version = max(found, key=lambda mv: int(mv.version)).version
-    decision = gate_version(client, str(version), params.gate, params.mlflow)
+        version = str(max(found, key=lambda mv: int(mv.version)).version)
+    decision = gate_version(
+        client,
+        str(version),
+        params.gate,
+        params.mlflow,
+        required=params.datasets,
+        regate_reason=reason,
+    )
     typer.echo(f"{RISK} version {decision.version}: {decision.verdict}: {decision.reason}")
     if not decision.promote:
-        raise SystemExit(2)  # rejected: scripts can tell (typer.Exit is swallowed by prlp.cli)
+        raise typer.Exit(EXIT_REJECTED)
 
 
 @app.command("show")
@@ -102,12 +149,13 @@ def show_command(
     from rich.table import Table
 
     from prlp.config import load_params
-    from prlp.registry.client import make_client, with_retries
+    from prlp.registry.client import check_reachable, make_client, with_retries
     from prlp.registry.models import MODEL_NAMES, RISK
     from prlp.registry.promotion import CHALLENGER, CHAMPION, version_by_alias
 
     params = load_params(params_path)
     client = make_client(params.mlflow)
+    check_reachable(client, params.mlflow)
     console = Console()
     aliases = Table(title=f"Registered models ({client.tracking_uri})")
     for col in ("model", "alias", "version", "run", "decision", "metrics"):
@@ -132,9 +180,9 @@ def show_command(
             aliases.add_row(
                 name,
                 alias,
-                mv.version,
-                (mv.run_id or "")[:12],
-                tags.get("prlp.gate.decision", ""),
+                str(mv.version),  # an int on a sqlite store, a str over HTTP
+                str(mv.run_id or "")[:12],
+                str(tags.get("prlp.gate.decision", "")),
                 summary,
             )
     console.print(aliases)
@@ -150,12 +198,13 @@ def show_command(
         history.add_column(col)
     for mv in decided:
         tags = mv.tags
+        mode = " (re-gate)" if tags.get("prlp.gate.mode") == "regate" else ""
         history.add_row(
-            tags.get("prlp.gate.sequence", ""),
-            mv.version,
-            tags.get("prlp.gate.time", ""),
-            tags["prlp.gate.decision"],
-            tags.get("prlp.gate.champion_before", ""),
-            tags.get("prlp.gate.reason", "")[:160],
+            str(tags.get("prlp.gate.sequence", "")),
+            str(mv.version),
+            str(tags.get("prlp.gate.time", "")),
+            str(tags["prlp.gate.decision"]) + mode,
+            str(tags.get("prlp.gate.champion_before", "")),
+            str(tags.get("prlp.gate.reason", ""))[:160],
         )
     console.print(history)

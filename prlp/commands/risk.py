@@ -1,4 +1,4 @@
-"""CLI commands ``prlp risk ...``: discover levels, train SVMs, evaluate, assemble, predict.
+"""CLI commands ``prlp risk ...``: discover levels, train SVMs, evaluate, assemble.
 
 Typical pipeline for one dataset ``DS`` (features ``F = data/processed/DS.features.parquet``)::
 
@@ -7,7 +7,7 @@ Typical pipeline for one dataset ``DS`` (features ``F = data/processed/DS.featur
     prlp risk evaluate F --clusters models/risk/DS/clusters.json --classifiers models/risk/DS
     prlp risk assemble --trajectory-model models/trajectory/DS/lstm.pt
         --classifiers models/risk/DS -o models/predictor/DS
-    prlp risk predict F --model models/predictor/DS -o risk.parquet
+    prlp predict F --model models/predictor/DS -o risk.parquet   # the one predict command
 
 (``train`` takes ``--metrics metrics/classifier.json``, ``evaluate`` ``--metrics
 metrics/risk.json --plots-dir plots``.) Every command reads only the ``risk`` section of
@@ -87,7 +87,9 @@ def cluster(
     reference: Annotated[
         Path | None,
         typer.Option(
-            "--reference", help="A previous clusters.json whose level names to keep (Hungarian)."
+            "--reference",
+            help="Level definition or clusters.json to align to (Hungarian); default "
+            "risk.reference.",
         ),
     ] = None,
     params: ParamsOpt = None,
@@ -103,12 +105,25 @@ def cluster(
 
     cfg = load_params(params)
     df, dataset = _features(features, dataset)
-    ref = read_json(reference) if reference is not None else None
+    ref = None
+    if reference is None and cfg.risk.reference is not None:
+        reference = Path(cfg.risk.reference.replace("{dataset}", dataset))
+    if reference is not None:
+        from prlp.risk.levels import read_definition
+
+        if not Path(reference).exists():
+            raise InputError(located(reference, "no such reference level definition"))
+        ref = read_definition(read_json(reference), reference)
     _say(f"clustering {len(df)} states of {dataset}")
     with _one_blas_thread():
-        found = discover_levels(df, cfg.risk.clustering, cfg.seed, reference=ref)
+        found = discover_levels(
+            df, cfg.risk.clustering, cfg.seed, reference=ref, naming=cfg.risk.naming,
+            min_per_cluster=cfg.risk.min_states_per_cluster, group_by=cfg.risk.group_by,
+            source=features,
+        )  # fmt: skip
     description = found.describe()
     description["dataset"] = dataset
+    description["definition"] = found.definition(dataset)
     write_parquet(found.labels, _labels_path(output))
     write_json(description, output)
     if metrics is not None:
@@ -123,6 +138,13 @@ def cluster(
         f"K={sel.k} ({sel.k_reason}); method {sel.method} ({sel.method_reason}); "
         f"silhouettes own-space {sil['own']}"
     )
+    ari = found.stability.get("ari", {}).get("mean")
+    naming = found.naming
+    _say(
+        f"levels {found.names['all']}; naming ok={naming['ok']}"
+        + (f" (missing {', '.join(naming['missing'])})" if naming["missing"] else "")
+        + (f"; stability ARI {ari:.3f}" if ari is not None else "")
+    )
 
 
 @app.command("train")
@@ -136,43 +158,93 @@ def train(
     metrics: Annotated[
         Path | None, typer.Option("--metrics", help="metrics/classifier.json to update.")
     ] = None,
+    speed: Annotated[
+        Path | None,
+        typer.Option(
+            "--speed",
+            help="Untracked speed side file (default with --metrics: metrics/speed/<ds>.json).",
+        ),
+    ] = None,
     params: ParamsOpt = None,
 ) -> None:
-    """Tables II/III: 5-fold CV accuracy and speed of each SVM kernel for Φ_all and Φ_ttc.
+    """Tables II/III: scene-grouped CV accuracy and speed of each SVM kernel for Φ_all and Φ_ttc.
 
     Saves the best kernel of each (cheapest within ``accuracy_tolerance`` of the most accurate)
     as ``phi_all.skops``/``phi_ttc.skops`` with JSON sidecars, and ``classifier_study.json``.
+    Accuracies (mean and per fold) go to ``--metrics``; measured speeds, which vary run to run,
+    to the untracked ``--speed`` file so the DVC outputs stay byte-reproducible.
     """
     from dataclasses import asdict
 
     from prlp.config import load_params
     from prlp.io import read_parquet, update_json, write_json
+    from prlp.protocol import scene_groups
     from prlp.risk.naming import STATE_COLUMNS
-    from prlp.risk.training import classifier_study
+    from prlp.risk.training import classifier_study, require_levels
 
     cfg = load_params(params)
+    rp = cfg.risk
     df, dataset = _features(features, dataset)
-    labels = read_parquet(_labels_path(clusters))
+    labels_path = _labels_path(clusters)
+    if not labels_path.exists():
+        raise InputError(located(labels_path, "no such labels file (run `prlp risk cluster`)"))
+    labels = read_parquet(labels_path)
     data = df.merge(labels[["track_id", "frame", "level", "level_ttc"]], on=["track_id", "frame"])
     if len(data) != len(df):
         raise InputError(located(clusters, f"labels cover {len(data)} of {len(df)} states"))
+    groups = scene_groups(data, rp.group_by)
+    n_groups = len(set(groups.tolist()))
+    if n_groups < rp.classifier.folds:
+        raise InputError(
+            located(
+                features,
+                f"only {n_groups} {rp.group_by}(s) for {rp.classifier.folds} folds "
+                "(risk.classifier.folds, risk.group_by)",
+            )
+        )
     states = data[list(STATE_COLUMNS)].to_numpy(dtype=float)
+    # the classifiers embed states as the clustering that labelled them did (prlp.risk.symmetry);
+    # a clusters.json without the flag (older files) labelled raw states
+    from prlp.io import read_json
+
+    content = read_json(clusters) if Path(clusters).exists() else {}
+    definition = content.get("definition") if isinstance(content, dict) else None
+    source = definition if isinstance(definition, dict) else content
+    mirror = bool(isinstance(source, dict) and source.get("mirror_symmetric", False))
     study: dict[str, Any] = {"best": {}}
+    speeds: dict[str, Any] = {}
     for key, x, y, names in (
         ("all", states, data["level"], STATE_COLUMNS),
         ("ttc", states[:, 4:5], data["level_ttc"], ("ttc",)),
     ):
+        y_str = y.to_numpy().astype(str)
+        require_levels(y_str, rp.min_states_per_cluster, features, f"states ({key} levels)")
         with _one_blas_thread():
             results, best, clf = classifier_study(
-                x, y.to_numpy().astype(str), cfg.risk.classifier, cfg.seed, tuple(names),
+                x, y_str, rp.classifier, cfg.seed, tuple(names),
                 progress=lambda k, key=key: _say(f"{dataset} Φ_{key}: {k} kernel"),
+                groups=groups, repeats=rp.repeats, mirror=mirror,
             )  # fmt: skip
         clf.save(output, f"phi_{key}")
-        study[key] = {k: asdict(r) for k, r in results.items()}
+        study[key] = {
+            k: {"accuracy": r.accuracy, "folds": r.folds, "n_support": r.n_support}
+            for k, r in results.items()
+        }
+        speeds[key] = {
+            k: {n: v for n, v in asdict(r).items() if n.startswith("obs_per_s")}
+            for k, r in results.items()
+        }
         study["best"][key] = best
         line = ", ".join(f"{k} {r.accuracy:.3f} @ {r.obs_per_s:,.0f}/s" for k, r in results.items())
         _say(f"Φ_{key}: {line}; best {best}")
-    # the model folder keeps only deterministic content (timings go to the metrics file)
+    study["mirror_symmetric"] = mirror
+    study["protocol"] = {
+        "group_by": rp.group_by,
+        "folds": rp.classifier.folds,
+        "repeats": rp.repeats,
+        "groups": n_groups,
+    }
+    # the model folder keeps only deterministic content (timings go to the speed side file)
     chosen = {
         "best": study["best"],
         **{
@@ -183,6 +255,9 @@ def train(
     write_json(chosen, Path(output) / "classifier_study.json")
     if metrics is not None:
         update_json(metrics, dataset, study)
+        speed = speed if speed is not None else Path("metrics") / "speed" / f"{dataset}.json"
+    if speed is not None:
+        update_json(speed, "classifier", speeds)
 
 
 @app.command("evaluate")
@@ -210,27 +285,30 @@ def evaluate(
     ] = None,
     params: ParamsOpt = None,
 ) -> None:
-    """Track-grouped k-fold evaluation of future risk sequences against the true future levels.
+    """Scene-grouped, repeated k-fold evaluation of future risk sequences (runtime and paper view).
 
-    In each fold the trajectory model and the classifiers are fitted without the test tracks.
-    Reports accuracy, confusion matrix, per-level miss rate, level-change accuracy, and the
-    constant-velocity and persistence baselines.
+    In each fold the level definition (aligned to ``--clusters``), the classifiers and the
+    trajectory model are fitted on the training scenes only; test states are labelled out of
+    sample. Reports accuracy, balanced accuracy, macro-F1, confusion, per-level miss rates,
+    level-change accuracy per horizon with bootstrap intervals over scenes, transition recall,
+    warning lead time, per-fold spread, and the constant-velocity and persistence baselines.
     """
     from prlp.config import load_params
-    from prlp.io import read_json, read_parquet, update_json
+    from prlp.io import read_json, update_json
     from prlp.risk.evaluation import evaluate_risk
+    from prlp.risk.levels import read_definition
 
     cfg = load_params(params)
     df, dataset = _features(features, dataset)
-    labels = read_parquet(_labels_path(clusters))
+    definition = read_definition(read_json(clusters), clusters)
     study = read_json(Path(classifiers) / "classifier_study.json")
     kind = trajectory or cfg.risk.trajectory
     if kind not in ("lstm", "cv"):
         raise InputError(f"--trajectory must be lstm or cv, got {kind!r}")
     with _one_blas_thread():
         result, timeline = evaluate_risk(
-            df, labels, cfg, study["best"]["all"], study["best"].get("ttc"), kind,
-            progress=lambda m: _say(f"{dataset} {m}"),
+            df, definition, cfg, study["best"]["all"], study["best"].get("ttc"), kind,
+            progress=lambda m: _say(f"{dataset} {m}"), source=features,
         )  # fmt: skip
     if metrics is not None:
         update_json(metrics, dataset, result)
@@ -238,12 +316,13 @@ def evaluate(
         from prlp.report import risk_plots
 
         risk_plots.evaluation_figures(result, timeline, Path(plots_dir) / dataset)
-    base = result["baselines"]
-    _say(
-        f"{dataset}: accuracy {result['accuracy']:.3f} (cv {base['cv']['accuracy']:.3f}, "
-        f"persistence {base['persistence']['accuracy']:.3f}); change frames "
-        f"{result['change_accuracy']}; miss rates {result['error']}"
-    )
+    for view, block in (("runtime", result), *result.get("views", {}).items()):
+        base = block["baselines"]
+        _say(
+            f"{dataset} ({view} view): accuracy {block['accuracy']:.3f} (cv "
+            f"{base['cv']['accuracy']:.3f}, persistence {base['persistence']['accuracy']:.3f}); "
+            f"change frames {block['change_accuracy']}; miss rates {block['error']}"
+        )
 
 
 @app.command("assemble")
@@ -286,22 +365,3 @@ def assemble(
     )
     predictor.save(output)
     _say(f"wrote {output}")
-
-
-@app.command("predict")
-def predict(
-    features: Annotated[Path, typer.Argument(help="Features table (Parquet).")],
-    model: Annotated[
-        Path, typer.Option("--model", help="Predictor directory (`prlp risk assemble`).")
-    ],
-    output: Annotated[Path, typer.Option("-o", "--output", help="Risk table (Parquet) to write.")],
-) -> None:
-    """Future risk-level sequences of every observed state (the ``risk`` table)."""
-    from prlp.io import read_parquet, write_parquet
-    from prlp.predictor import RiskPredictor
-    from prlp.schema import validate
-
-    df = validate(read_parquet(features), "features", source=features)
-    table = RiskPredictor.load(model).predict(df)
-    write_parquet(table, output)
-    _say(f"wrote {len(table)} rows to {output}")

@@ -5,11 +5,14 @@ Heavy imports (pandas, torch) happen inside the commands so that ``prlp --help``
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+
+from prlp.commands.options import ParamsOpt
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -21,9 +24,15 @@ app = typer.Typer(
 )
 
 Features = Annotated[Path, typer.Argument(help="Features table (Parquet, prlp.schema.FEATURES).")]
-ParamsFile = Annotated[
-    Path | None, typer.Option("--params", help="params.yaml (default ./params.yaml).")
+Pool = Annotated[
+    list[Path] | None,
+    typer.Option(
+        "--pool",
+        help="Features of another dataset to add to every training set (pooled training; "
+        "repeatable). Never scored.",
+    ),
 ]
+_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 
 
 def _load(
@@ -49,6 +58,33 @@ def _load(
     return params, table
 
 
+def _pool(paths: list[Path] | None) -> pd.DataFrame | None:
+    """The validated features tables of ``--pool``, concatenated (None when not given)."""
+    if not paths:
+        return None
+    import pandas as pd
+
+    from prlp.errors import InputError, located
+    from prlp.io import read_parquet
+    from prlp.schema import validate
+
+    tables = []
+    for path in paths:
+        if not path.exists():
+            raise InputError(located(path, "no such features file (--pool)"))
+        tables.append(validate(read_parquet(path), "features", path))
+    return pd.concat(tables, ignore_index=True)
+
+
+def _safe_dataset(dataset: str) -> str:
+    """The dataset name, refused unless it is a plain file-name token (it names output files)."""
+    from prlp.errors import InputError
+
+    if not _SAFE_NAME.match(dataset) or ".." in dataset:
+        raise InputError(f"--dataset {dataset!r}: use letters, digits, '.', '_' and '-' only")
+    return dataset
+
+
 @app.command()
 def evaluate(
     features: Features,
@@ -59,30 +95,66 @@ def evaluate(
     plots_dir: Annotated[
         Path, typer.Option("--plots-dir", help="Folder of the ADE plot (CSV + PNG).")
     ] = Path("plots"),
-    params_path: ParamsFile = None,
+    speed: Annotated[
+        Path | None,
+        typer.Option(
+            "--speed", help="Untracked timing side file (default metrics/speed/<dataset>.json)."
+        ),
+    ] = None,
+    pool: Pool = None,
+    params_path: ParamsOpt = None,
 ) -> None:
-    """Cross-validated ADE/FDE of the LSTM and constant velocity for T_pred = 1..8 (Fig. 7)."""
+    """Scene-grouped, repeated CV of ADE/FDE (LSTM vs constant velocity, T_pred = 1..8, Fig. 7).
+
+    The top level of the metrics entry is the runtime view (causal inputs), the paper view
+    (whole-track LOWESS inputs) sits under ``views.paper``; ``served`` names the trajectory model
+    the audit folds favour (``lstm`` only if it beats constant velocity). Wall and CPU time of the
+    study go to the untracked ``--speed`` file, so the metrics stay byte-reproducible.
+    """
     from rich.console import Console
 
     from prlp.io import update_json
     from prlp.trajectory import evaluate_study
     from prlp.trajectory.plots import write_plot_csv, write_plot_png
 
+    dataset = _safe_dataset(dataset)
     console = Console(stderr=True)
     params, table = _load(features, params_path, dataset)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     with console.status(f"{dataset}: cross-validating") as status:
         result = evaluate_study(
-            table, params.trajectory, params.seed, dataset, progress=lambda m: status.update(m)
+            table,
+            params.trajectory,
+            params.seed,
+            dataset,
+            progress=lambda m: status.update(m),
+            source=features,
+            pool=_pool(pool),
         )
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
     update_json(output, dataset, result)
     write_plot_csv(result, plots_dir / f"trajectory_{dataset}.csv")
     write_plot_png(result, dataset, plots_dir / f"trajectory_{dataset}.png")
+    speed = speed if speed is not None else Path("metrics") / "speed" / f"{dataset}.json"
+    update_json(speed, "trajectory", {"study_wall_s": wall, "study_cpu_s": cpu})
     horizons = result["t_pred_study"]
     k = horizons.index(result["t_pred"]) if result["t_pred"] in horizons else len(horizons) - 1
+    ratio = result.get("ratio_at_t_pred") or {}
+    spread = (
+        f" (per fold LSTM/CV {ratio['mean']:.3f} ± {ratio['std']:.3f})"
+        if ratio.get("mean") is not None
+        else ""
+    )
+    paper = result.get("views", {}).get("paper")
+    paper_line = (
+        f"; paper view: LSTM {paper['ade']['lstm'][k]:.3f} m, CV {paper['ade']['cv'][k]:.3f} m"
+        if paper
+        else ""
+    )
     console.print(
-        f"{dataset}: ADE at T_pred={horizons[k]}: LSTM {result['ade']['lstm'][k]:.3f} m, "
-        f"constant velocity {result['ade']['cv'][k]:.3f} m ({time.perf_counter() - start:.0f} s)"
+        f"{dataset}: runtime view, ADE at T_pred={horizons[k]}: LSTM "
+        f"{result['ade']['lstm'][k]:.3f} m, constant velocity {result['ade']['cv'][k]:.3f} m"
+        f"{spread}{paper_line}; served: {result['served']} ({wall:.0f} s wall, {cpu:.0f} s CPU)"
         f" → {output}"
     )
 
@@ -96,14 +168,71 @@ def train(
     t_pred: Annotated[
         int | None, typer.Option("--t-pred", help="Horizon in frames (default: params t_pred).")
     ] = None,
-    params_path: ParamsFile = None,
+    study: Annotated[
+        Path | None,
+        typer.Option(
+            "--study",
+            help="trajectory.json of `prlp trajectory evaluate`: serve what its audit chose.",
+        ),
+    ] = None,
+    dataset: Annotated[
+        str | None, typer.Option("--dataset", help="The study's dataset key (default: its only).")
+    ] = None,
+    pool: Pool = None,
+    params_path: ParamsOpt = None,
 ) -> None:
-    """Train the production LSTM on every window of FEATURES (deterministic for a seed)."""
+    """Write the served trajectory model of FEATURES (deterministic for a seed).
+
+    With ``--study``, the model is the one the study's runtime-view audit folds chose: the LSTM,
+    trained on every window of FEATURES, or constant velocity when the LSTM did not beat it
+    (the file then holds no network). Without it, the LSTM is trained and recorded as unaudited.
+    """
     from rich.console import Console
 
-    from prlp.trajectory import fit_lstm, save_model
+    from prlp.trajectory import ConstantVelocityPredictor, fit_lstm, save_model
 
-    params, table = _load(features, params_path)
-    model = fit_lstm(table, params.trajectory, params.seed, t_pred=t_pred, progress=True)
-    save_model(model, output)
-    Console(stderr=True).print(f"trained {model!r} → {output}")
+    console = Console(stderr=True)
+    params, table = _load(features, params_path, dataset)
+    tp = params.trajectory
+    horizon = t_pred or tp.t_pred
+    audit = _audit(study, dataset, horizon) if study is not None else None
+    model: Any
+    if audit is not None and audit["served"] == "cv":
+        from prlp.history import infer_fps
+        from prlp.trajectory.windows import input_columns
+
+        model = ConstantVelocityPredictor(horizon, infer_fps(table), input_columns(False))
+    else:
+        extra = _pool(pool)
+        if extra is not None:
+            import pandas as pd
+
+            table = pd.concat([table, extra], ignore_index=True)
+        model = fit_lstm(table, tp, params.seed, t_pred=horizon, progress=True, source=features)
+        if audit is None:
+            console.print("no --study given: the LSTM is recorded as unaudited")
+    save_model(model, output, audit)
+    console.print(f"served {'cv' if audit and audit['served'] == 'cv' else 'lstm'}: {model!r}")
+    console.print(f"→ {output}")
+
+
+def _audit(study: Path, dataset: str | None, t_pred: int) -> dict[str, Any]:
+    """The served choice and its figures from a study metrics file (see :func:`train`)."""
+    from prlp.errors import InputError, located
+    from prlp.io import read_json
+
+    data = read_json(study)
+    if not isinstance(data, dict) or not data:
+        raise InputError(located(study, "not a trajectory study metrics file"))
+    if dataset is None:
+        if len(data) != 1:
+            raise InputError(located(study, f"holds {sorted(data)}: pass --dataset"))
+        dataset = next(iter(data))
+    entry = data.get(dataset)
+    if not isinstance(entry, dict) or entry.get("served") not in ("lstm", "cv"):
+        raise InputError(located(study, f"no served choice for dataset {dataset!r}"))
+    if entry.get("t_pred") != t_pred:
+        raise InputError(
+            located(study, f"audited at t_pred={entry.get('t_pred')}, training t_pred={t_pred}")
+        )
+    return {"served": entry["served"], "dataset": dataset, **entry.get("selection", {})}

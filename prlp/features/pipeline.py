@@ -11,7 +11,11 @@ Per track, in this order:
    observation (``t = t0 + k/fps``, ``frame = k``); ego speed and yaw rate are interpolated too.
 4. **Drop** segments shorter than ``min_track_frames`` resampled frames.
 5. **Relative velocity** (eqs. 2–3, 0 on the first frame) and **TTC** (eq. 4, capped).
-6. **Interaction rule** (:mod:`prlp.features.interaction`) drops tracks that never interact.
+6. **Runtime view**: ``x_c, y_c, vx_c, vy_c, ttc_c`` from the past-only filter of
+   :mod:`prlp.features.causal` applied to the *raw* observations of the segment (a one-sided
+   local linear fit over ``causal_window_s``), evaluated at the same resampled times. Model
+   inputs at run time come from these; ``x, y, vx, vy, ttc`` (the paper view) stay the truth.
+7. **Interaction rule** (:mod:`prlp.features.interaction`) drops tracks that never interact.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import pandas as pd
 
 from prlp.config import FeatureParams
 from prlp.errors import InputError, located
+from prlp.features.causal import CAUSAL_COLUMNS, causal_positions, causal_state
 from prlp.features.interaction import interacting_tracks
 from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.schema import validate
@@ -134,16 +139,20 @@ def segment_features(seg: pd.DataFrame, track_id: str, params: FeatureParams) ->
         ]
     )
     v = relative_velocity(xy, 1.0 / params.fps)
-    out = pd.DataFrame({c: seg[c].iloc[0] for c in CARRIED}, index=pd.RangeIndex(len(grid)))
-    out["track_id"] = track_id
-    out["frame"] = np.arange(len(grid), dtype=np.int64)
-    out["t"] = grid
-    out["x"], out["y"] = xy[:, 0], xy[:, 1]
-    for c in INTERPOLATED:
-        out[c] = _interp(grid, t, seg[c].to_numpy(dtype=float))
-    out["vx"], out["vy"] = v[:, 0], v[:, 1]
-    out["ttc"] = time_to_collision(out["x"], out["y"], out["vx"], out["vy"], params.ttc_cap_s)
-    return out
+    ttc = time_to_collision(xy[:, 0], xy[:, 1], v[:, 0], v[:, 1], params.ttc_cap_s)
+    causal = causal_state(
+        causal_positions(t, seg[["x", "y"]].to_numpy(dtype=float), grid, params.causal_window_s),
+        params.fps,
+        params.ttc_cap_s,
+    )
+    n = len(grid)
+    columns: dict[str, object] = {c: np.full(n, seg[c].iloc[0], dtype=object) for c in CARRIED}
+    columns |= {"track_id": np.full(n, track_id, dtype=object), "frame": np.arange(n), "t": grid}
+    columns |= {"x": xy[:, 0], "y": xy[:, 1]}
+    columns |= {c: _interp(grid, t, seg[c].to_numpy(dtype=float)) for c in INTERPOLATED}
+    columns |= {"vx": v[:, 0], "vy": v[:, 1], "ttc": ttc}
+    columns |= {name: causal[:, j] for j, name in enumerate(CAUSAL_COLUMNS)}
+    return pd.DataFrame(columns)  # one construction: column-by-column inserts are slow
 
 
 def build_features(
@@ -206,6 +215,7 @@ def compute_features(
         source: File the tracks came from, named in errors.
 
     Returns:
-        The features table: tracks columns at ``params.fps`` plus ``vx, vy, ttc``.
+        The features table: tracks columns at ``params.fps`` plus ``vx, vy, ttc`` and the
+        runtime-view columns ``x_c, y_c, vx_c, vy_c, ttc_c``.
     """
     return build_features(tracks, params, source)[0]

@@ -7,5 +7,11 @@ Modules (import them directly; this package imports nothing heavy):
 * :mod:`~prlp.perception.fusion` — projection, box–cluster association, camera-only depth;
 * :mod:`~prlp.perception.tracking` — constant-velocity Kalman + Hungarian tracker (world frame);
 * :mod:`~prlp.perception.pipeline` — ``perceive(frames, params, scene=...)`` → tracks table;
-* :mod:`~prlp.perception.evaluate` — CLEAR-MOT figures against ground truth, box matching.
+* :mod:`~prlp.perception.evaluate` — CLEAR-MOT figures against ground truth, box matching,
+  per-frame scoring of labelled KITTI frames;
+* :mod:`~prlp.perception.classifier` — the JSON logistic pedestrian-vs-other cluster model;
+* :mod:`~prlp.perception.train_classifier` — fits it on real KITTI frames + simulated scans;
+* :mod:`~prlp.perception.cluster_labels` — labels clusters with truth boxes;
+* :mod:`~prlp.perception.kitti_object` — reads KITTI object frames (scan, image, calib, labels);
+* :mod:`~prlp.perception.kitti_eval` — held-out LiDAR-only and fused figures on those frames.
 """

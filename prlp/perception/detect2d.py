@@ -107,7 +107,7 @@ class HogDetector:
         self.min_score = min_score
         self.nms_iou = nms_iou
         self._hog = cv2.HOGDescriptor()
-        self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())  # type: ignore[attr-defined]
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         """Detect pedestrians; boxes are in the input image's pixels, shrunk to the body."""
@@ -128,13 +128,13 @@ class HogDetector:
         )
         if len(rects) == 0:
             return np.zeros((0, 5))
-        rects = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
+        r: np.ndarray = np.asarray(rects, dtype=np.float64).reshape(-1, 4)
         w_frac = HOG_MARGIN / HOG_WINDOW[0]
         h_frac = HOG_MARGIN / HOG_WINDOW[1]
-        x1 = rects[:, 0] + rects[:, 2] * w_frac
-        x2 = rects[:, 0] + rects[:, 2] * (1 - w_frac)
-        y1 = rects[:, 1] + rects[:, 3] * h_frac
-        y2 = rects[:, 1] + rects[:, 3] * (1 - h_frac)
+        x1 = r[:, 0] + r[:, 2] * w_frac
+        x2 = r[:, 0] + r[:, 2] * (1 - w_frac)
+        y1 = r[:, 1] + r[:, 3] * h_frac
+        y2 = r[:, 1] + r[:, 3] * (1 - h_frac)
         boxes = np.column_stack([x1, y1, x2, y2]) / factor
         boxes = np.column_stack([boxes, np.asarray(weights, dtype=np.float64).reshape(-1)])
         return filter_boxes(boxes, self.min_score, self.nms_iou)

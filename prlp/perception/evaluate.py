@@ -10,13 +10,21 @@ its previous match.
 
 * recall = TP / GT, precision = TP / (TP + FP), MOTA = 1 − (FN + FP + IDSW) / GT,
 * RMSE of position over the TP matches, ID switches per 1000 truth track-frames.
+
+:func:`score_frame` scores the detections of one labelled KITTI object frame (no tracks):
+labelled pedestrians within a range of the LiDAR and in the camera's view, KITTI's
+``DontCare`` regions and ``Person_sitting`` ignored; :func:`summarise` pools frames.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pandas as pd
 from scipy.optimize import linear_sum_assignment
+
+from prlp.perception.kitti_object import KittiFrame
 
 
 def evaluate_tracks(
@@ -147,3 +155,97 @@ def box_matches(pred: np.ndarray, truth: np.ndarray, min_iou: float = 0.5) -> in
     iou = box_iou(truth, pred)
     rows, cols = linear_sum_assignment(-iou)
     return int((iou[rows, cols] >= min_iou).sum())
+
+
+def score_frame(
+    det_xy: np.ndarray,
+    frame: KittiFrame,
+    *,
+    max_range: float = 25.0,
+    max_distance: float = 1.0,
+    camera_view: bool = True,
+    ignore_cyclists: bool = False,
+) -> dict[str, Any]:
+    """Detection figures of one labelled KITTI frame (KITTI's conventions, positions in 2-D).
+
+    Counted: labelled pedestrians within ``max_range`` of the LiDAR (horizontal) and, when
+    ``camera_view``, seen by the camera (labels exist only there). Detections are matched
+    one-to-one to every person-like label (Hungarian, within ``max_distance``): a match to a
+    counted pedestrian is a TP; a match to an uncounted one (beyond range, ``Person_sitting``,
+    or a ``Cyclist`` when ``ignore_cyclists``) counts neither way; an unmatched detection in the
+    counted region is a FP unless it projects into a ``DontCare`` box. A detection matched to a
+    cyclist is a FP unless ``ignore_cyclists``.
+
+    Returns:
+        ``gt, tp, fp, fn, sq_err`` (sum of squared TP position errors, m²).
+    """
+    from prlp.perception.fusion import project
+    from prlp.perception.kitti_object import in_camera_view
+
+    sensor = frame.lidar_to_base[:2, 3]
+    det = np.asarray(det_xy, dtype=np.float64).reshape(-1, 2)
+    peds = [o for o in frame.objects if o.kind == "Pedestrian"]
+    ignored = [o for o in frame.objects if o.kind == "Person_sitting"]
+    if ignore_cyclists:
+        ignored += [o for o in frame.objects if o.kind == "Cyclist"]
+    t_xy = np.array([o.xy for o in peds + ignored]).reshape(-1, 2)
+    care = np.zeros(len(t_xy), dtype=bool)
+    if len(peds):
+        p_xy = t_xy[: len(peds)]
+        care[: len(peds)] = np.hypot(*(p_xy - sensor).T) <= max_range
+        if camera_view:
+            care[: len(peds)] &= in_camera_view(p_xy, frame.camera)
+    d_rng = np.hypot(*(det - sensor).T) if len(det) else np.zeros(0)
+    counted = d_rng <= max_range
+    if camera_view and len(det):
+        counted &= in_camera_view(det, frame.camera)
+    tp = fp = 0
+    sq = 0.0
+    matched_det: set[int] = set()
+    matched_truth: set[int] = set()
+    if len(det) and len(t_xy):
+        dist = np.linalg.norm(t_xy[:, None] - det[None], axis=2)
+        rows, cols = linear_sum_assignment(np.where(dist <= max_distance, dist, 1e6))
+        for i, j in zip(rows, cols, strict=True):
+            if dist[i, j] > max_distance:
+                continue
+            matched_det.add(int(j))
+            matched_truth.add(int(i))
+            if care[i]:
+                tp += 1
+                sq += float(dist[i, j] ** 2)
+    dontcare = np.array([o.box for o in frame.objects if o.kind == "DontCare"]).reshape(-1, 4)
+    for j in range(len(det)):
+        if j in matched_det or not counted[j]:
+            continue
+        if len(dontcare):
+            uv, depth = project(np.r_[det[j], -0.4][None], frame.camera)
+            u, v = uv[0]
+            in_dc = (
+                (u >= dontcare[:, 0])
+                & (u <= dontcare[:, 2])
+                & (v >= dontcare[:, 1] - 20)
+                & (v <= dontcare[:, 3] + 20)
+            )
+            if depth[0] > 0 and in_dc.any():
+                continue
+        fp += 1
+    gt = int(care.sum())
+    fn = sum(1 for i in range(len(t_xy)) if care[i] and i not in matched_truth)
+    return {"gt": gt, "tp": tp, "fp": fp, "fn": fn, "sq_err": sq}
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, float]:
+    """Pool per-frame counts (:func:`score_frame`) into recall, precision and RMSE."""
+    tot = {k: float(sum(r[k] for r in rows)) for k in ("gt", "tp", "fp", "fn", "sq_err")}
+    tp, gt, fp = tot["tp"], tot["gt"], tot["fp"]
+    return {
+        "frames": float(len(rows)),
+        "gt": gt,
+        "tp": tp,
+        "fp": fp,
+        "fn": tot["fn"],
+        "recall": tp / gt if gt else float("nan"),
+        "precision": tp / (tp + fp) if tp + fp else float("nan"),
+        "rmse": float(np.sqrt(tot["sq_err"] / tp)) if tp else float("nan"),
+    }

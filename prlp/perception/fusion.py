@@ -80,6 +80,22 @@ def project(points_base: np.ndarray, camera: CameraModel) -> tuple[np.ndarray, n
     return uv, depth
 
 
+def in_view(xy: np.ndarray, z: float, camera: CameraModel, margin_px: float = 0.0) -> np.ndarray:
+    """Whether base-frame positions ``xy`` at height ``z`` project into the image."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(xy) == 0:
+        return np.zeros(0, dtype=bool)
+    uv, depth = project(np.column_stack([xy, np.full(len(xy), z)]), camera)
+    with np.errstate(invalid="ignore"):
+        return (
+            (depth > 0.5)
+            & (uv[:, 0] >= -margin_px)
+            & (uv[:, 0] < camera.width + margin_px)
+            & (uv[:, 1] >= -margin_px)
+            & (uv[:, 1] < camera.height + margin_px)
+        )
+
+
 def ground_point(
     u: np.ndarray, v: np.ndarray, camera: CameraModel, ground_z: float = 0.0
 ) -> np.ndarray:

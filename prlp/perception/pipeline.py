@@ -6,8 +6,11 @@ Detector choice (``ingest.detector``):
   detections topic when the frame carries one; a frame without a scan uses the camera alone
   (recorded detections, else the ONNX model when ``onnx_model`` is set, else HOG).
 * ``lidar``: LiDAR clusters only; the camera is ignored.
-* ``hog`` / ``onnx`` / ``topic``: that 2D source, fused with the LiDAR when the frame has a scan
-  (LiDAR candidates no box took are kept as ``"lidar"``), camera-only otherwise.
+* ``hog`` / ``onnx`` / ``topic``: that 2D source, fused with the LiDAR when the frame has a scan,
+  camera-only otherwise. Boxes *confirm* LiDAR candidates and *rescue* partial ones (sparse,
+  far or partly hidden clusters the LiDAR alone would not report); a candidate the camera sees
+  without a box on it is *rejected* unless its LiDAR probability is at least
+  ``camera.confirm_above``; candidates outside the camera's view are kept as ``"lidar"``.
 * ``fusion``: like the above with the 2D source chosen as topic → onnx → HOG.
 
 Each row's ``source`` says how that position was measured: ``"fusion"`` (box + LiDAR depth),
@@ -46,6 +49,7 @@ class FramePerception:
         self.seen_: set[str] = set()
         self._hog: detect2d.HogDetector | None = None
         self._onnx: detect2d.OnnxDetector | None = None
+        self._spacing: dict[bytes | None, float] = {}
         if params.detector == "onnx" and not params.onnx_model:
             raise ConfigError("ingest.detector is 'onnx' but ingest.onnx_model is not set")
 
@@ -61,8 +65,17 @@ class FramePerception:
             if ok
         )
         scan = None
-        if has_lidar:
-            scan = lidar.segment(frame.points, frame.lidar_to_base, p.lidar, p.max_range_m)
+        if frame.points is not None:
+            key = None if frame.lidar_to_base is None else frame.lidar_to_base.tobytes()
+            scan = lidar.segment(
+                frame.points,
+                frame.lidar_to_base,
+                p.lidar,
+                p.max_range_m,
+                spacing=self._spacing.get(key),
+            )
+            if np.isfinite(scan.spacing):  # a sensor property: measured once per mounting
+                self._spacing[key] = scan.spacing
         boxes = self._boxes(frame, has_lidar, has_image, has_topic)
         if scan is None:
             if boxes is None or frame.camera is None:
@@ -79,7 +92,13 @@ class FramePerception:
             min_box_points=p.camera.min_box_points,
             max_range=p.max_range_m,
         )
-        rest = Detections(lidar_only.xy[~used], lidar_only.score[~used], lidar_only.source[~used])
+        keep = ~used
+        if p.camera.confirm_above <= 1.0 and len(cands):
+            # A camera that sees a candidate and puts no box on it rejects it, unless the
+            # LiDAR alone is sure enough (confirm_above).
+            seen = fusion.in_view(cands.xy, scan.sensor_z - 1.0, frame.camera)
+            keep &= ~seen | (cands.score >= p.camera.confirm_above)
+        rest = Detections(lidar_only.xy[keep], lidar_only.score[keep], lidar_only.source[keep])
         return Detections.concat([fused, rest])
 
     def _boxes(
@@ -116,7 +135,7 @@ class FramePerception:
                     cam.min_score,
                     cam.nms_iou,
                 )
-            return self._onnx(frame.image)
+            return self._onnx(frame.image) if frame.image is not None else None
         if self._hog is None:
             self._hog = detect2d.HogDetector(
                 cam.hog_scale,
@@ -126,7 +145,7 @@ class FramePerception:
                 cam.hog_stride,
                 cam.hog_hit_threshold,
             )
-        return self._hog(frame.image)
+        return self._hog(frame.image) if frame.image is not None else None
 
 
 def perceive(

@@ -122,7 +122,8 @@ class PedestrianTracker:
             self._update(track, xy[di])
             track.hits += 1
             track.misses = 0
-            row = TrackRow(track.number, frame, t, *map(float, track.state[:2]), str(sources[di]))
+            x, y = float(track.state[0]), float(track.state[1])
+            row = TrackRow(track.number, frame, t, x, y, str(sources[di]))
             if track.confirmed:
                 if self.params.fill_gaps:
                     out.extend(track.gap)

@@ -11,4 +11,7 @@ Modules (import them directly; this package imports nothing heavy):
 * :mod:`prlp.registry.gate`: the pure promotion rule (:func:`~prlp.registry.gate.decide`).
 * :mod:`prlp.registry.promotion`: aliases, the registry lock,
   :func:`~prlp.registry.promotion.register_and_gate`.
+* :mod:`prlp.registry.serving`: the one safe loader of the risk model
+  (:func:`~prlp.registry.serving.load_risk_model`: promoted versions only, no pickle, no foreign
+  code), used by ``prlp predict`` and by the served pyfunc.
 """

@@ -9,15 +9,24 @@ Where the tracking store is, first match wins:
 
 MLflow's own HTTP layer retries too (``MLFLOW_HTTP_REQUEST_MAX_RETRIES``, default 7 with backoff
 factor 2: several minutes against a dead server). :func:`configure_environment` lowers it to one
-retry with a short timeout, unless the user set those variables, so that the visible policy is
-ours: ``params.mlflow.retries`` attempts after the first, waiting ``backoff_s``, then twice that,
-and so on, then one :class:`RegistryUnavailableError` naming the server.
+retry and each request's timeout to ``params.mlflow.request_timeout_s``, unless the user set those
+variables, so that the visible policy is ours: ``params.mlflow.retries`` attempts after the
+first, waiting ``backoff_s``, then twice that, and so on, then one
+:class:`RegistryUnavailableError` naming the server.
+
+A server that accepts connections but never answers (hung, or a port held by something else)
+would still cost every attempt a full request timeout. :func:`check_reachable`, run before
+anything is logged or loaded, therefore probes an HTTP server's ``/health`` with
+``params.mlflow.probe_timeout_s``: no answer in that time fails at once, without retries.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import time
+import urllib.error
+import urllib.request
 from collections.abc import Callable
 from typing import TYPE_CHECKING, TypeVar
 
@@ -34,7 +43,7 @@ _ENV_DEFAULTS = {
     "MLFLOW_DISABLE_TELEMETRY": "true",
     "MLFLOW_HTTP_REQUEST_MAX_RETRIES": "1",
     "MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR": "1",
-    "MLFLOW_HTTP_REQUEST_TIMEOUT": "30",
+    "MLFLOW_HTTP_REQUEST_TIMEOUT": "10",
     "MLFLOW_ENABLE_ASYNC_LOGGING": "false",
 }
 
@@ -43,9 +52,16 @@ class RegistryUnavailableError(PRLPError):
     """The tracking server could not be reached after every retry."""
 
 
-def configure_environment() -> None:
-    """Set MLflow environment defaults (telemetry off, short HTTP retries); user values win."""
-    for key, value in _ENV_DEFAULTS.items():
+def configure_environment(params: MlflowParams | None = None) -> None:
+    """Set MLflow environment defaults (telemetry off, short HTTP retries); user values win.
+
+    Args:
+        params: ``request_timeout_s`` becomes ``MLFLOW_HTTP_REQUEST_TIMEOUT`` (whole seconds).
+    """
+    defaults = dict(_ENV_DEFAULTS)
+    if params is not None:
+        defaults["MLFLOW_HTTP_REQUEST_TIMEOUT"] = str(max(1, math.ceil(params.request_timeout_s)))
+    for key, value in defaults.items():
         os.environ.setdefault(key, value)
 
 
@@ -73,7 +89,7 @@ def make_client(params: MlflowParams | None = None) -> MlflowClient:
     Returns:
         The client. Nothing is contacted yet; see :func:`check_reachable`.
     """
-    configure_environment()
+    configure_environment(params)
     uri = tracking_uri(params)
     if uri.startswith("sqlite:///"):
         work_dir().mkdir(parents=True, exist_ok=True)
@@ -105,14 +121,59 @@ def ensure_experiment(client: MlflowClient, name: str, params: MlflowParams | No
 def check_reachable(client: MlflowClient, params: MlflowParams | None = None) -> None:
     """Fail fast, before logging anything, when the tracking store does not answer.
 
+    An HTTP server is first probed at ``/health`` (see the module docstring): refused
+    connections are retried, a server that accepts but does not answer within
+    ``probe_timeout_s`` fails at once.
+
     Raises:
-        RegistryUnavailableError: After ``params.retries`` retries with exponential backoff.
+        RegistryUnavailableError: After ``params.retries`` retries with exponential backoff, or
+            at once when the server accepts connections but does not answer.
     """
+    params = params or MlflowParams()
+    uri = client.tracking_uri
+    if uri.startswith(("http://", "https://")):
+        with_retries(
+            lambda: probe_health(uri, params.probe_timeout_s),
+            "reach the tracking server",
+            params,
+            uri,
+        )
     with_retries(
         lambda: client.search_experiments(max_results=1),
         "reach the tracking server",
-        params or MlflowParams(),
-        client.tracking_uri,
+        params,
+        uri,
+    )
+
+
+def probe_health(uri: str, timeout_s: float) -> None:
+    """GET ``<uri>/health``: any HTTP answer is an answer; refusals raise ConnectionError.
+
+    Raises:
+        RegistryUnavailableError: The server accepted the connection but sent nothing back
+            within ``timeout_s`` (not worth retrying: each try would wait as long again).
+        ConnectionError: Nothing listens (retried by :func:`with_retries`).
+    """
+    url = uri.rstrip("/") + "/health"
+    try:
+        with urllib.request.urlopen(url, timeout=timeout_s):
+            return
+    except urllib.error.HTTPError:
+        return  # it answered (an auth proxy or an older server may refuse /health)
+    except TimeoutError as exc:
+        raise _no_answer(uri, timeout_s) from exc
+    except urllib.error.URLError as exc:
+        if isinstance(exc.reason, TimeoutError):
+            raise _no_answer(uri, timeout_s) from exc
+        raise ConnectionError(f"{url}: {exc.reason}") from exc
+    except OSError as exc:  # reset by peer, closed without an answer
+        raise ConnectionError(f"{url}: {exc}") from exc
+
+
+def _no_answer(uri: str, timeout_s: float) -> RegistryUnavailableError:
+    return RegistryUnavailableError(
+        f"MLflow tracking server {uri} unreachable: it accepts connections but did not answer "
+        f"/health within {timeout_s:g} s (probe_timeout_s)"
     )
 
 

@@ -1,27 +1,43 @@
 """Promotion gate: the pure decision whether a candidate risk model replaces the champion.
 
-The rule (``gate`` section of ``params.yaml``), applied to every dataset the candidate was
-evaluated on (one top-level key of ``metrics/risk.json`` each):
+The rule (``gate`` section of ``params.yaml``), checked in this order; the first failing step
+rejects the candidate with a one-sentence reason:
 
-1. **Complete metrics.** The candidate must report a finite overall accuracy and finite
-   Dangerous and Alert miss rates for every dataset. Anything missing or NaN rejects it: the gate
-   never promotes on incomplete metrics.
-2. **Absolute thresholds.** Dangerous miss rate ``< max_dangerous_error`` and Alert miss rate
-   ``< max_alert_error`` (strictly below).
-3. **Against the champion** (when there is one and it has metrics for that dataset on the same
-   audit set): each miss rate ``<= champion + error_tolerance`` and accuracy
-   ``>= champion - max_accuracy_drop``.
+1. **Complete metrics.** For every dataset the candidate reports (top-level keys of
+   ``metrics/risk.json``), a finite overall ``accuracy`` and finite ``Dangerous`` and ``Alert``
+   miss rates (``error``). Only JSON numbers count: a string (``"0.9"``), a boolean or a list is
+   *not* a number and counts as missing. The gate reads the **runtime view** (the top-level keys
+   of each dataset entry); other views (``"views": {"paper": ...}``) are ignored, and so is a
+   top-level ``"views"`` key.
+2. **Ranges.** Accuracy and miss rates are shares: each must lie in ``[0, 1]``.
+3. **Coverage.** The candidate must report every dataset of ``params.datasets`` (the
+   ``required`` argument) and every dataset the champion reports: a candidate cannot skip a
+   comparison by leaving out a dataset or by reporting only datasets the champion lacks.
+4. **Level names.** ``metrics/clustering.json[ds]["naming"]["ok"]`` must be ``true`` for every
+   dataset: risk levels whose names the semantic rule could not confirm are never promoted
+   (absent counts as not confirmed).
+5. **Absolute thresholds.** Dangerous miss rate ``< max_dangerous_error``, Alert miss rate
+   ``< max_alert_error`` (strictly below) and accuracy ``>= min_accuracy`` (the floor).
+6. **Against the champion** (when there is one): each miss rate ``<= champion +
+   error_tolerance`` and accuracy ``>= champion - max_accuracy_drop`` on every dataset. The
+   champion's numbers must themselves be complete and in range: a champion whose recorded
+   numbers are invalid (registered before these checks) rejects every candidate until an
+   operator re-gates against it (``prlp registry regate --reason``), which is recorded.
 
 **Tie rule.** A candidate whose numbers are equal to the champion's, or worse by no more than the
 tolerances, counts as *not worse* and is promoted: the newer model (trained on the newer data)
 wins ties. The absolute thresholds bound how far repeated within-tolerance promotions can drift.
 Comparisons at the tolerance boundary are inclusive (a 1e-12 slack absorbs float rounding); the
-absolute thresholds are strict.
+absolute thresholds are strict (the accuracy floor is inclusive).
 
 **Audit set.** Champion numbers are comparable only when measured on the same audit set. When
 both sides carry an audit id and the ids differ, the champion's numbers are not used: the caller
 must re-evaluate the champion on the candidate's audit set (see
 :func:`prlp.registry.promotion.register_and_gate`), otherwise the candidate is rejected.
+
+**Re-gate** (``regate=True``): the comparison with the champion (step 6 and the audit-set rule)
+is skipped; steps 1-5 still apply. It is the documented way out when the champion's numbers were
+wrong; :func:`prlp.registry.promotion.gate_version` records who asked and why.
 
 Nothing here talks to MLflow; :mod:`prlp.registry.promotion` applies the decision.
 """
@@ -30,7 +46,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -38,20 +54,43 @@ from prlp.config import GateParams
 
 DANGEROUS = "Dangerous"
 ALERT = "Alert"
+RESERVED_KEYS = frozenset({"views"})
+"""Top-level keys of a metrics file that are not datasets."""
 _SLACK = 1e-12
+_NUMBERS = ("accuracy", "dangerous_error", "alert_error")
 
 
 @dataclass(frozen=True)
 class DatasetMetrics:
-    """The numbers the gate reads for one dataset (NaN where the source lacked them)."""
+    """The numbers the gate reads for one dataset (NaN where the source lacked them).
+
+    Attributes:
+        accuracy: Overall end-to-end accuracy (share).
+        dangerous_error: Share of true Dangerous states predicted as another level.
+        alert_error: Same for Alert.
+        naming_ok: ``clustering.json[ds]["naming"]["ok"]`` (None when absent).
+    """
 
     accuracy: float
     dangerous_error: float
     alert_error: float
+    naming_ok: bool | None = None
 
     def missing(self) -> list[str]:
-        """Names of the numbers that are absent or not finite."""
-        return [name for name, value in asdict(self).items() if not _finite(value)]
+        """Names of the numbers that are absent, not numbers, or not finite."""
+        return [name for name in _NUMBERS if not _finite(getattr(self, name))]
+
+    def out_of_range(self) -> list[str]:
+        """Names of the (finite) numbers outside ``[0, 1]``."""
+        return [
+            f"{name} {getattr(self, name):g}"
+            for name in _NUMBERS
+            if _finite(getattr(self, name)) and not 0.0 <= getattr(self, name) <= 1.0
+        ]
+
+    def valid(self) -> bool:
+        """Complete and in range."""
+        return not self.missing() and not self.out_of_range()
 
 
 @dataclass(frozen=True)
@@ -62,44 +101,74 @@ class GateMetrics:
     audit_id: str | None = None
 
     @classmethod
-    def from_risk_metrics(cls, risk: Mapping[str, Any], audit_id: str | None = None) -> GateMetrics:
+    def from_risk_metrics(
+        cls,
+        risk: Mapping[str, Any],
+        audit_id: str | None = None,
+        clustering: Mapping[str, Any] | None = None,
+    ) -> GateMetrics:
         """Read the gate's numbers from the content of ``metrics/risk.json``.
 
         Args:
-            risk: ``{dataset: {"accuracy": a, "error": {level: miss rate}, ...}}``.
+            risk: ``{dataset: {"accuracy": a, "error": {level: miss rate}, ...}}`` (runtime
+                view: the top-level keys of each entry; ``"views"`` is ignored).
             audit_id: Identifier of the audit data the metrics were computed on.
+            clustering: Content of ``metrics/clustering.json`` (for ``naming.ok``); None = no
+                naming information (the gate then refuses the candidate).
 
         Returns:
-            The gate metrics; absent values become NaN (and later reject the candidate).
+            The gate metrics; absent or non-number values become NaN (and reject the candidate).
         """
         out: dict[str, DatasetMetrics] = {}
         for ds, block in risk.items():
-            block = block if isinstance(block, Mapping) else {}
-            error = block.get("error") if isinstance(block.get("error"), Mapping) else {}
+            if str(ds) in RESERVED_KEYS:
+                continue
+            entry: Mapping[str, Any] = block if isinstance(block, Mapping) else {}
+            raw_error = entry.get("error")
+            error: Mapping[str, Any] = raw_error if isinstance(raw_error, Mapping) else {}
             out[str(ds)] = DatasetMetrics(
-                accuracy=_number(block.get("accuracy")),
+                accuracy=_number(entry.get("accuracy")),
                 dangerous_error=_number(error.get(DANGEROUS)),
                 alert_error=_number(error.get(ALERT)),
+                naming_ok=naming_ok(clustering, str(ds)),
             )
         return cls(datasets=out, audit_id=audit_id)
 
     def to_json(self) -> str:
         """Compact JSON (used as a model-version tag); NaN is written as null."""
         body = {
-            ds: {k: (v if _finite(v) else None) for k, v in asdict(m).items()}
+            ds: {
+                **{k: (getattr(m, k) if _finite(getattr(m, k)) else None) for k in _NUMBERS},
+                "naming_ok": m.naming_ok,
+            }
             for ds, m in sorted(self.datasets.items())
         }
         return json.dumps({"audit_id": self.audit_id, "datasets": body}, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> GateMetrics:
-        """Inverse of :meth:`to_json`."""
+        """Inverse of :meth:`to_json` (a tag without ``naming_ok`` reads as None)."""
         raw = json.loads(text)
         datasets = {
-            ds: DatasetMetrics(**{k: _number(v) for k, v in m.items()})
+            str(ds): DatasetMetrics(
+                **{k: _number(m.get(k)) for k in _NUMBERS},
+                naming_ok=m.get("naming_ok") if isinstance(m.get("naming_ok"), bool) else None,
+            )
             for ds, m in raw.get("datasets", {}).items()
+            if isinstance(m, Mapping)
         }
-        return cls(datasets=datasets, audit_id=raw.get("audit_id"))
+        audit = raw.get("audit_id")
+        return cls(datasets=datasets, audit_id=audit if isinstance(audit, str) else None)
+
+
+def naming_ok(clustering: Mapping[str, Any] | None, dataset: str) -> bool | None:
+    """``clustering[dataset]["naming"]["ok"]`` when it is a boolean, else None."""
+    if not isinstance(clustering, Mapping):
+        return None
+    entry = clustering.get(dataset)
+    naming = entry.get("naming") if isinstance(entry, Mapping) else None
+    ok = naming.get("ok") if isinstance(naming, Mapping) else None
+    return ok if isinstance(ok, bool) else None
 
 
 @dataclass(frozen=True)
@@ -177,8 +246,10 @@ def decide(
     champion: GateMetrics | None,
     params: GateParams,
     *,
+    required: Collection[str] = (),
     version: str | None = None,
     champion_version: str | None = None,
+    regate: bool = False,
 ) -> GateDecision:
     """Apply the promotion rule (see the module docstring).
 
@@ -186,8 +257,10 @@ def decide(
         candidate: The candidate's metrics.
         champion: The current champion's metrics, or None when there is no champion.
         params: Thresholds and tolerances.
+        required: Datasets the candidate must report (``params.datasets``).
         version: The candidate's model version (recorded in the decision).
         champion_version: The champion's model version (recorded in the decision).
+        regate: Skip the comparison with the champion (an audited re-gate; see module doc).
 
     Returns:
         The decision with every check that was made and a one-sentence reason.
@@ -198,95 +271,125 @@ def decide(
 
     if not candidate.datasets:
         return result(False, "incomplete metrics: the candidate reports no dataset", [])
-    missing = [
-        f"{ds}: {', '.join(m.missing())}"
-        for ds, m in sorted(candidate.datasets.items())
-        if m.missing()
-    ]
+    cand = sorted(candidate.datasets.items())
+    missing = [f"{ds}: {', '.join(m.missing())}" for ds, m in cand if m.missing()]
     if missing:
         return result(False, f"incomplete metrics ({'; '.join(missing)})", [])
-    if (
-        champion is not None
-        and candidate.audit_id
-        and champion.audit_id
-        and candidate.audit_id != champion.audit_id
-    ):
+    bad = [f"{ds}: {', '.join(m.out_of_range())}" for ds, m in cand if m.out_of_range()]
+    if bad:
+        return result(False, f"metrics out of range [0, 1] ({'; '.join(bad)})", [])
+    compare = champion is not None and not regate
+    needed = set(required) | (set(champion.datasets) if compare and champion else set())
+    absent = sorted(needed - set(candidate.datasets))
+    if absent:
+        why = "required by params.datasets or reported by the champion"
+        return result(
+            False, f"missing dataset(s) {', '.join(absent)} ({why}): every one must be gated", []
+        )
+    unnamed = [ds for ds, m in cand if m.naming_ok is not True]
+    if unnamed:
         return result(
             False,
-            f"champion {champion_version} was evaluated on audit set {champion.audit_id}, the "
-            f"candidate on {candidate.audit_id}: re-evaluate the champion on the same audit set",
+            f"risk-level names not confirmed on {', '.join(unnamed)} "
+            "(metrics/clustering.json naming.ok is not true)",
             [],
         )
+    if compare and champion is not None:
+        invalid = sorted(ds for ds, m in champion.datasets.items() if not m.valid())
+        if invalid:
+            return result(
+                False,
+                f"champion {champion_version} has invalid recorded numbers on "
+                f"{', '.join(invalid)}: fix them or re-gate (prlp registry regate --reason)",
+                [],
+            )
+        if candidate.audit_id and champion.audit_id and candidate.audit_id != champion.audit_id:
+            return result(
+                False,
+                f"champion {champion_version} was evaluated on audit set {champion.audit_id}, "
+                f"the candidate on {candidate.audit_id}: re-evaluate the champion on the same "
+                "audit set",
+                [],
+            )
     checks: list[Check] = []
-    for ds, m in sorted(candidate.datasets.items()):
-        checks.append(
-            Check(
-                ds,
-                f"{DANGEROUS} miss rate < threshold",
-                m.dangerous_error,
-                params.max_dangerous_error,
-                m.dangerous_error < params.max_dangerous_error,
-            )
-        )
-        checks.append(
-            Check(
-                ds,
-                f"{ALERT} miss rate < threshold",
-                m.alert_error,
-                params.max_alert_error,
-                m.alert_error < params.max_alert_error,
-            )
-        )
-        ref = champion.datasets.get(ds) if champion is not None else None
-        if ref is None or ref.missing():
-            continue
-        for name, value, limit in (
-            (DANGEROUS, m.dangerous_error, ref.dangerous_error + params.error_tolerance),
-            (ALERT, m.alert_error, ref.alert_error + params.error_tolerance),
-        ):
-            checks.append(
-                Check(
-                    ds,
-                    f"{name} miss rate <= champion + tolerance",
-                    value,
-                    limit,
-                    value <= limit + _SLACK,
-                )
-            )
-        floor = ref.accuracy - params.max_accuracy_drop
-        checks.append(
-            Check(
-                ds,
-                "accuracy >= champion - max drop",
-                m.accuracy,
-                floor,
-                m.accuracy >= floor - _SLACK,
-            )
-        )
+    for ds, m in cand:
+        checks += _absolute_checks(ds, m, params)
+        ref = champion.datasets.get(ds) if compare and champion is not None else None
+        if ref is not None:
+            checks += _champion_checks(ds, m, ref, params)
     failed = [c for c in checks if not c.passed]
     if failed:
         return result(False, "failed: " + "; ".join(c.describe() for c in failed), checks)
+    if regate:
+        return result(
+            True,
+            f"re-gate: every threshold is met (the comparison with champion "
+            f"{champion_version or 'none'} was skipped on request)",
+            checks,
+        )
     if champion is None:
         return result(True, "no champion yet and every threshold is met", checks)
-    compared = sorted(set(candidate.datasets) & set(champion.datasets))
-    if not compared:
-        return result(
-            True, "every threshold is met; the champion has no metrics on these datasets", checks
-        )
     return result(
         True,
         f"every threshold is met and not worse than champion {champion_version} beyond the "
-        f"tolerances on {', '.join(compared)} (ties go to the candidate)",
+        f"tolerances on {', '.join(sorted(champion.datasets))} (ties go to the candidate)",
         checks,
     )
 
 
+def _absolute_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Check]:
+    return [
+        Check(
+            ds,
+            f"{DANGEROUS} miss rate < threshold",
+            m.dangerous_error,
+            params.max_dangerous_error,
+            m.dangerous_error < params.max_dangerous_error,
+        ),
+        Check(
+            ds,
+            f"{ALERT} miss rate < threshold",
+            m.alert_error,
+            params.max_alert_error,
+            m.alert_error < params.max_alert_error,
+        ),
+        Check(
+            ds,
+            "accuracy >= floor",
+            m.accuracy,
+            params.min_accuracy,
+            m.accuracy >= params.min_accuracy - _SLACK,
+        ),
+    ]
+
+
+def _champion_checks(
+    ds: str, m: DatasetMetrics, ref: DatasetMetrics, params: GateParams
+) -> list[Check]:
+    checks = [
+        Check(
+            ds, f"{name} miss rate <= champion + tolerance", value, limit, value <= limit + _SLACK
+        )
+        for name, value, limit in (
+            (DANGEROUS, m.dangerous_error, ref.dangerous_error + params.error_tolerance),
+            (ALERT, m.alert_error, ref.alert_error + params.error_tolerance),
+        )
+    ]
+    floor = ref.accuracy - params.max_accuracy_drop
+    checks.append(
+        Check(
+            ds, "accuracy >= champion - max drop", m.accuracy, floor, m.accuracy >= floor - _SLACK
+        )
+    )
+    return checks
+
+
 def _number(value: Any) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
+    """A JSON number as float; anything else (string, boolean, list, None) is NaN."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
         return math.nan
+    return float(value)
 
 
-def _finite(value: float) -> bool:
-    return isinstance(value, float | int) and math.isfinite(value)
+def _finite(value: Any) -> bool:
+    return isinstance(value, float | int) and not isinstance(value, bool) and math.isfinite(value)

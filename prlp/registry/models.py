@@ -51,9 +51,32 @@ MODEL_NAMES = (TRAJECTORY, CLASSIFIER, RISK)
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 """The prlp package directory, bundled (in part) with the pyfunc models."""
 
-BUNDLED_SUBPACKAGES = ("features", "risk", "trajectory", "registry")
-"""What inference imports, besides prlp's top-level modules (bags, perception, CLI... are left
-out: every bundled file is one artifact upload)."""
+BUNDLED_MODULES = (
+    "__init__.py",
+    "config.py",
+    "errors.py",
+    "history.py",
+    "io.py",
+    "paths.py",
+    "predictor.py",
+    "protocol.py",
+    "schema.py",
+)
+"""Top-level modules of prlp that inference imports (the explicit list; nothing else)."""
+BUNDLED_SUBPACKAGES = ("features", "risk", "trajectory")
+"""Core subpackages that inference imports, copied whole."""
+BUNDLED_REGISTRY = (
+    "__init__.py",
+    "pyfunc.py",
+    "serving.py",
+    "risk_model_code.py",
+    "trajectory_model_code.py",
+)
+"""The serving part of :mod:`prlp.registry` (not the gate, tracking or MLflow client code).
+
+The demo, the CLI, the flows, bags, perception, sim, datasets, report and the DVC helpers are
+never bundled: ``tests/test_registry_bundle.py`` loads and runs a model with only this bundle on
+the path."""
 
 _REQUIREMENTS = ("mlflow", "pandas", "numpy", "pyarrow", "scikit-learn", "skops", "scipy", "torch")
 
@@ -161,24 +184,36 @@ def example_features(rows: int = 6) -> pd.DataFrame:
             "ttc": ttc,
         }
     )
+    from prlp.features.causal import with_causal_columns
+
+    # x, y here are exact (raw) positions, so the runtime view is their past-only filter.
+    df = with_causal_columns(df, window_s=1.0, ttc_cap_s=10.0, fps=6.5)
     return validate(df, "features", "example features")
 
 
 def code_bundle(root: Path) -> Path:
-    """Copy the parts of prlp that inference needs to ``root/prlp`` and return that path."""
+    """Copy the parts of prlp that inference needs to ``root/prlp`` and return that path.
+
+    Exactly :data:`BUNDLED_MODULES`, :data:`BUNDLED_SUBPACKAGES` and :data:`BUNDLED_REGISTRY`.
+
+    Raises:
+        PRLPError: A listed file is missing (the list is out of date).
+    """
     import shutil
 
     target = root / "prlp"
-    target.mkdir(parents=True, exist_ok=True)
-    for file in PACKAGE_DIR.glob("*.py"):
-        shutil.copy2(file, target / file.name)
+    (target / "registry").mkdir(parents=True, exist_ok=True)
+    files = [*BUNDLED_MODULES, *(f"registry/{name}" for name in BUNDLED_REGISTRY)]
+    for name in files:
+        if not (PACKAGE_DIR / name).is_file():
+            raise PRLPError(f"{PACKAGE_DIR / name}: listed in the model code bundle but missing")
+        shutil.copy2(PACKAGE_DIR / name, target / name)
     for sub in BUNDLED_SUBPACKAGES:
-        if (PACKAGE_DIR / sub).is_dir():
-            shutil.copytree(
-                PACKAGE_DIR / sub,
-                target / sub,
-                ignore=shutil.ignore_patterns("__pycache__", "*.pyc"),
-            )
+        if not (PACKAGE_DIR / sub / "__init__.py").is_file():
+            raise PRLPError(f"{PACKAGE_DIR / sub}: listed in the model code bundle but missing")
+        shutil.copytree(
+            PACKAGE_DIR / sub, target / sub, ignore=shutil.ignore_patterns("__pycache__", "*.pyc")
+        )
     return target
 
 

@@ -8,6 +8,15 @@ version stays registered and keeps ``challenger`` until a newer candidate arrive
 aliased ``champion``. Decision, reason and numbers are tags on the version and on the run, plus a
 markdown artifact ``gate/decision-v<version>.md`` on the run.
 
+**Re-gate.** When the champion's recorded numbers were wrong (for example promoted before the
+gate range-checked them, so every later candidate is rejected), an operator re-gates a version
+with a reason: ``prlp registry regate --version N --reason "..."``
+(:func:`gate_version` with ``regate_reason``). The comparison with the champion is skipped; every
+other rule still applies. Who asked (``$PRLP_USER``, else the login name, and the host), why and
+when are tags on the version (``prlp.gate.mode=regate``, ``prlp.gate.regate.*``), on its run,
+on the registered model (``prlp.gate.regate.last``) and on the champion it replaced
+(``prlp.gate.superseded_by``).
+
 **Concurrency.** An MLflow alias points at exactly one version, so there is always at most one
 champion; the danger of two retrains finishing together is a lost update (both compare with the
 old champion, the worse one writes last). The read-decide-write section therefore runs under
@@ -32,7 +41,7 @@ import socket
 import tempfile
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -210,7 +219,9 @@ def gate_version(
     gate: GateParams,
     mlflow_params: MlflowParams,
     *,
+    required: Collection[str] = (),
     champion_metrics: Mapping[str, GateMetrics] | None = None,
+    regate_reason: str | None = None,
     critical_hook: Callable[[], None] | None = None,
 ) -> GateDecision:
     """Run the gate on ``prlp-risk`` version ``version`` and move the aliases accordingly.
@@ -220,17 +231,23 @@ def gate_version(
         version: The candidate version of ``prlp-risk``.
         gate: Thresholds and tolerances.
         mlflow_params: Retry and lock settings.
+        required: Datasets the candidate must report (``params.datasets``).
         champion_metrics: Champion metrics re-evaluated on the candidate's audit set, keyed by
             the champion version they belong to (used only if that version is still champion).
+        regate_reason: Re-gate (skip the comparison with the champion), recording this reason
+            and who asked (see the module docstring).
         critical_hook: Called inside the locked section (tests widen the race window with it).
 
     Returns:
         The decision (already applied).
 
     Raises:
-        PRLPError: The version does not exist, is not fully registered, or the fence check
-            failed; RegistryUnavailableError when the server is gone.
+        PRLPError: The version does not exist, is not fully registered, the re-gate reason is
+            too short, or the fence check failed; RegistryUnavailableError when the server is
+            gone.
     """
+    if regate_reason is not None and len(regate_reason.strip()) < 10:
+        raise InputError("a re-gate needs a reason of at least 10 characters (--reason)")
 
     def retry(call: Callable[[], Any], what: str) -> Any:
         return with_retries(call, what, mlflow_params, client.tracking_uri)
@@ -258,27 +275,38 @@ def gate_version(
             champ_metrics = override if override is not None else stored_metrics(champ)
             if champ_metrics is None:
                 champ_metrics = GateMetrics(datasets={})
-        if champ is not None and champ.version == candidate.version:
+        if champ is not None and str(champ.version) == str(candidate.version):
             decision = GateDecision(
                 True,
                 f"version {version} is already champion",
                 cand_metrics,
                 None,
                 [],
-                candidate.version,
-                champ.version,
+                str(candidate.version),
+                str(champ.version),
             )
         else:
             decision = decide(
                 cand_metrics,
                 champ_metrics,
                 gate,
-                version=candidate.version,
-                champion_version=champ.version if champ else None,
+                required=required,
+                version=str(candidate.version),
+                champion_version=str(champ.version) if champ else None,
+                regate=regate_reason is not None,
             )
         registered = retry(lambda: client.get_registered_model(RISK), "read the registry")
         sequence = int((registered.tags or {}).get(SEQUENCE_TAG, "0")) + 1
         tags = {**decision.tags(), SEQUENCE_TAG: str(sequence), "prlp.gate.time": _now()}
+        tags["prlp.gate.mode"] = "gate" if regate_reason is None else "regate"
+        if regate_reason is not None:
+            tags.update(
+                {
+                    "prlp.gate.regate.reason": regate_reason.strip()[:5000],
+                    "prlp.gate.regate.by": actor(),
+                    "prlp.gate.regate.champion_before": str(champ.version) if champ else "none",
+                }
+            )
         for key, value in tags.items():
             retry(
                 lambda k=key, v=value: client.set_model_version_tag(RISK, candidate.version, k, v),
@@ -310,6 +338,19 @@ def gate_version(
             ),
             "tag registry",
         )
+        if regate_reason is not None:
+            note = f"v{candidate.version} {decision.verdict} by {actor()}: {regate_reason.strip()}"
+            retry(
+                lambda: client.set_registered_model_tag(RISK, "prlp.gate.regate.last", note[:5000]),
+                "record the re-gate",
+            )
+            if decision.promote and champ is not None and str(champ.version) != str(version):
+                retry(
+                    lambda: client.set_model_version_tag(
+                        RISK, str(champ.version), "prlp.gate.superseded_by", note[:5000]
+                    ),
+                    "record the re-gate on the old champion",
+                )
     _record_on_run(client, candidate, decision, tags, mlflow_params)
     return decision
 
@@ -324,13 +365,15 @@ def register_and_gate(
     audit_id: str | None = None,
     evaluate_champion: Callable[[Path], Mapping[str, Any]] | None = None,
     client: MlflowClient | None = None,
+    clustering: Mapping[str, Any] | None = None,
 ) -> GateDecision:
     """Log the models of a retrain run, register them as one bundle, and gate the risk model.
 
     Args:
         run_id: The retrain (parent) run from :func:`prlp.registry.tracking.log_retrain`.
         parts: The models on disk, or the directory written by ``RiskPredictor.save``.
-        metrics: Content of ``metrics/risk.json`` (or its path, or the metrics directory).
+        metrics: Content of ``metrics/risk.json`` (or its path, or the metrics directory; a
+            path also gives ``clustering.json`` beside it).
         params: The validated params (``gate`` and ``mlflow`` sections are read).
         example: Input example for ``prlp-risk`` (default: a small synthetic track).
         audit_id: Id of the audit set behind ``metrics`` (default: the run's ``prlp.audit_id``).
@@ -338,9 +381,12 @@ def register_and_gate(
             champion's stored metrics come from a different audit set; returns its risk metrics
             on the candidate's audit set. Without it such a candidate is rejected.
         client: MLflow client (default: :func:`prlp.registry.client.make_client`).
+        clustering: Content of ``metrics/clustering.json`` (its ``naming.ok`` per dataset);
+            default: read beside ``metrics`` when that is a path.
 
     Returns:
-        The gate decision (``decision.version`` is the new ``prlp-risk`` version).
+        The gate decision (``decision.version`` is the new ``prlp-risk`` version); the
+        candidate must cover ``params.datasets``.
 
     Raises:
         RegistryUnavailableError: The server did not answer after the retries (nothing registered).
@@ -349,23 +395,33 @@ def register_and_gate(
     mp = params.mlflow
     client = client or make_client(mp)
     risk = _risk_metrics(metrics)
+    if clustering is None and not isinstance(metrics, Mapping):
+        clustering = _clustering_metrics(Path(metrics))
     if not isinstance(parts, ModelParts):
         parts = ModelParts.from_predictor_dir(parts)
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
-    cand = GateMetrics.from_risk_metrics(risk, audit_id=audit_id)
+    cand = GateMetrics.from_risk_metrics(risk, audit_id=audit_id, clustering=clustering)
     logged = log_models(client, run_id, parts, mp, example)
     tags = {METRICS_TAG: cand.to_json(), "prlp.datasets": ",".join(sorted(cand.datasets))}
     for ds, m in sorted(cand.datasets.items()):
         tags[f"prlp.metric.{ds}.accuracy"] = f"{m.accuracy:.6g}"
         tags[f"prlp.metric.{ds}.dangerous_error"] = f"{m.dangerous_error:.6g}"
         tags[f"prlp.metric.{ds}.alert_error"] = f"{m.alert_error:.6g}"
+        tags[f"prlp.metric.{ds}.naming_ok"] = str(m.naming_ok).lower()
     if audit_id:
         tags["prlp.audit_id"] = audit_id
     versions = register_bundle(client, run_id, logged, tags, mp)
     overrides = _reevaluate_champion(client, cand, evaluate_champion, mp)
-    return gate_version(client, versions[RISK].version, params.gate, mp, champion_metrics=overrides)
+    return gate_version(
+        client,
+        str(versions[RISK].version),
+        params.gate,
+        mp,
+        required=params.datasets,
+        champion_metrics=overrides,
+    )
 
 
 def _reevaluate_champion(
@@ -392,7 +448,9 @@ def _reevaluate_champion(
             mp,
             client.tracking_uri,
         )
-        risk = evaluate(Path(local) / "artifacts" / "predictor")
+        from prlp.registry.serving import verify_model_dir
+
+        risk = evaluate(verify_model_dir(Path(local)))  # checked MLmodel, its predictor folder
     return {champ.version: GateMetrics.from_risk_metrics(risk, audit_id=cand.audit_id)}
 
 
@@ -450,6 +508,31 @@ def _risk_metrics(metrics: Mapping[str, Any] | Path) -> Mapping[str, Any]:
     if not isinstance(content, dict):
         raise InputError(located(path, "expected one top-level key per dataset"))
     return content
+
+
+def _clustering_metrics(metrics: Path) -> Mapping[str, Any] | None:
+    """``clustering.json`` beside a risk metrics path (None when absent: naming unconfirmed)."""
+    path = (metrics if metrics.is_dir() else metrics.parent) / "clustering.json"
+    if not path.exists():
+        return None
+    try:
+        content = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise InputError(located(path, f"cannot read the clustering metrics ({exc})")) from exc
+    return content if isinstance(content, dict) else None
+
+
+def actor() -> str:
+    """Who runs this process, for audit tags: ``$PRLP_USER`` (else the login name) ``@host``."""
+    import getpass
+
+    user = os.environ.get("PRLP_USER")
+    if not user:
+        try:
+            user = getpass.getuser()
+        except (KeyError, OSError):
+            user = f"uid{os.getuid()}"
+    return f"{user}@{socket.gethostname()}"
 
 
 def _now() -> str:

@@ -25,8 +25,20 @@ import pandas as pd
 DEFAULT_PREDICTOR_CLASS = "prlp.predictor:RiskPredictor"
 
 
+ALLOWED_CLASSES = frozenset({DEFAULT_PREDICTOR_CLASS, "prlp.trajectory.persistence:load_model"})
+"""What a model config may name (``predictor_class``, ``loader``): nothing else is imported."""
+
+
 def load_class(spec: str) -> Any:
-    """Import ``"package.module:Name"``."""
+    """Import ``"package.module:Name"`` if it is in :data:`ALLOWED_CLASSES`.
+
+    Raises:
+        UnsafeModelError: Any other name (a model config must not pick the code that runs).
+    """
+    if spec not in ALLOWED_CLASSES:
+        from prlp.errors import UnsafeModelError
+
+        raise UnsafeModelError(f"model config names {spec!r}: not an allowed prlp class")
     module, _, name = spec.partition(":")
     return getattr(importlib.import_module(module), name)
 
@@ -34,15 +46,17 @@ def load_class(spec: str) -> Any:
 class RiskModel(mlflow.pyfunc.PythonModel):
     """pyfunc around ``prlp.predictor.RiskPredictor`` (artifact ``predictor`` = its directory).
 
-    The model config key ``predictor_class`` (``"module:Class"``) names the predictor class; it
-    must offer ``load(directory)`` and ``predict(features) -> DataFrame``.
+    The model config key ``predictor_class`` may only name ``prlp.predictor:RiskPredictor``; the
+    predictor is read by :func:`prlp.registry.serving.load_predictor`, the loader
+    ``prlp predict`` uses (safe formats only).
     """
 
     def load_context(self, context: mlflow.pyfunc.PythonModelContext) -> None:
-        """Load the saved predictor from the model's artifacts."""
+        """Load the saved predictor from the model's artifacts (the CLI's safe loader)."""
+        from prlp.registry.serving import load_predictor
+
         config = context.model_config or {}
-        cls = load_class(config.get("predictor_class", DEFAULT_PREDICTOR_CLASS))
-        self.predictor = cls.load(Path(context.artifacts["predictor"]))
+        self.predictor = load_predictor(Path(context.artifacts["predictor"]), config)
 
     def predict(
         self,
@@ -59,7 +73,11 @@ class TrajectoryModel(mlflow.pyfunc.PythonModel):
     """pyfunc around a saved trajectory predictor (artifact ``model``).
 
     The predictor follows the :mod:`prlp.trajectory` interface: ``t_pred``, ``input_columns``,
-    ``predict(histories) -> (n, t_pred, 2)``; histories are the most recent ``max_obs`` rows.
+    ``predict(histories) -> (n, t_pred, 2)``. Histories are built by the one history builder
+    (:func:`prlp.predictor.predict_positions` → :func:`prlp.history.build_histories`): cut at
+    gaps, one prediction per observed state with at least ``min_obs`` frames, the most recent
+    ``max_obs`` rows, inputs from ``view`` (``runtime`` = causal columns, the default). The
+    model config keys ``min_obs``/``max_obs``/``view`` override the values the model records.
     """
 
     def load_context(self, context: mlflow.pyfunc.PythonModelContext) -> None:
@@ -67,7 +85,10 @@ class TrajectoryModel(mlflow.pyfunc.PythonModel):
         config = context.model_config or {}
         loader = load_class(config.get("loader", "prlp.trajectory.persistence:load_model"))
         self.model = loader(Path(context.artifacts["model"]))
+        recorded = getattr(self.model, "config", None) or {}
         self.max_obs = int(config.get("max_obs") or getattr(self.model, "max_obs", 12) or 12)
+        self.min_obs = int(config.get("min_obs") or recorded.get("min_obs") or 4)
+        self.view = str(config.get("view") or "runtime")
 
     def predict(
         self,
@@ -75,42 +96,13 @@ class TrajectoryModel(mlflow.pyfunc.PythonModel):
         model_input: pd.DataFrame,
         params: dict[str, Any] | None = None,
     ) -> pd.DataFrame:
-        """Predicted positions after every observed state (from its second frame on)."""
-        return predict_positions(self.model, pd.DataFrame(model_input), self.max_obs)
+        """Predicted positions after every observed state with ``min_obs`` frames of history."""
+        from prlp.predictor import predict_positions
 
-
-def predict_positions(model: Any, features: pd.DataFrame, max_obs: int) -> pd.DataFrame:
-    """Run a trajectory predictor after every observed state of every track.
-
-    Args:
-        model: A :mod:`prlp.trajectory` predictor.
-        features: Features-like table (``track_id, frame`` and the model's input columns).
-        max_obs: Longest history given to the model.
-
-    Returns:
-        Columns ``track_id, frame, k, x, y`` (frame = last observed frame, k = 1..t_pred).
-    """
-    import numpy as np
-
-    cols = list(model.input_columns)
-    table = features.sort_values(["track_id", "frame"], kind="stable")
-    histories, keys = [], []
-    for track_id, group in table.groupby("track_id", sort=True):
-        values = group[cols].to_numpy(dtype=float)
-        frames = group["frame"].to_numpy()
-        for end in range(2, len(group) + 1):
-            histories.append(values[max(0, end - max_obs) : end])
-            keys.append((str(track_id), int(frames[end - 1])))
-    if not histories:
-        return pd.DataFrame({"track_id": [], "frame": [], "k": [], "x": [], "y": []})
-    pred = np.asarray(model.predict(histories), dtype=float)
-    n, t_pred = pred.shape[0], pred.shape[1]
-    return pd.DataFrame(
-        {
-            "track_id": np.repeat([k[0] for k in keys], t_pred),
-            "frame": np.repeat([k[1] for k in keys], t_pred).astype("int64"),
-            "k": np.tile(np.arange(1, t_pred + 1), n).astype("int64"),
-            "x": pred[:, :, 0].ravel(),
-            "y": pred[:, :, 1].ravel(),
-        }
-    )
+        return predict_positions(
+            self.model,
+            pd.DataFrame(model_input),
+            min_obs=self.min_obs,
+            max_obs=self.max_obs,
+            view=self.view,
+        )

@@ -19,7 +19,6 @@ import hashlib
 import json
 import math
 import re
-import subprocess
 import tempfile
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -94,22 +93,12 @@ class RetrainRun:
 
 def git_state(repo: Path) -> tuple[str | None, bool | None]:
     """``(commit, dirty)`` of the git work tree at ``repo``; ``(None, None)`` outside git."""
+    from prlp.pipeline.runner import CommandError, run_git
+
     try:
-        commit = subprocess.run(
-            ["git", "-C", str(repo), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-        status = subprocess.run(
-            ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout
-    except (OSError, subprocess.SubprocessError):
+        commit = run_git(["rev-parse", "HEAD"], repo, timeout=10).stdout.strip()
+        status = run_git(["status", "--porcelain", "--untracked-files=no"], repo, timeout=10).stdout
+    except CommandError:
         return None, None
     return commit or None, bool(status.strip())
 
@@ -192,8 +181,15 @@ def read_metrics(metrics_dir: Path) -> dict[str, dict[str, Any]]:
     """The DVC metrics files present under ``metrics_dir``, by stem (missing files are skipped).
 
     Raises:
-        InputError: A file is not valid JSON or not a mapping of datasets.
+        InputError: The folder does not exist or holds none of the metrics files; a file is not
+            valid JSON or not a mapping of datasets.
     """
+    metrics_dir = Path(metrics_dir)
+    if not metrics_dir.is_dir():
+        raise InputError(located(metrics_dir, "no such metrics folder"))
+    if not any((metrics_dir / f"{stem}.json").exists() for stem in METRIC_FILES):
+        names = ", ".join(f"{stem}.json" for stem in METRIC_FILES)
+        raise InputError(located(metrics_dir, f"holds none of the metrics files ({names})"))
     out: dict[str, dict[str, Any]] = {}
     for stem in METRIC_FILES:
         path = metrics_dir / f"{stem}.json"
@@ -227,14 +223,16 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
     traj = metrics.get("trajectory", {}).get(dataset, {})
     t_pred = traj.get("t_pred")
     put("trajectory.t_pred", t_pred)
+    study = traj.get("t_pred_study")  # the horizons the curves follow (default 1..n)
     for kind in ("ade", "fde"):
         for model, values in (traj.get(kind) or {}).items():
             if not isinstance(values, list):
                 continue
-            for horizon, value in enumerate(values, start=1):
-                put(f"trajectory.{kind}.{_key(model)}", value, horizon)
-            if isinstance(t_pred, int) and 1 <= t_pred <= len(values):
-                put(f"trajectory.{kind}.{_key(model)}.at_t_pred", values[t_pred - 1])
+            horizons = study if isinstance(study, list) else list(range(1, len(values) + 1))
+            for horizon, value in zip(horizons, values, strict=False):
+                put(f"trajectory.{kind}.{_key(model)}", value, int(horizon))
+            if t_pred in horizons and horizons.index(t_pred) < len(values):
+                put(f"trajectory.{kind}.{_key(model)}.at_t_pred", values[horizons.index(t_pred)])
 
     clus = metrics.get("clustering", {}).get(dataset, {})
     put("clustering.k", clus.get("k"))

@@ -38,6 +38,17 @@ class ReportSection:
 
 SECTIONS: tuple[ReportSection, ...] = (
     ReportSection(
+        "safety",
+        "For the safety reviewer",
+        None,
+        ("fig13",),
+        "Runtime view first (causal inputs, scene-grouped folds; what the gate reads), the "
+        "paper's view beside it: the trajectory model against constant velocity, the risk "
+        "levels against persistence and constant velocity, the misses that matter, the "
+        "levels in plain words, the gate's decision, one pedestrian's risk timeline "
+        "(paper Fig. 13) with true and predicted levels.",
+    ),
+    ReportSection(
         "data",
         "Data summary",
         "stats.json",
@@ -51,7 +62,7 @@ SECTIONS: tuple[ReportSection, ...] = (
         "trajectory.json",
         ("trajectory", "ade", "fde"),
         "ADE/FDE of the LSTM against the constant-velocity baseline on the same "
-        "track-grouped folds (paper Fig. 7).",
+        "scene-grouped folds (paper Fig. 7).",
     ),
     ReportSection(
         "clustering",
@@ -112,6 +123,7 @@ def build_report(
     meta: Mapping[str, str] | None = None,
     sections: Iterable[ReportSection] = SECTIONS,
     extra_figures: Iterable[str | Path] = (),
+    gate_limits: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write the HTML report.
 
@@ -124,12 +136,17 @@ def build_report(
         sections: The sections to render, in order.
         extra_figures: More PNG files, placed after the plots folder's in their sections
             (e.g. the risk timelines of a ``prlp predict`` run).
+        gate_limits: The gate's params (``max_dangerous_error``, ``max_alert_error``), shown
+            beside the miss rates of the safety section.
 
     Returns:
         The report path.
     """
-    metrics_dir, plots_dir = Path(metrics_dir), Path(plots_dir)
-    figures = sorted(plots_dir.rglob("*.png")) if plots_dir.exists() else []
+    from prlp.report.safety import timeline_figures
+
+    metrics_dir, plots_dir, out = Path(metrics_dir), Path(plots_dir), Path(out)
+    figures = timeline_figures(plots_dir, out.parent / "figures")
+    figures += sorted(plots_dir.rglob("*.png")) if plots_dir.exists() else []
     figures += [Path(f) for f in extra_figures if Path(f) not in figures]
     used: set[Path] = set()
     body: list[str] = []
@@ -137,7 +154,7 @@ def build_report(
     for section in sections:
         mine = [f for f in figures if f not in used and _matches(f, section.figure_words)]
         used.update(mine)
-        body.append(_section_html(section, metrics_dir, mine))
+        body.append(_section_html(section, metrics_dir, mine, gate_limits))
     rest = [f for f in figures if f not in used]
     if rest:
         body.append("<h2 id='other'>Other figures</h2>" + "".join(_figure(f) for f in rest))
@@ -151,7 +168,6 @@ def build_report(
         f"<title>{html.escape(title)}</title><style>{_STYLE}</style></head><body>"
         f"<h1>{html.escape(title)}</h1>{meta_html}<nav>{nav}</nav>{''.join(body)}</body></html>"
     )
-    out = Path(out)
     with atomic_path(out) as tmp:
         tmp.write_text(page, encoding="utf-8")
     return out
@@ -162,11 +178,22 @@ def _matches(path: Path, words: tuple[str, ...]) -> bool:
     return any(w in name for w in words)
 
 
-def _section_html(section: ReportSection, metrics_dir: Path, figures: list[Path]) -> str:
+def _section_html(
+    section: ReportSection,
+    metrics_dir: Path,
+    figures: list[Path],
+    gate_limits: Mapping[str, Any] | None = None,
+) -> str:
     parts = [
         f"<h2 id='{section.key}'>{html.escape(section.title)}</h2>",
         f"<p class='caption'>{html.escape(section.caption)}</p>",
     ]
+    if section.key == "safety":
+        from prlp.report.safety import safety_html
+
+        parts.append(safety_html(metrics_dir, dict(gate_limits or {})))
+        parts.extend(_figure(f) for f in figures)
+        return "".join(parts)
     data = _load(metrics_dir / section.metrics_file) if section.metrics_file else None
     if data is None and not figures:
         parts.append("<p class='meta'>Not produced in this run.</p>")

@@ -6,6 +6,8 @@
 * ``clusters.png`` (Figs. 11–12): levels in px–py–TTC and vx–vy–TTC.
 * ``timeline.png`` / ``timeline.csv`` (Fig. 13): one track's predicted risk sequence.
 * ``confusion.png`` / ``confusion.json`` (Fig. 14): confusion matrices of the model and baselines.
+* ``change_accuracy.png`` / ``.csv``: level-change accuracy per horizon with bootstrap intervals
+  over scenes, model and baselines, runtime and paper view.
 """
 
 from __future__ import annotations
@@ -213,12 +215,45 @@ def plot_confusion(metrics: dict[str, Any], out: Path) -> Path:
     return _save(fig, out)
 
 
+def plot_change_accuracy(metrics: dict[str, Any], out: Path) -> Path:
+    """Level-change accuracy per horizon with 95 % bootstrap intervals over scenes, per view.
+
+    One panel per view (runtime first, then ``views``), the model and its baselines side by side.
+    """
+    plt = _plt()
+    views = {"runtime": metrics, **metrics.get("views", {})}
+    rows = []
+    for view, block in views.items():
+        for name, per_k in block.get("change_accuracy_per_horizon", {}).items():
+            for k, entry in per_k.items():
+                low, high = entry["ci"]
+                rows.append({"view": view, "predictor": name, "k": int(k),
+                             "value": entry["value"], "low": low, "high": high})  # fmt: skip
+    table = pd.DataFrame(rows, columns=["view", "predictor", "k", "value", "low", "high"])
+    _csv(table, out.with_suffix(".csv"))
+    fig, axes = plt.subplots(1, len(views), figsize=(5 * len(views), 3.6), squeeze=False)
+    for ax, view in zip(axes[0], views, strict=True):
+        part = table[table.view == view].dropna(subset=["value"])
+        for i, (name, group) in enumerate(part.groupby("predictor", sort=False)):
+            g = group.sort_values("k")
+            x = g.k + (i - 1) * 0.12
+            err = np.vstack([g.value - g.low, g.high - g.value]).clip(min=0)
+            ax.errorbar(x, g.value, yerr=err, fmt="-o", ms=3, capsize=3, label=name)
+        ax.set_title(f"{view} view: level-change accuracy")
+        ax.set_xlabel("horizon k (frames)")
+        ax.set_ylim(0, 1)
+        ax.legend(fontsize=7)
+    return _save(fig, out)
+
+
 def evaluation_figures(
     metrics: dict[str, Any], timeline: pd.DataFrame, directory: Path
 ) -> list[Path]:
-    """Figs. 13–14 for one dataset into ``directory``."""
+    """Figs. 13–14 (and level-change accuracy per horizon) for one dataset into ``directory``."""
     directory = Path(directory)
-    return [
-        plot_timeline(timeline, directory / "timeline.png"),
-        plot_confusion(metrics, directory / "confusion.png"),
-    ]
+    out = [plot_confusion(metrics, directory / "confusion.png")]
+    if len(timeline):
+        out.append(plot_timeline(timeline, directory / "timeline.png"))
+    if metrics.get("change_accuracy_per_horizon"):
+        out.append(plot_change_accuracy(metrics, directory / "change_accuracy.png"))
+    return out

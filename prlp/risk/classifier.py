@@ -9,7 +9,9 @@
   number of support vectors.
 * :class:`LevelClassifier`: a fitted pipeline plus its fast evaluator, predicting level names and
   per-level probabilities in :data:`prlp.LEVELS` order. Saved with skops and loaded with an
-  explicit allow-list of trusted types (never pickle).
+  explicit allow-list of trusted types (never pickle). It reads *raw* states and embeds them
+  itself (:func:`prlp.risk.symmetry.embed_states`, mirror-canonical when fitted so), so training,
+  evaluation and serving cannot embed a state differently; the flag is saved with the model.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from sklearn.svm import SVC
 from prlp import LEVELS
 from prlp.errors import InputError, located
 from prlp.io import atomic_path, read_json, write_json
+from prlp.risk.symmetry import embed_states
 
 KERNELS: dict[str, dict[str, object]] = {
     "linear": {"kernel": "linear"},
@@ -97,7 +100,7 @@ def _monomials(n_features: int, degree: int) -> list[tuple[int, ...]]:
 def _monomial_rows(zt: np.ndarray, terms: list[tuple[int, ...]]) -> np.ndarray:
     """Monomials of the columns of ``zt`` (d, n) as rows (n_terms, n); each row is contiguous."""
     out = np.empty((len(terms), zt.shape[1]), dtype=float)
-    index = {(): 0}
+    index: dict[tuple[int, ...], int] = {(): 0}
     for j, term in enumerate(terms):
         if not term:
             out[j] = 1.0
@@ -303,6 +306,8 @@ class LevelClassifier:
         features: Input feature columns, in order.
         prob_a: Platt slopes per one-vs-one pair (:func:`fit_platt`); None = no probabilities.
         prob_b: Platt offsets per pair.
+        mirror: The pipeline was fitted on mirror-canonical states (:mod:`prlp.risk.symmetry`);
+            inputs are raw states either way and embedded here.
     """
 
     def __init__(
@@ -310,26 +315,33 @@ class LevelClassifier:
         pipeline: Pipeline,
         kernel: str,
         features: Sequence[str],
-        prob_a: Sequence[float] | None = None,
-        prob_b: Sequence[float] | None = None,
+        prob_a: Sequence[float] | np.ndarray | None = None,
+        prob_b: Sequence[float] | np.ndarray | None = None,
+        mirror: bool = False,
     ) -> None:
         self.pipeline = pipeline
         self.kernel = kernel
         self.features = tuple(features)
+        self.mirror = bool(mirror)
         self.svc_: SVC = pipeline.named_steps["svc"]
         self.classes_ = np.asarray(self.svc_.classes_).astype(str)
         self.prob_a = None if prob_a is None else np.asarray(prob_a, dtype=float)
         self.prob_b = None if prob_b is None else np.asarray(prob_b, dtype=float)
         self.fast_ = PolynomialSVM(pipeline) if self.svc_.kernel in ("linear", "poly") else None
 
+    def embed(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
+        """The model's input embedding of raw states (columns :attr:`features`)."""
+        return embed_states(X, self.features, self.mirror)
+
     def decision_function(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
-        """One-vs-one decision values (exact closed form where the kernel allows)."""
+        """One-vs-one decision values of raw states (exact closed form where the kernel allows)."""
+        x = self.embed(X)
         if self.fast_ is not None:
-            return self.fast_.decision_function(X)
-        return ovo(self.pipeline.decision_function(np.asarray(X, dtype=float)), len(self.classes_))
+            return self.fast_.decision_function(x)
+        return ovo(self.pipeline.decision_function(x), len(self.classes_))
 
     def predict(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
-        """Level name of every row."""
+        """Level name of every row (raw states)."""
         x = np.asarray(X, dtype=float)
         if len(self.classes_) == 1:
             return np.full(len(x), self.classes_[0], dtype=object)
@@ -364,6 +376,7 @@ class LevelClassifier:
             "classes": self.classes_.tolist(),
             "prob_a": None if self.prob_a is None else self.prob_a.tolist(),
             "prob_b": None if self.prob_b is None else self.prob_b.tolist(),
+            "mirror_symmetric": self.mirror,
         }
         write_json(meta, directory / f"{name}.json")
         return directory / f"{name}.skops"
@@ -386,7 +399,14 @@ class LevelClassifier:
             raise InputError(located(path, f"refusing untrusted type(s) {', '.join(untrusted)}"))
         pipeline = sio.load(path, trusted=found)
         meta = read_json(Path(directory) / f"{name}.json")
-        return cls(pipeline, meta["kernel"], meta["features"], meta["prob_a"], meta["prob_b"])
+        return cls(
+            pipeline,
+            meta["kernel"],
+            meta["features"],
+            meta["prob_a"],
+            meta["prob_b"],
+            bool(meta.get("mirror_symmetric", False)),  # classifiers saved before the flag: raw
+        )
 
 
 _ID = re.compile(r'(?<="__id__": )\d+|(?<=")\d+(?=\.npy")')

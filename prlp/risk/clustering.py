@@ -113,7 +113,9 @@ class RiskClusterer(ClusterMixin, BaseEstimator):
         self.n_init = n_init
         self.random_state = random_state
 
-    def _make_embedding(self, n_features: int, n_components: int) -> object:
+    def _make_embedding(
+        self, n_features: int, n_components: int
+    ) -> KpcaEmbedding | SpectralEmbedding:
         if self.method == "kpca_kmc":
             return KpcaEmbedding(
                 gamma=default_gamma(n_features, self.gamma),
@@ -195,7 +197,10 @@ def silhouette(points: np.ndarray, labels: np.ndarray, sample: int, seed: int) -
     if len(np.unique(labels)) < 2:
         return float("nan")
     size = sample if len(points) > sample else None
-    return float(silhouette_score(points, labels, sample_size=size, random_state=seed))
+    try:
+        return float(silhouette_score(points, labels, sample_size=size, random_state=seed))
+    except ValueError:  # the sample drew one label only: a degenerate (near one-cluster) split
+        return float("nan")
 
 
 def cluster_silhouettes(

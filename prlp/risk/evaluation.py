@@ -1,26 +1,45 @@
 """End-to-end evaluation of future risk-level sequences (paper section 3.4, Fig. 14).
 
-Folds are grouped by track. In every fold the trajectory model (LSTM via
-:func:`prlp.trajectory.fit_lstm`, or constant velocity) and Φ_all (and Φ_ttc) are fitted on the
-training tracks only; the held-out tracks' predicted levels at horizons ``k = 1..t_pred`` are
-compared with the levels of their true future states (the S_all clustering labels: the level
-definition, learned without supervision on the whole dataset as in the paper).
+**Protocol** (:mod:`prlp.protocol`, shared with the ADE study, the SVM CV and the gate): folds
+grouped by ``risk.group_by`` (default ``scene``: KITTI sequence, VCI clip × ego vehicle, a bag),
+``risk.folds`` folds repeated ``risk.repeats`` times with reshuffled groups. In every fold, on the
+training folds only:
 
-Reported: accuracy, confusion matrix (rows = true level, columns = predicted, in
-:data:`prlp.LEVELS` order), per-level miss rate (share of a true level predicted as another: the
-paper's target-class error), accuracy per horizon and on *level-change* pairs (true level at
-``t + k`` differs from the level at ``t``), for the model and two baselines that share its Φ_all:
+1. the level definition is refitted (the clustering of ``clusters.json``: same K, method and
+   state embedding, raw or mirror-canonical (:mod:`prlp.risk.symmetry`),
+   aligned by Hungarian matching to its reference definition, so level names mean the same in
+   every fold); the test states are labelled *out of sample* (nearest centre in the fitted
+   embedding), never clustered with the training states;
+2. Φ_all is fitted on the training states and their levels; Φ_ttc on TTC alone against its own
+   TTC-only clustering (also refitted per fold), and it is scored against those TTC-only labels;
+3. the trajectory model (LSTM via :func:`prlp.trajectory.fit_lstm`, or constant velocity) is
+   fitted in each view.
 
-* ``cv``: constant-velocity trajectories instead of the LSTM;
-* ``persistence``: the level of the current observed state, repeated for every horizon.
+**Views**: ``runtime`` (the gate's): model inputs and the current state from the causal columns
+(:mod:`prlp.history`); ``paper``: the whole-track LOWESS. The truth (levels of the true future
+states) is always the whole-track state labelled by the fold's level definition.
 
-Φ_ttc (``ttc_only``) is scored against the same S_all truth, to show what TTC alone misses.
+**Reported**, per view, for the model and two baselines on the same (origin, horizon) pairs —
+``cv`` (constant-velocity trajectories through the same Φ_all) and ``persistence`` (the level of
+the current observed state, classified by Φ_all, repeated for every horizon):
+accuracy, balanced accuracy, macro-F1, confusion matrix (rows = true, columns = predicted, in
+:data:`prlp.LEVELS` order), per-level miss rate (``error``: share of a true level predicted as
+another, the paper's target-class error), level-change accuracy (true level at ``t + k`` differs
+from the level at ``t``) pooled and per horizon with bootstrap confidence intervals over scenes
+(and the paired model − cv difference), recall of transitions into Dangerous and Alert, the
+warning lead time of Dangerous onsets, and per-fold values with mean and spread.
+
+**Warning lead time**: for every true Dangerous onset (a frame labelled Dangerous whose previous
+frame in the segment is not), the largest ``L`` in ``1..t_pred`` such that the prediction made
+``L`` frames before the onset says Dangerous for the onset frame; 0 when no earlier prediction
+does (the onset was not warned of).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -28,14 +47,17 @@ import pandas as pd
 
 from prlp import LEVELS
 from prlp.config import Params
-from prlp.predictor import RiskPredictor, StatePredictions
+from prlp.errors import InputError, located
 from prlp.risk.naming import STATE_COLUMNS
 from prlp.risk.training import fit_classifier
-from prlp.trajectory import ConstantVelocityPredictor, group_folds
+
+RISKY = ("Dangerous", "Alert")
+PREDICTORS = ("model", "cv", "persistence")
+VIEWS = ("runtime", "paper")
 
 
 def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, Any]:
-    """Accuracy, confusion, per-level miss rate and level-change accuracy.
+    """Accuracy, balanced accuracy, macro-F1, confusion, miss rates, change and transition scores.
 
     Args:
         true: True future levels (m,).
@@ -43,58 +65,160 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
         current: True level of the observed state each prediction starts from (m,).
 
     Returns:
-        ``{"accuracy", "labels", "confusion", "error", "change_accuracy", "n", "n_change"}``.
+        ``{"accuracy", "balanced_accuracy", "macro_f1", "labels", "confusion", "error",
+        "change_accuracy", "transition_recall", "n", "n_change"}``.
     """
     index = {name: i for i, name in enumerate(LEVELS)}
-    t = np.array([index[v] for v in true])
-    p = np.array([index[v] for v in pred])
+    true, pred, current = (np.asarray(a).astype(str) for a in (true, pred, current))
+    t = np.array([index[v] for v in true], dtype=np.int64)
+    p = np.array([index[v] for v in pred], dtype=np.int64)
     confusion = np.zeros((len(LEVELS), len(LEVELS)), dtype=np.int64)
     np.add.at(confusion, (t, p), 1)
-    support = confusion.sum(axis=1)
-    error = {
-        level: float(1 - confusion[i, i] / support[i])
-        for i, level in enumerate(LEVELS)
-        if support[i]
-    }
+    support, predicted = confusion.sum(axis=1), confusion.sum(axis=0)
+    hit = np.diag(confusion)
+    error = {level: float(1 - hit[i] / support[i]) for i, level in enumerate(LEVELS) if support[i]}
+    recall = [hit[i] / support[i] for i in range(len(LEVELS)) if support[i]]
+    f1 = [
+        2 * hit[i] / (support[i] + predicted[i])
+        for i in range(len(LEVELS))
+        if support[i] + predicted[i]
+    ]
     change = true != current
+    transition = {}
+    for level in RISKY:
+        into = change & (true == level)
+        transition[level] = float(np.mean(pred[into] == level)) if into.any() else None
     return {
         "accuracy": float(np.mean(t == p)) if len(t) else float("nan"),
+        "balanced_accuracy": float(np.mean(recall)) if recall else float("nan"),
+        "macro_f1": float(np.mean(f1)) if f1 else float("nan"),
         "labels": list(LEVELS),
         "confusion": confusion.tolist(),
         "error": error,
         "change_accuracy": float(np.mean(true[change] == pred[change])) if change.any() else None,
+        "transition_recall": transition,
         "n": len(t),
         "n_change": int(change.sum()),
     }
 
 
+def bootstrap_rates(
+    correct: np.ndarray, total: np.ndarray, n_boot: int, seed: int
+) -> tuple[float | None, list[float | None]]:
+    """A rate ``Σ correct / Σ total`` over groups and its 95 % bootstrap interval over groups.
+
+    Args:
+        correct: Per group (scene) count of correct predictions (G,).
+        total: Per group count of predictions (G,).
+        n_boot: Bootstrap resamples of the groups (with replacement).
+        seed: Seed.
+
+    Returns:
+        The pooled rate and ``[low, high]`` (None when there is nothing to score).
+    """
+    correct, total = np.asarray(correct, float), np.asarray(total, float)
+    if total.sum() == 0:
+        return None, [None, None]
+    rng = np.random.default_rng(seed)
+    g = len(total)
+    weights = rng.multinomial(g, np.full(g, 1.0 / g), size=n_boot).astype(float)
+    num, den = weights @ correct, weights @ total
+    rates = num[den > 0] / den[den > 0]
+    lo, hi = np.percentile(rates, [2.5, 97.5]) if len(rates) else (np.nan, np.nan)
+    return float(correct.sum() / total.sum()), [float(lo), float(hi)]
+
+
+def bootstrap_difference(
+    correct_a: np.ndarray, correct_b: np.ndarray, total: np.ndarray, n_boot: int, seed: int
+) -> tuple[float | None, list[float | None]]:
+    """Paired difference of two rates on the same pairs, with a bootstrap interval over groups."""
+    total = np.asarray(total, float)
+    if total.sum() == 0:
+        return None, [None, None]
+    a, b = np.asarray(correct_a, float), np.asarray(correct_b, float)
+    rng = np.random.default_rng(seed)
+    g = len(total)
+    weights = rng.multinomial(g, np.full(g, 1.0 / g), size=n_boot).astype(float)
+    den = weights @ total
+    ok = den > 0
+    diff = (weights @ a)[ok] / den[ok] - (weights @ b)[ok] / den[ok]
+    lo, hi = np.percentile(diff, [2.5, 97.5])
+    return float((a.sum() - b.sum()) / total.sum()), [float(lo), float(hi)]
+
+
+def lead_times(
+    origin: np.ndarray, target: np.ndarray, row_levels: np.ndarray, predicted: np.ndarray
+) -> np.ndarray:
+    """Warning lead time (frames) of every true Dangerous onset (module docstring).
+
+    Args:
+        origin: Row of each observed state (n,).
+        target: Row ``k`` frames later, -1 past the segment end (n, T).
+        row_levels: True level of every row of the table.
+        predicted: Predicted levels (n, T).
+
+    Returns:
+        One lead time per onset that has at least one earlier prediction of it (0 = not warned).
+    """
+    t_pred = target.shape[1]
+    position = np.full(len(row_levels), -1, dtype=np.int64)
+    position[origin] = np.arange(len(origin))
+    is_d = row_levels == "Dangerous"
+    out = []
+    for row in np.flatnonzero(is_d):
+        if row == 0 or is_d[row - 1]:
+            continue
+        lead, seen = 0, False
+        for ahead in range(1, t_pred + 1):
+            o = row - ahead
+            if o < 0 or position[o] < 0 or target[position[o], ahead - 1] != row:
+                continue
+            seen = True
+            if predicted[position[o], ahead - 1] == "Dangerous":
+                lead = ahead
+        if seen:
+            out.append(lead)
+    return np.asarray(out, dtype=np.int64)
+
+
+def _lead_summary(leads: np.ndarray, fps: float) -> dict[str, Any]:
+    if len(leads) == 0:
+        return {"n_onsets": 0, "warned": None, "mean_frames": None, "median_frames": None}
+    return {
+        "n_onsets": len(leads),
+        "warned": float(np.mean(leads > 0)),
+        "mean_frames": float(leads.mean()),
+        "median_frames": float(np.median(leads)),
+        "mean_s": float(leads.mean() / fps),
+    }
+
+
 @dataclass
-class FoldOutput:
-    """True and predicted levels of the valid (origin, k) pairs of one fold."""
+class ViewPairs:
+    """Pooled (origin, horizon) pairs of one view over every fold and repeat."""
 
-    true: np.ndarray
-    current: np.ndarray
-    k: np.ndarray
-    preds: dict[str, np.ndarray]
-    timeline: pd.DataFrame
+    true: list[np.ndarray] = field(default_factory=list)
+    current: list[np.ndarray] = field(default_factory=list)
+    k: list[np.ndarray] = field(default_factory=list)
+    group: list[np.ndarray] = field(default_factory=list)
+    fold: list[np.ndarray] = field(default_factory=list)
+    preds: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    ttc: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
+    leads: dict[str, list[np.ndarray]] = field(default_factory=dict)
+    timeline: pd.DataFrame | None = None
+    timeline_changes: int = -1
+
+    def add(self, name: str, store: dict[str, list[np.ndarray]], value: np.ndarray) -> None:
+        """Append ``value`` to ``store[name]``."""
+        store.setdefault(name, []).append(value)
 
 
-def _collect(sp: StatePredictions, truth: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    valid = sp.target >= 0
-    levels = sp.table[truth].to_numpy().astype(str)
-    true = levels[sp.target[valid]]
-    current = np.broadcast_to(levels[sp.origin][:, None], sp.target.shape)[valid]
-    k = np.broadcast_to(np.arange(1, sp.target.shape[1] + 1)[None, :], sp.target.shape)[valid]
-    return true, current, k
-
-
-def _timeline(sp: StatePredictions, sp_ttc: np.ndarray | None) -> pd.DataFrame:
+def _timeline(sp: Any, truth: np.ndarray) -> tuple[pd.DataFrame, int]:
     """Per-origin rows of the test track with the most true level changes (Fig. 13)."""
     table = sp.table
-    levels = table["level"].to_numpy().astype(str)
     ids = table["track_id"].to_numpy().astype(str)
     changes = (
-        pd.Series(np.r_[False, (levels[1:] != levels[:-1]) & (ids[1:] == ids[:-1])])
+        pd.Series(np.r_[False, (truth[1:] != truth[:-1]) & (ids[1:] == ids[:-1])])
         .groupby(ids)
         .sum()
     )
@@ -108,117 +232,285 @@ def _timeline(sp: StatePredictions, sp_ttc: np.ndarray | None) -> pd.DataFrame:
             "t": table["t"].to_numpy()[origin],
             "x": table["x"].to_numpy()[origin],
             "y": table["y"].to_numpy()[origin],
-            "level_true": levels[origin],
+            "level_true": truth[origin],
         }
     )
     for k in range(sp.levels.shape[1]):
         out[f"pred_x_{k + 1}"] = sp.states[rows, k, 0]
         out[f"pred_y_{k + 1}"] = sp.states[rows, k, 1]
         out[f"level_{k + 1}"] = sp.levels[rows, k]
-        if sp_ttc is not None:
-            out[f"level_ttc_{k + 1}"] = sp_ttc[rows, k]
-    return out
+        if sp.levels_ttc is not None:
+            out[f"level_ttc_{k + 1}"] = sp.levels_ttc[rows, k]
+    return out, int(changes.max())
+
+
+def _predictor(model: Any, phi: Any, phi_ttc: Any, params: Params, view: str) -> Any:
+    from prlp.predictor import RiskPredictor
+
+    tp = params.trajectory
+    common: dict[str, Any] = {
+        "min_obs": tp.min_obs,
+        "max_obs": tp.max_obs,
+        "ttc_cap_s": params.features.ttc_cap_s,
+    }
+    try:
+        return RiskPredictor(model, phi, phi_ttc, view=view, **common)
+    except TypeError:  # a predictor without views (whole-track inputs only)
+        if view != "paper":
+            raise
+        return RiskPredictor(model, phi, phi_ttc, **common)
+
+
+def _current_states(sp: Any, view: str) -> np.ndarray:
+    current = getattr(sp, "current", None)
+    if current is not None:
+        return np.asarray(current, dtype=float)
+    from prlp.history import view_columns
+
+    columns = list(view_columns(STATE_COLUMNS, view))
+    return sp.table[columns].to_numpy(dtype=float)[sp.origin]
 
 
 def evaluate_risk(
     features: pd.DataFrame,
-    labels: pd.DataFrame,
+    definition: dict[str, Any],
     params: Params,
     kernel: str,
     kernel_ttc: str | None = None,
     trajectory: str = "lstm",
+    views: tuple[str, ...] = VIEWS,
     progress: Callable[[str], None] | None = None,
+    source: str | Path | None = None,
 ) -> tuple[dict[str, Any], pd.DataFrame]:
-    """Track-grouped k-fold evaluation of the composed predictor and its baselines.
+    """Scene-grouped, repeated k-fold evaluation of the composed predictor and its baselines.
 
     Args:
-        features: Features table.
-        labels: ``track_id, frame, level, level_ttc`` per state (from ``prlp risk cluster``).
+        features: Features table (whole-track and causal columns).
+        definition: The reference level definition (:func:`prlp.risk.levels.read_definition`
+            of ``clusters.json``): K, method, centroids and names every fold is aligned to.
         params: All parameters (``trajectory``, ``risk``, ``features.ttc_cap_s``, ``seed``).
         kernel: Kernel of Φ_all (the classifier study's best).
         kernel_ttc: Kernel of Φ_ttc (None = skip Φ_ttc).
-        trajectory: ``lstm`` (fitted per fold) or ``cv``.
+        trajectory: ``lstm`` (fitted per fold and view) or ``cv``.
+        views: Views to evaluate; the first is the top-level one (``runtime``), the others go
+            under ``views``.
         progress: Called with a message at each fold.
+        source: File name for error messages.
 
     Returns:
-        The metrics (DESIGN.md ``risk.json`` entry plus ``baselines``, ``ttc_only``,
-        ``per_horizon``, ``change_accuracy``) and the Fig. 13 timeline of one track.
+        The metrics (DESIGN.md ``risk.json`` entry of the first view plus ``views``) and the
+        Fig. 13 timeline of one track of the first view.
+
+    Raises:
+        InputError: Fewer scenes than folds, too few states, or a fold with one level.
     """
-    data = features.merge(
-        labels[["track_id", "frame", "level", "level_ttc"]], on=["track_id", "frame"]
-    )
-    if len(data) != len(features):
-        raise ValueError(f"labels cover {len(data)} of {len(features)} feature rows")
+    from prlp.protocol import grouped_folds, scene_groups
+    from prlp.risk.levels import fit_level_model, require_states
+    from prlp.trajectory import ConstantVelocityPredictor
+
     seed, tp, rp = params.seed, params.trajectory, params.risk
-    from prlp.trajectory.windows import infer_fps
-
-    fps = infer_fps(data)
-    tracks = data["track_id"].astype(str).to_numpy()
-    outputs: list[FoldOutput] = []
-    for _, fold, train_rows, test_rows in group_folds(tracks, rp.folds, 1, seed):
+    k_levels, method = int(definition["k"]), str(definition.get("method") or "kpca_kmc")
+    require_states(len(features), k_levels, rp.min_states_per_cluster * rp.folds, source)
+    data = features.reset_index(drop=True).copy()
+    data["_group"] = scene_groups(data, rp.group_by)
+    n_groups = data["_group"].nunique()
+    if n_groups < rp.folds:
+        raise InputError(
+            located(
+                source,
+                f"only {n_groups} {rp.group_by}(s) for {rp.folds} folds (risk.folds, "
+                f"risk.group_by); need at least as many {rp.group_by}s as folds",
+            )
+        )
+    states = data[list(STATE_COLUMNS)].to_numpy(dtype=float)
+    mirror = bool(definition.get("mirror_symmetric", False))  # the definition's state embedding
+    pairs = {view: ViewPairs() for view in views}
+    fold_no = 0
+    fps = None
+    fold_missing: list[list[str]] = []
+    for fold in grouped_folds(data["_group"].to_numpy(), rp.folds, rp.repeats, seed):
         if progress:
-            progress(f"fold {fold + 1}/{rp.folds}")
-        train, test = data.iloc[train_rows], data.iloc[test_rows]
-        if trajectory == "lstm":
-            from prlp.trajectory import fit_lstm
-
-            model: Any = fit_lstm(train, tp, seed)
-        else:
-            model = ConstantVelocityPredictor(t_pred=tp.t_pred, fps=fps)
-        cv_model = ConstantVelocityPredictor(
-            t_pred=tp.t_pred, fps=model.fps, input_columns=tuple(model.input_columns)
-        )
-        states = train[list(STATE_COLUMNS)].to_numpy(dtype=float)
+            progress(f"repeat {fold.repeat + 1}/{rp.repeats} fold {fold.fold + 1}/{rp.folds}")
+        levels = fit_level_model(
+            states[fold.train], rp.clustering, k_levels, method, seed, rp.naming, definition,
+            mirror=mirror,
+        )  # fmt: skip
+        levels_ttc = fit_level_model(
+            states[fold.train], rp.clustering, k_levels, method, seed, rp.naming, columns=[4],
+            mirror=mirror,
+        )  # fmt: skip
+        fold_missing.append(levels.missing)
+        truth = levels.predict(states)
+        truth_ttc = levels_ttc.predict(states)
+        train_levels = truth[fold.train].astype(str)
+        if len(np.unique(train_levels)) < 2:
+            raise InputError(located(source, "a training fold has only one risk level"))
         phi = fit_classifier(
-            states,
-            train["level"].to_numpy().astype(str),
-            kernel,
-            rp.classifier,
-            seed,
-            STATE_COLUMNS,
-        )
+            states[fold.train], train_levels, kernel, rp.classifier, seed, STATE_COLUMNS,
+            mirror=mirror,
+        )  # fmt: skip
         phi_ttc = None
-        if kernel_ttc is not None:
+        if kernel_ttc is not None and len(np.unique(truth_ttc[fold.train])) > 1:
             phi_ttc = fit_classifier(
-                states[:, 4:5], train["level_ttc"].to_numpy().astype(str), kernel_ttc,
+                states[fold.train][:, 4:5], truth_ttc[fold.train].astype(str), kernel_ttc,
                 rp.classifier, seed, ("ttc",),
             )  # fmt: skip
-        common = {
-            "min_obs": tp.min_obs,
-            "max_obs": tp.max_obs,
-            "ttc_cap_s": params.features.ttc_cap_s,
+        train = data.iloc[fold.train]
+        test = data.iloc[fold.test].copy()
+        test["_level"] = truth[fold.test].astype(str)
+        test["_level_ttc"] = truth_ttc[fold.test].astype(str)
+        for view in views:
+            if trajectory == "lstm":
+                from prlp.trajectory import fit_lstm
+
+                model: Any = fit_lstm(train, tp, seed, view=view)
+            else:
+                from prlp.history import infer_fps
+
+                model = ConstantVelocityPredictor(t_pred=tp.t_pred, fps=infer_fps(data))
+            fps = float(model.fps)
+            cv_model = ConstantVelocityPredictor(
+                t_pred=tp.t_pred, fps=model.fps, input_columns=tuple(model.input_columns)
+            )
+            sp = _predictor(model, phi, phi_ttc, params, view).predict_states(test)
+            sp_cv = _predictor(cv_model, phi, None, params, view).predict_states(test)
+            if len(sp.origin) == 0:
+                continue
+            _collect(pairs[view], sp, sp_cv, phi, view, fold_no)
+        fold_no += 1
+    out: dict[str, Any] = {}
+    timeline = pd.DataFrame()
+    for i, view in enumerate(views):
+        block = _metrics(pairs[view], rp.bootstrap, seed, fps or 1.0)
+        block.update({"trajectory": trajectory, "kernel": kernel, "kernel_ttc": kernel_ttc})
+        block["protocol"] = {
+            "group_by": rp.group_by,
+            "folds": rp.folds,
+            "repeats": rp.repeats,
+            "groups": int(n_groups),
+            "bootstrap": rp.bootstrap,
+            "levels": "refitted on the training folds, aligned to the reference definition, "
+            "test states labelled out of sample",
+            "definition_version": definition.get("version"),
+            "folds_with_missing_levels": sum(bool(m) for m in fold_missing),
+            "missing_levels_per_fold": fold_missing,
         }
-        sp = RiskPredictor(model, phi, phi_ttc, **common).predict_states(test)
-        sp_cv = RiskPredictor(cv_model, phi, **common).predict_states(test)
-        true, current, k = _collect(sp, "level")
-        valid = sp.target >= 0
-        current_states = sp.table[list(STATE_COLUMNS)].to_numpy(dtype=float)[sp.origin]
-        persist = np.repeat(phi.predict(current_states)[:, None], sp.target.shape[1], axis=1)
-        preds = {
-            "model": sp.levels[valid],
-            "cv": sp_cv.levels[valid],
-            "persistence": persist[valid],
-        }
-        if sp.levels_ttc is not None:
-            preds["ttc_only"] = sp.levels_ttc[valid]
-        outputs.append(FoldOutput(true, current, k, preds, _timeline(sp, sp.levels_ttc)))
-    true = np.concatenate([o.true for o in outputs])
-    current = np.concatenate([o.current for o in outputs])
-    ks = np.concatenate([o.k for o in outputs])
-    pred = {name: np.concatenate([o.preds[name] for o in outputs]) for name in outputs[0].preds}
+        if i == 0:
+            out.update(block)
+            out["view"] = view
+            timeline = pairs[view].timeline if pairs[view].timeline is not None else timeline
+        else:
+            out.setdefault("views", {})[view] = block
+    return out, timeline
+
+
+def _collect(store: ViewPairs, sp: Any, sp_cv: Any, phi: Any, view: str, fold_no: int) -> None:
+    valid = sp.target >= 0
+    row_levels = sp.table["_level"].to_numpy().astype(str)
+    row_ttc = sp.table["_level_ttc"].to_numpy().astype(str)
+    t_pred = sp.target.shape[1]
+    shape = sp.target.shape
+    store.true.append(row_levels[sp.target[valid]])
+    store.current.append(np.broadcast_to(row_levels[sp.origin][:, None], shape)[valid])
+    store.k.append(np.broadcast_to(np.arange(1, t_pred + 1)[None, :], shape)[valid])
+    groups = sp.table["_group"].to_numpy().astype(str)
+    store.group.append(np.broadcast_to(groups[sp.origin][:, None], shape)[valid])
+    store.fold.append(np.full(int(valid.sum()), fold_no))
+    persist = np.repeat(phi.predict(_current_states(sp, view))[:, None], t_pred, axis=1)
+    full = {"model": sp.levels, "cv": sp_cv.levels, "persistence": persist}
+    for name, levels in full.items():
+        store.add(name, store.preds, levels[valid].astype(str))
+        store.add(name, store.leads, lead_times(sp.origin, sp.target, row_levels, levels))
+    if sp.levels_ttc is not None:
+        store.ttc.append(
+            (
+                row_ttc[sp.target[valid]],
+                np.broadcast_to(row_ttc[sp.origin][:, None], shape)[valid],
+                sp.levels_ttc[valid].astype(str),
+            )
+        )
+    timeline, changes = _timeline(sp, row_levels)
+    if changes > store.timeline_changes:
+        store.timeline, store.timeline_changes = timeline, changes
+
+
+def _metrics(store: ViewPairs, n_boot: int, seed: int, fps: float) -> dict[str, Any]:
+    from prlp.protocol import fold_summary
+
+    if not store.true:
+        raise InputError("no test state had enough history for a prediction")
+    true, current = np.concatenate(store.true), np.concatenate(store.current)
+    ks, groups = np.concatenate(store.k), np.concatenate(store.group)
+    folds = np.concatenate(store.fold)
+    pred = {name: np.concatenate(v) for name, v in store.preds.items()}
     metrics = score(true, pred["model"], current)
-    metrics["trajectory"] = trajectory
-    metrics["kernel"] = kernel
-    metrics["per_horizon"] = {
-        str(k): float(np.mean(true[ks == k] == pred["model"][ks == k])) for k in np.unique(ks)
-    }
     metrics["baselines"] = {
         name: score(true, pred[name], current) for name in ("cv", "persistence")
     }
-    if "ttc_only" in pred:
-        metrics["ttc_only"] = score(true, pred["ttc_only"], current)
-    changes = [
-        (o.timeline["level_true"].to_numpy()[1:] != o.timeline["level_true"].to_numpy()[:-1]).sum()
-        for o in outputs
-    ]
-    return metrics, outputs[int(np.argmax(changes))].timeline
+    metrics["per_horizon"] = {
+        str(k): float(np.mean(true[ks == k] == pred["model"][ks == k])) for k in np.unique(ks)
+    }
+    # per-scene counts → bootstrap intervals over scenes
+    unique, g_idx = np.unique(groups, return_inverse=True)
+    change = true != current
+
+    def counts(mask: np.ndarray, hit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return (
+            np.bincount(g_idx[mask], weights=hit[mask], minlength=len(unique)),
+            np.bincount(g_idx[mask], minlength=len(unique)).astype(float),
+        )
+
+    ci: dict[str, Any] = {name: {"accuracy": {}, "change_accuracy": {}} for name in PREDICTORS}
+    diff: dict[str, Any] = {}
+    everything = np.ones(len(true), dtype=bool)
+    for name in PREDICTORS:
+        hit = (pred[name] == true).astype(float)
+        value, interval = bootstrap_rates(*counts(everything, hit), n_boot, seed)
+        ci[name]["accuracy"] = {"value": value, "ci": interval}
+        for k in np.unique(ks):
+            mask = change & (ks == k)
+            value, interval = bootstrap_rates(*counts(mask, hit), n_boot, seed + int(k))
+            ci[name]["change_accuracy"][str(k)] = {
+                "value": value, "ci": interval, "n": int(mask.sum())
+            }  # fmt: skip
+    hit_m = (pred["model"] == true).astype(float)
+    for other in ("cv", "persistence"):
+        hit_o = (pred[other] == true).astype(float)
+        diff[other] = {}
+        for k in np.unique(ks):
+            mask = change & (ks == k)
+            a, total = counts(mask, hit_m)
+            b, _ = counts(mask, hit_o)
+            value, interval = bootstrap_difference(a, b, total, n_boot, seed + int(k))
+            diff[other][str(k)] = {"value": value, "ci": interval}
+    metrics["change_accuracy_per_horizon"] = {
+        name: ci[name]["change_accuracy"] for name in PREDICTORS
+    }
+    metrics["change_accuracy_difference"] = {
+        f"model_minus_{other}": diff[other] for other in ("cv", "persistence")
+    }
+    metrics["accuracy_ci"] = {name: ci[name]["accuracy"] for name in PREDICTORS}
+    metrics["lead_time"] = {
+        name: _lead_summary(np.concatenate(store.leads[name]), fps) for name in PREDICTORS
+    }
+    per_fold: dict[str, Any] = {}
+    for name in PREDICTORS:
+        scores = [score(true[folds == f], pred[name][folds == f], current[folds == f])
+                  for f in np.unique(folds)]  # fmt: skip
+        per_fold[name] = {
+            "accuracy": fold_summary(s["accuracy"] for s in scores),
+            "balanced_accuracy": fold_summary(s["balanced_accuracy"] for s in scores),
+            "change_accuracy": fold_summary(s["change_accuracy"] for s in scores),
+            **{
+                f"error_{level}": fold_summary(s["error"].get(level) for s in scores)
+                for level in RISKY
+            },
+        }
+    metrics["folds"] = per_fold
+    if store.ttc:
+        t_true = np.concatenate([t[0] for t in store.ttc])
+        t_cur = np.concatenate([t[1] for t in store.ttc])
+        t_pred = np.concatenate([t[2] for t in store.ttc])
+        metrics["ttc_only"] = score(t_true, t_pred, t_cur)
+        metrics["ttc_only"]["truth"] = "its own TTC-only clustering's labels"
+    return metrics

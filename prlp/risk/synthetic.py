@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from prlp.features.causal import with_causal_columns
 from prlp.features.kinematics import relative_velocity, time_to_collision
 
 
@@ -45,7 +46,7 @@ def crossing_features(
     v = relative_velocity(xy, dt)
     ttc = time_to_collision(x, y, v[..., 0], v[..., 1], 10.0)
     ids = np.repeat([f"s{i:05d}" for i in range(n_tracks)], frames)
-    return pd.DataFrame(
+    table = pd.DataFrame(
         {
             "dataset": dataset,
             "scene": np.repeat([f"scene{i % 7}" for i in range(n_tracks)], frames),
@@ -62,3 +63,5 @@ def crossing_features(
             "ttc": ttc.ravel(),
         }
     )
+    # The runtime view: the past-only filter of the same (noisy, raw) positions.
+    return with_causal_columns(table, window_s=1.0, ttc_cap_s=10.0, fps=fps)

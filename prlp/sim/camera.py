@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import cache
+from typing import Any
 
 import numpy as np
 
@@ -134,7 +135,7 @@ def render(
     h, w = cam.height, cam.width
     img = _background(w, h, round(cam.k[1, 2])).copy()  # the camera looks level
 
-    items: list[tuple[float, str, object]] = []
+    items: list[tuple[float, str, Any]] = []
     for box, colour in boxes:
         if np.hypot(box[0], box[1]) - max(box[3], box[4]) > 150.0:
             continue

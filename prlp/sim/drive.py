@@ -189,7 +189,11 @@ def _sweep(
 
 def _colours(n: int, seed: int) -> list[tuple[int, int, int]]:
     rng = np.random.default_rng(seed + 7919)
-    return [tuple(int(c) for c in rng.integers(30, 230, size=3)) for _ in range(n)]
+    out: list[tuple[int, int, int]] = []
+    for _ in range(n):
+        r, g, b = (int(c) for c in rng.integers(30, 230, size=3))
+        out.append((r, g, b))
+    return out
 
 
 def write_drive(
@@ -311,7 +315,8 @@ def _record(
             ego, peds_xy = world.at(time)
             if kind == 0:
                 topic = TOPICS["odometry"]
-                msg = bag.odometry(stamp, *ego, topic=topic)
+                x, y, yaw, speed, yaw_rate = (float(v) for v in ego)
+                msg = bag.odometry(stamp, x, y, yaw, speed, yaw_rate, topic=topic)
                 bag.write(topic, msgs.ODOMETRY, stamp, msg)
             elif kind == 1:
                 points, rings, obj = _sweep(world, ego, peds_xy, opt, dirs, ring, rng)
@@ -337,19 +342,18 @@ def _record(
                     for b, c in zip(obj["boxes"], box_colours, strict=True)
                 ]
                 img = render(opt.camera, peds, obj["poles"], boxes)
-                topic = sensors.camera_image
-                assert topic is not None
+                image_topic = sensors.camera_image
+                assert image_topic is not None
                 if opt.image == "jpeg":
                     bag.write(
-                        topic,
+                        image_topic,
                         msgs.COMPRESSED_IMAGE,
                         stamp,
-                        bag.compressed_image(stamp, "camera_optical", img, topic),
+                        bag.compressed_image(stamp, "camera_optical", img, image_topic),
                     )
                 else:
-                    bag.write(
-                        topic, msgs.IMAGE, stamp, bag.image(stamp, "camera_optical", img, topic)
-                    )
+                    frame = bag.image(stamp, "camera_optical", img, image_topic)
+                    bag.write(image_topic, msgs.IMAGE, stamp, frame)
                 info_topic = TOPICS["camera_info"]
                 bag.write(
                     info_topic,

@@ -29,6 +29,8 @@ class LidarModel:
         range_noise_m: Standard deviation of the range noise (m).
         dropout: Probability that a return is lost.
         height_m: Sensor height above the ground (m), i.e. its z in ``base_link``.
+        elevations_deg: Explicit beam elevations (deg, ``beams`` of them) for sensors whose
+            beams are not evenly spaced (:meth:`hdl64e`); None = evenly spaced.
     """
 
     beams: int = 32
@@ -39,10 +41,37 @@ class LidarModel:
     range_noise_m: float = 0.02
     dropout: float = 0.02
     height_m: float = 1.8
+    elevations_deg: tuple[float, ...] | None = None
+
+    def elevations(self) -> np.ndarray:
+        """Beam elevations (deg): ``elevations_deg``, else evenly spaced min…max."""
+        if self.elevations_deg is not None:
+            return np.asarray(self.elevations_deg, dtype=np.float64)
+        return np.linspace(self.min_elevation_deg, self.max_elevation_deg, self.beams)
+
+    @staticmethod
+    def hdl64e(height_m: float = 1.73) -> LidarModel:
+        """A Velodyne HDL-64E at 10 Hz as in KITTI.
+
+        2000 firings a turn (0.18°); upper block +2°…−8.33° in 1/3° steps, lower block
+        −8.83°…−24.33° in 1/2° steps.
+        """
+        upper = np.linspace(2.0, -8.33, 32)
+        lower = np.linspace(-8.83, -24.33, 32)
+        elev = tuple(float(e) for e in np.sort(np.r_[upper, lower]))
+        return LidarModel(
+            beams=64,
+            min_elevation_deg=elev[0],
+            max_elevation_deg=elev[-1],
+            azimuth_steps=2000,
+            max_range_m=120.0,
+            height_m=height_m,
+            elevations_deg=elev,
+        )
 
     def rays(self) -> tuple[np.ndarray, np.ndarray]:
         """Unit ray directions ``(R, 3)`` and their beam (ring) index ``(R,)``."""
-        elev = np.radians(np.linspace(self.min_elevation_deg, self.max_elevation_deg, self.beams))
+        elev = np.radians(self.elevations())
         azim = np.linspace(-np.pi, np.pi, self.azimuth_steps, endpoint=False)
         e, a = np.meshgrid(elev, azim, indexing="ij")
         dirs = np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=-1)

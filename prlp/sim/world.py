@@ -14,6 +14,11 @@ Built-in scenarios (an urban T-junction; the ego drives in the right lane along 
 * ``yielding``: the ego brakes to a stop before the crosswalk, pedestrians cross, the ego leaves.
 * ``walking_along``: pedestrians walk along both sidewalks in both directions.
 
+These three are scripted (nobody reacts to anybody). The interactive scenes ``urban`` (a
+four-way intersection) and ``campus`` (a shared campus road), where pedestrians and the ego
+vehicle react to each other, are built by :func:`prlp.sim.fleet.scene_world`; ``scenario_world``
+dispatches to it for those names.
+
 Each has the maneuver ``straight`` or ``right_turn`` (a 9 m radius right turn into the side
 road, whose crosswalk the pedestrians then use); ``mixed`` draws scenario and maneuver from the
 seed. Everything random comes from ``numpy.random.default_rng(seed)``.
@@ -30,6 +35,7 @@ from prlp.errors import InputError
 
 DT = 0.01  # world time step (s)
 SCENARIOS = ("crossing", "yielding", "walking_along", "mixed")
+INTERACTIVE = ("urban", "campus")  # interactive scenes of prlp.sim.fleet (agents that react)
 MANEUVERS = ("straight", "right_turn")
 LANE_Y = -1.75  # ego lane centre (m)
 TURN_RADIUS = 9.0  # right-turn radius (m)
@@ -161,6 +167,10 @@ def scenario_world(
     Raises:
         InputError: Unknown scenario or maneuver, or a non-positive duration.
     """
+    if scenario in INTERACTIVE:
+        from prlp.sim.fleet import scene_world
+
+        return scene_world(scenario, seed, duration_s, maneuver)
     if scenario not in SCENARIOS:
         raise InputError(f"unknown scenario {scenario!r}; expected one of {', '.join(SCENARIOS)}")
     if maneuver is not None and maneuver not in MANEUVERS:

@@ -16,7 +16,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from prlp.trajectory.baseline import ConstantVelocityPredictor
-from prlp.trajectory.windows import Windows, group_folds, input_columns, make_windows, track_arrays
+from prlp.trajectory.windows import Windows, build_windows, input_columns
 
 if TYPE_CHECKING:
     from prlp.trajectory.lstm import LSTMPredictor
@@ -36,14 +36,12 @@ __all__ = [
     "ConstantVelocityPredictor",
     "LSTMPredictor",
     "Windows",
+    "build_windows",
     "evaluate_study",
     "fit_lstm",
-    "group_folds",
     "input_columns",
     "load_model",
-    "make_windows",
     "save_model",
-    "track_arrays",
 ]
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -62,6 +63,7 @@ class ConstantVelocityPredictor:
         self.t_pred = int(t_pred)
         self.fps = float(fps)
         self.input_columns = tuple(input_columns)
+        self.audit: dict[str, Any] | None = None  # study figures when served (persistence)
 
     def fit(self, *_: object, **__: object) -> ConstantVelocityPredictor:
         """No-op (the baseline has no parameters); returns self."""

@@ -19,7 +19,13 @@ from a literal reading of the paper, and why (measured in ``benchmarks/bench_tra
   untrained ``residual_cv`` network *is* the constant-velocity baseline and training only has to
   learn corrections; this is what makes the LSTM beat the baseline on a few dozen tracks
   (KITTI, ADE at T_pred = 5, absolute_position on, constant velocity 0.078 m: residual_cv 0.055 m,
-  offset 0.160 m, absolute 0.467 m with the same budget).
+  offset 0.160 m, absolute 0.467 m with the same budget; track folds, paper view).
+* **Frame** (``trajectory.frame``): ``ego`` moves the history into the vehicle frame of the last
+  observation and maps the prediction back with the ego motion extrapolated
+  (:mod:`prlp.trajectory.ego`); ``auto`` picks it when its constant-velocity reference fits the
+  training windows better. Under the runtime view with scene folds the ego-compensated constant
+  velocity alone is 0.83× relative constant velocity on KITTI (turning city traffic, OXTS yaw
+  rate) but 1.09× on VCI-DUT (drone-derived yaw rate is noisy), hence ``auto``.
 """
 
 from __future__ import annotations
@@ -32,7 +38,15 @@ import torch
 from torch import nn
 
 from prlp.trajectory.baseline import constant_velocity
+from prlp.trajectory.ego import (
+    FRAMES,
+    compensate_history,
+    from_pose_frame,
+    future_poses,
+    last_ego,
+)
 
+EGO_COLUMNS = ("ego_speed", "ego_yaw_rate")
 TARGETS = ("absolute", "offset", "residual_cv")
 
 
@@ -114,6 +128,11 @@ class TrajectoryNet(nn.Module):
         t_pred: Output horizon (frames).
     """
 
+    in_mean: torch.Tensor  # buffers (register_buffer), typed for the checker
+    in_std: torch.Tensor
+    out_mean: torch.Tensor
+    out_std: torch.Tensor
+
     def __init__(self, n_inputs: int, hidden_size: int, num_layers: int, t_pred: int) -> None:
         super().__init__()
         self.t_pred = t_pred
@@ -145,6 +164,10 @@ class LSTMPredictor:
         target: What the network regresses (see module docstring).
         absolute_position: Whether the network also reads absolute positions.
         nets_: The torch networks (an ensemble when more than one; outputs are averaged).
+        audit: The study figures on which this model was chosen to be served (None: unaudited).
+        frame: ``vehicle`` (histories as given) or ``ego`` (histories moved into the vehicle
+            frame of the last observation and predictions mapped back with the extrapolated
+            ego motion: :mod:`prlp.trajectory.ego`).
     """
 
     def __init__(
@@ -158,9 +181,15 @@ class LSTMPredictor:
         target: str,
         absolute_position: bool = False,
         config: dict[str, Any] | None = None,
+        audit: dict[str, Any] | None = None,
+        frame: str = "vehicle",
     ) -> None:
         if target not in TARGETS:
             raise ValueError(f"unknown target {target!r}; expected one of {TARGETS}")
+        if frame not in FRAMES:
+            raise ValueError(f"unknown frame {frame!r}; expected one of {FRAMES}")
+        if frame == "ego" and not set(EGO_COLUMNS) <= set(input_columns):
+            raise ValueError(f"frame 'ego' needs input columns {EGO_COLUMNS}")
         if not nets:
             raise ValueError("need at least one network")
         self.nets_ = [net.eval() for net in nets]
@@ -171,6 +200,8 @@ class LSTMPredictor:
         self.target = target
         self.absolute_position = bool(absolute_position)
         self.config = dict(config or {})
+        self.audit = audit
+        self.frame = frame
 
     def predict(self, histories: Sequence[np.ndarray]) -> np.ndarray:
         """Future positions ``(n, t_pred, 2)`` from histories ``(t_i >= 2, len(input_columns))``."""
@@ -181,6 +212,18 @@ class LSTMPredictor:
 
     def predict_padded(self, history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
         """:meth:`predict` on right-aligned padded histories (the window format)."""
+        if self.frame == "ego":
+            speed, yaw = (self.input_columns.index(c) for c in EGO_COLUMNS)
+            dt = 1.0 / self.fps
+            moved = compensate_history(history, lengths, speed, yaw, dt)
+            v, w = last_ego(history, speed, yaw)
+            return from_pose_frame(
+                self._predict_frame(moved, lengths), future_poses(v, w, self.t_pred, dt)
+            )
+        return self._predict_frame(history, lengths)
+
+    def _predict_frame(self, history: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+        """Positions in the frame of ``history`` (the network's own frame)."""
         x = self.inputs(history, lengths)
         with torch.inference_mode():
             out = sum(net(x) for net in self.nets_) / len(self.nets_)
@@ -201,6 +244,6 @@ class LSTMPredictor:
 
     def __repr__(self) -> str:
         return (
-            f"LSTMPredictor(t_pred={self.t_pred}, target={self.target!r}, "
-            f"input_columns={self.input_columns}, fps={self.fps})"
+            f"LSTMPredictor(t_pred={self.t_pred}, target={self.target!r}, frame={self.frame!r}, "
+            f"input_columns={self.input_columns}, fps={self.fps}, ensemble={len(self.nets_)})"
         )

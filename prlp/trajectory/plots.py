@@ -1,4 +1,8 @@
-"""The ADE-vs-T_pred figure (paper Fig. 7) with both models, as PNG and as a DVC plots CSV."""
+"""The ADE-vs-T_pred figure (paper Fig. 7) with both models, as PNG and as a DVC plots CSV.
+
+Both show the runtime view (the metrics' top level); the PNG adds the paper view's curves
+(dotted) when the study has one.
+"""
 
 from __future__ import annotations
 
@@ -43,7 +47,12 @@ def write_plot_png(result: dict[str, Any], dataset: str, path: str | Path) -> Pa
     horizons = result["t_pred_study"]
     fig, ax = plt.subplots(figsize=(5.5, 3.6), dpi=120)
     for model, label in MODELS.items():
-        ax.plot(horizons, result["ade"][model], marker="o", label=label)
+        ax.plot(horizons, result["ade"][model], marker="o", label=f"{label} (runtime)")
+    paper = result.get("views", {}).get("paper")
+    if paper:
+        for model, label in MODELS.items():
+            ax.plot(paper["t_pred_study"], paper["ade"][model], ":", marker=".",
+                    label=f"{label} (paper view)")  # fmt: skip
     if dataset in PAPER_ADE:
         label, values = PAPER_ADE[dataset]
         ts = [t for t in horizons if 1 <= t <= len(values)]
@@ -51,7 +60,13 @@ def write_plot_png(result: dict[str, Any], dataset: str, path: str | Path) -> Pa
     ax.axvline(result["t_pred"], color="grey", lw=0.8, ls=":")
     ax.set_xlabel("T_pred (frames)")
     ax.set_ylabel("ADE (m)")
-    ax.set_title(f"{dataset}: {result['folds']}-fold CV grouped by track")
+    group_by = result.get("group_by", "track")
+    repeats = result.get("repeats", 1)
+    view = result.get("view", "runtime")
+    ax.set_title(
+        f"{dataset} ({view} view): {result['folds']}-fold CV by {group_by} × {repeats}",
+        fontsize=9,
+    )
     ax.grid(alpha=0.3)
     ax.legend()
     fig.tight_layout()

@@ -1,23 +1,48 @@
-"""The ADE/FDE study of paper section 3.2 (Fig. 7): k-fold CV grouped by track, T_pred = 1..8.
+"""The ADE/FDE study of paper section 3.2 (Fig. 7) under the one evaluation protocol.
 
-The LSTM and the constant-velocity baseline are scored on exactly the same test windows of the
-same folds. With ``study_mode: slice`` one network per fold is trained for the largest horizon and
-its first ``T`` outputs are scored for every ``T``; with ``per_horizon`` (the paper's protocol) a
-network is trained for each ``T``.
+Protocol (:mod:`prlp.protocol`, shared with the SVM CV, the end-to-end evaluation and the gate):
+folds grouped by ``trajectory.group_by`` (default ``scene``: a KITTI sequence, a VCI clip × ego
+vehicle merged when egos share a pedestrian, a bag), ``folds`` folds repeated ``repeats`` times
+with reshuffled groups. Folds are drawn once over the windows of the shortest horizon (which
+hold every group of the longer ones), so every horizon is scored on the same split.
+
+Two views (:mod:`prlp.history`): ``runtime`` — model inputs from the causal (past-only) columns,
+the one the platform serves and the gate reads — and ``paper`` — inputs from the whole-track
+LOWESS, as in the paper. The truth is the whole-track future in both. The LSTM and the
+constant-velocity baseline are scored on exactly the same test windows of the same folds. With
+``study_mode: slice`` one network per fold is trained for the largest horizon and its first
+``T`` outputs are scored for every ``T``; with ``per_horizon`` (the paper's protocol) a network is
+trained for each ``T``.
+
+Each view reports pooled ADE/FDE (over all test windows of all folds and repeats: the
+``ade``/``fde`` curves), the per-fold values with mean and spread (``per_fold``), and the per-fold
+ratio LSTM/CV at ``t_pred``. The **served** trajectory model is chosen from the runtime view's
+audit folds by :func:`choose_served`: the LSTM only when it beats constant velocity there, else
+constant velocity, so the platform never serves a model worse than the baseline.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from prlp.config import TrajectoryParams
+from prlp.errors import InputError, located
+from prlp.protocol import fold_summary, grouped_folds
 from prlp.trajectory.baseline import ConstantVelocityPredictor
 from prlp.trajectory.training import feature_windows, fit_windows
-from prlp.trajectory.windows import Windows, group_folds
+from prlp.trajectory.windows import Windows
+
+MODELS = ("lstm", "cv")
+VIEWS = ("runtime", "paper")
+SERVED_RULE = (
+    "lstm when, in the runtime view at t_pred, both its pooled ADE and its mean per-fold ADE "
+    "are below constant velocity's on the same windows; otherwise cv"
+)
 
 
 def displacement_errors(pred: np.ndarray, true: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -32,56 +57,117 @@ def evaluate_study(
     seed: int,
     dataset: str,
     progress: Callable[[str], None] | None = None,
+    views: tuple[str, ...] = VIEWS,
+    source: str | Path | None = None,
+    pool: pd.DataFrame | None = None,
 ) -> dict[str, Any]:
-    """Cross-validated ADE/FDE of the LSTM and the constant-velocity baseline per horizon.
-
-    Windows are those of each horizon ``T`` (observe the first 4.. frames, predict ``T``), split
-    into ``params.folds`` folds grouped by track (a test track never contributes a training
-    window). Folds are drawn once over the tracks of the shortest horizon, which holds every
-    track of the longer ones, so the split is the same for every ``T``.
-    Errors are pooled over the test windows of all folds and repeats.
+    """Cross-validated ADE/FDE of the LSTM and constant velocity per horizon, in every view.
 
     Args:
-        features: Features table of one dataset.
+        features: Features table of one dataset (whole-track and causal columns).
         params: The ``trajectory`` section of params.yaml.
         seed: Seed of fold shuffles and training.
-        dataset: Dataset name (recorded in the result).
+        dataset: Dataset name (progress messages).
         progress: Called with a short message after each trained model.
+        views: Views to study; the first (``runtime``) is the top level, the others go under
+            ``views``.
+        source: The features file, named in errors.
+        pool: Features of *other* datasets added to every training fold (pooled training);
+            never scored, so no test scene is ever trained on.
 
     Returns:
-        ``{"t_pred", "t_pred_study", "ade": {"lstm", "cv"}, "fde": {"lstm", "cv"}, "n_windows",
-        "n_tracks", "folds", "repeats", "study_mode"}``; lists follow ``t_pred_study``. No timings:
-        the result is a DVC metrics entry and must be byte-identical run after run.
+        The first view's :func:`study_view` entry plus ``served`` (``"lstm"`` or ``"cv"``),
+        ``selection`` (the audit figures and rule) and ``views`` (``{"paper": {...}}``). No
+        timings: the result is a DVC metrics entry and must be byte-identical run after run.
+
+    Raises:
+        InputError: Fewer groups than folds, or no track long enough for a window.
     """
-    horizons = sorted(params.t_pred_study)
+    results = {
+        view: study_view(features, params, seed, view, dataset, progress, source, pool)
+        for view in views
+    }
+    out = dict(results[views[0]])
+    served, selection = choose_served(out)
+    out["served"] = served
+    out["selection"] = selection
+    for metric in ("ade", "fde"):
+        out[metric] = dict(out[metric]) | {"served": list(out[metric][served])}
+    if len(views) > 1:
+        out["views"] = {view: results[view] for view in views[1:]}
+    return out
+
+
+def study_view(
+    features: pd.DataFrame,
+    params: TrajectoryParams,
+    seed: int,
+    view: str,
+    dataset: str = "",
+    progress: Callable[[str], None] | None = None,
+    source: str | Path | None = None,
+    pool: pd.DataFrame | None = None,
+) -> dict[str, Any]:
+    """The ADE/FDE study of one view (see the module docstring; ``pool``: :func:`evaluate_study`).
+
+    Returns:
+        ``{"view", "t_pred", "t_pred_study", "ade": {"lstm", "cv"}, "fde": {...}, "per_fold":
+        {"ade": {model: [fold_summary per T]}, "fde": {...}}, "ratio_at_t_pred": fold_summary,
+        "n_windows", "n_groups", "n_tracks", "group_by", "folds", "repeats", "study_mode"}``;
+        lists follow ``t_pred_study``.
+    """
+    horizons = sorted(set(params.t_pred_study))
     t_max = horizons[-1]
-    by_t = {t: feature_windows(features, params, t) for t in horizons}
-    _, fps, columns = by_t[t_max]
-    base = by_t[horizons[0]][0]  # the largest window set; every other is a subset of tracks
-    sums = {m: {t: np.zeros(2) for t in horizons} for m in ("lstm", "cv")}
+    built = {t: feature_windows(features, params, t, view, source) for t in horizons}
+    by_t = {t: w for t, (w, _, _) in built.items()}
+    _, fps, columns = built[t_max]
+    extra = None
+    if pool is not None and len(pool):
+        extra = {t: feature_windows(pool, params, t, view)[0] for t in horizons}
+    base = by_t[horizons[0]]  # the largest window set; every other is a subset of its groups
+    n_groups = len(np.unique(base.groups.astype(str)))
+    if n_groups < params.folds:
+        raise InputError(
+            located(
+                source,
+                f"only {n_groups} {params.group_by} group(s) with a full window for "
+                f"{params.folds} folds (trajectory.folds, trajectory.group_by)",
+            )
+        )
+    sums = {m: {t: np.zeros(2) for t in horizons} for m in MODELS}
     counts = dict.fromkeys(horizons, 0)
-    for rep, fold, _train, test in group_folds(base.groups, params.folds, params.repeats, seed):
-        test_tracks = set(base.groups[test].tolist())
+    folds_ade: dict[str, dict[int, list[float | None]]] = {
+        m: {t: [] for t in horizons} for m in MODELS
+    }
+    folds_fde: dict[str, dict[int, list[float | None]]] = {
+        m: {t: [] for t in horizons} for m in MODELS
+    }
+    ratios: list[float | None] = []
+    for split in grouped_folds(base.groups, params.folds, params.repeats, seed):
+        rep, fold = split.repeat, split.fold
+        test_groups = set(base.groups[split.test].astype(str).tolist())
         fold_seed = seed + 1000 * rep + fold
         sliced = None
         if params.study_mode == "slice":
             sliced = fit_windows(
-                _select(by_t[t_max][0], test_tracks, train=True),
+                _pooled(_select(by_t[t_max], test_groups, train=True), extra, t_max),
                 params,
                 fold_seed,
                 fps=fps,
                 columns=columns,
             )
             if progress:
-                progress(f"{dataset}: repeat {rep + 1} fold {fold + 1} (T_pred={t_max})")
+                progress(f"{dataset} {view}: repeat {rep + 1} fold {fold + 1} (T_pred={t_max})")
         for t in horizons:
-            wins = by_t[t][0]
-            test_w = _select(wins, test_tracks, train=False)
+            test_w = _select(by_t[t], test_groups, train=False)
             if len(test_w) == 0:
+                for m in MODELS:
+                    folds_ade[m][t].append(None)
+                    folds_fde[m][t].append(None)
                 continue
             if sliced is None:
                 model = fit_windows(
-                    _select(wins, test_tracks, train=True),
+                    _pooled(_select(by_t[t], test_groups, train=True), extra, t),
                     params,
                     fold_seed,
                     fps=fps,
@@ -89,30 +175,100 @@ def evaluate_study(
                 )
                 pred = model.predict_padded(test_w.history, test_w.lengths)
                 if progress:
-                    progress(f"{dataset}: repeat {rep + 1} fold {fold + 1} T_pred={t}")
+                    progress(f"{dataset} {view}: repeat {rep + 1} fold {fold + 1} T_pred={t}")
             else:
                 pred = sliced.predict_padded(test_w.history, test_w.lengths)[:, :t]
             cv = ConstantVelocityPredictor(t, fps, columns).predict(test_w.histories())
+            fold_ade = {}
             for name, p in (("lstm", pred), ("cv", cv)):
-                ade, fde = displacement_errors(p, test_w.future)
-                sums[name][t] += (ade.sum(), fde.sum())
+                err_ade, err_fde = displacement_errors(p, test_w.future)
+                sums[name][t] += (err_ade.sum(), err_fde.sum())
+                folds_ade[name][t].append(float(err_ade.mean()))
+                folds_fde[name][t].append(float(err_fde.mean()))
+                fold_ade[name] = float(err_ade.mean())
             counts[t] += len(test_w)
-    ade = {m: [float(sums[m][t][0] / counts[t]) for t in horizons] for m in sums}
-    fde = {m: [float(sums[m][t][1] / counts[t]) for t in horizons] for m in sums}
+            if t == params.t_pred:
+                ratios.append(fold_ade["lstm"] / fold_ade["cv"] if fold_ade["cv"] > 0 else None)
+    ade = {m: [float(sums[m][t][0] / counts[t]) for t in horizons] for m in MODELS}
+    fde = {m: [float(sums[m][t][1] / counts[t]) for t in horizons] for m in MODELS}
     return {
+        "view": view,
         "t_pred": params.t_pred,
         "t_pred_study": horizons,
         "ade": ade,
         "fde": fde,
-        "n_windows": [len(by_t[t][0]) for t in horizons],
-        "n_tracks": len(np.unique(base.groups.astype(str))),
+        "per_fold": {
+            "ade": {m: [fold_summary(folds_ade[m][t]) for t in horizons] for m in MODELS},
+            "fde": {m: [fold_summary(folds_fde[m][t]) for t in horizons] for m in MODELS},
+        },
+        "ratio_at_t_pred": fold_summary(ratios) if params.t_pred in horizons else None,
+        "n_windows": [len(by_t[t]) for t in horizons],
+        "n_groups": n_groups,
+        "n_tracks": int(features["track_id"].astype(str).str.split("#", n=1).str[0].nunique()),
+        "group_by": params.group_by,
         "folds": params.folds,
         "repeats": params.repeats,
         "study_mode": params.study_mode,
+        "pooled_windows": len(extra[t_max]) if extra else 0,
     }
 
 
-def _select(windows: Windows, tracks: set[str], *, train: bool) -> Windows:
-    """Windows of tracks outside (``train``) or inside (test) ``tracks``."""
-    inside = np.fromiter((g in tracks for g in windows.groups), dtype=bool, count=len(windows))
+def choose_served(result: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The trajectory model to serve, from one view's study (the runtime view's audit folds).
+
+    Rule (:data:`SERVED_RULE`): the LSTM only if, at ``t_pred``, both its pooled ADE and its
+    mean per-fold ADE are strictly below constant velocity's on the same test windows;
+    otherwise constant velocity (also when ``t_pred`` is not among the studied horizons).
+
+    Returns:
+        ``("lstm" | "cv", {"rule", "view", "t_pred", "ade": {model: pooled},
+        "fold_mean_ade": {model: mean}, "ratio": pooled lstm/cv, "fold_wins": share of folds
+        where the LSTM's ADE is lower})``.
+    """
+    t_pred, horizons = result["t_pred"], result["t_pred_study"]
+    selection: dict[str, Any] = {"rule": SERVED_RULE, "view": result.get("view"), "t_pred": t_pred}
+    if t_pred not in horizons:
+        selection["reason"] = "t_pred is not a studied horizon: nothing to audit the LSTM on"
+        return "cv", selection
+    i = horizons.index(t_pred)
+    pooled = {m: result["ade"][m][i] for m in MODELS}
+    summaries = {m: result["per_fold"]["ade"][m][i] for m in MODELS}
+    means = {m: summaries[m]["mean"] for m in MODELS}
+    pairs = [
+        (a, b)
+        for a, b in zip(summaries["lstm"]["values"], summaries["cv"]["values"], strict=True)
+        if a is not None and b is not None
+    ]
+    selection |= {
+        "ade": pooled,
+        "fold_mean_ade": means,
+        "ratio": pooled["lstm"] / pooled["cv"] if pooled["cv"] > 0 else None,
+        "fold_wins": float(np.mean([a < b for a, b in pairs])) if pairs else None,
+    }
+    better = (
+        pooled["lstm"] < pooled["cv"]
+        and means["lstm"] is not None
+        and means["cv"] is not None
+        and means["lstm"] < means["cv"]
+    )
+    return ("lstm" if better else "cv"), selection
+
+
+def _select(windows: Windows, groups: set[str], *, train: bool) -> Windows:
+    """Windows of groups outside (``train``) or inside (test) ``groups``."""
+    labels = windows.groups.astype(str)
+    inside = np.fromiter((g in groups for g in labels), dtype=bool, count=len(windows))
     return windows.take(np.flatnonzero(~inside if train else inside))
+
+
+def _pooled(windows: Windows, extra: dict[int, Windows] | None, t: int) -> Windows:
+    """Training windows plus the pooled datasets' windows of horizon ``t`` (if any)."""
+    if not extra:
+        return windows
+    more = extra[t]
+    return Windows(
+        np.concatenate([windows.history, more.history]),
+        np.concatenate([windows.lengths, more.lengths]),
+        np.concatenate([windows.future, more.future]),
+        np.concatenate([windows.groups.astype(object), more.groups.astype(object)]),
+    )

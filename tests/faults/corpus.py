@@ -3,7 +3,8 @@
 :func:`base_bags` records one short synthetic drive per format (ROS 1, ROS 2 sqlite3, ROS 2
 mcap) with LiDAR, a JPEG camera, camera info, odometry and ``/tf_static``. :func:`build_corpus`
 derives every bad input of issue 11 from them, either by damaging bytes (truncation, corrupt
-chunk/index, zero bytes, wrong extension, path tricks in ``metadata.yaml``) or by re-recording
+chunk/index, zero bytes, wrong extension, path tricks in ``metadata.yaml``, 2,000 flipped bytes
+in an mcap with and without recorded CRCs) or by re-recording
 the drive message by message with one edit (:func:`rewrite`: unknown message type, missing
 topic, duplicate or backwards timestamps, NaN/inf or empty clouds, images of the wrong size,
 zero focal length).
@@ -529,6 +530,16 @@ def build_corpus(out: Path, bases: dict[str, Path]) -> list[BadBag]:
         "sqlite3",
         truncated,
     )
+    # 2,000 flipped bytes in the middle of an mcap (issue 17): no CRC recorded (rosbags writes
+    # none: the decoded data's plausibility must catch it), and with the CRCs a recorder writes
+    from prlp.bags.fixtures import flip_bytes, record_mcap_crcs
+
+    flipped = copy_bag(bases["mcap"], out / "flipped_mcap.mcap")
+    flip_bytes(flipped, 2000, seed=0)
+    add(flipped, "flipped_bytes", "mcap", ("corrupt", "implausible", "NaN/inf"))
+    crc = record_mcap_crcs(copy_bag(bases["mcap"], out / "flipped_crc_mcap.mcap"))
+    flip_bytes(crc, 2000, seed=0)
+    add(crc, "flipped_bytes", "mcap", ("CRC mismatch",))
     zero = out / "zero_ros1.bag"
     zero.write_bytes(b"")
     add(zero, "zero_bytes", "ros1", ("empty",))

@@ -20,8 +20,9 @@ import pytest
 from faults.corpus import BadBag, copy_bag
 from prlp.bags.fixtures import fixed_track_perceive
 from prlp.bags.ingest import ingest_bag, ingest_bags
+from prlp.bags.partitions import collect_tracks
 from prlp.bags.reader import bag_id
-from prlp.errors import BagError, ConfigError
+from prlp.errors import BagError, ConfigError, SchemaError
 
 # An error recorded from an exception that is not a PRLPError looks like "<bag>: KeyError: ...".
 _RAW_EXCEPTION = re.compile(r"^[A-Za-z_.]*(Error|Exception|Warning|Interrupt)\b")
@@ -72,6 +73,7 @@ def test_corpus_covers_every_kind_and_format(corpus):
         "image_size",
         "zero_focal",
         "path_traversal",
+        "flipped_bytes",
     }
     for kind in ("truncated", "corrupt_chunk", "corrupt_index", "duplicate_stamps", "image_size"):
         assert {b.fmt for b in corpus.bad if b.kind == kind} == {"ros1", "sqlite3", "mcap"}, kind
@@ -98,23 +100,22 @@ def test_library_ingest_of_the_corpus(corpus, tmp_path):
     for bad in corpus.bad:
         row = rows[bad.path]
         if bad.expect_ok:
-            assert row.status == "ok", (bad.name, row.error)
+            assert row.status == "ingested", (bad.name, row.error)
             continue
-        assert row.status == "failed", f"{bad.name} was ingested"
-        assert row.n_rows == 0
+        assert row.status == "quarantined", f"{bad.name} was ingested"
+        assert row.rows == 0 and row.error_type == "BagError"
         problems = clear_error(bad, row.error, bad.path)
         if problems:
             unclear[bad.name] = (row.error, problems)
     assert not unclear, unclear
-    assert rows[good[0]].status == rows[good[1]].status == "ok"
-    tracks = pd.read_parquet(out / "tracks.parquet")
-    ok_ids = {r.bag_id for r in manifest.rows if r.status == "ok"}
+    assert rows[good[0]].status == rows[good[1]].status == "ingested"
+    tracks = collect_tracks(out)
+    ok_ids = {r.bag_id for r in manifest.rows if r.status == "ingested"}
     assert set(tracks["bag_id"]) == ok_ids  # only good (or tolerated) bags have tracks
-    assert {r.scene for r in manifest.rows if r.status == "ok"} == set(tracks["scene"])
-    written = pd.read_parquet(out / "manifest.parquet")
-    assert len(written) == len(batch) and list(written["status"]) == [
-        r.status for r in manifest.rows
-    ]
+    assert {r.scene for r in manifest.rows if r.status == "ingested"} == set(tracks["scene"])
+    written = pd.read_parquet(out / "manifest.parquet").set_index("bag_id")
+    assert len(written) == len(batch)
+    assert written["status"].to_dict() == {r.bag_id: r.status for r in manifest.rows}
     # Reading never changes a bag (nothing lost at the source).
     after = {
         b.path: bag_id(b.path) if b.path.exists() and b.path.stat().st_size else ""
@@ -141,10 +142,11 @@ def test_sensors_file_naming_absent_topics_fails_every_bag_clearly(corpus, tmp_p
     bags = [corpus.bases["ros1"], corpus.bases["sqlite3"]]
     manifest = ingest_bags(bags, tmp_path / "out", sensors, progress=False, perceive=standin)
     for bag, row in zip(bags, manifest.rows, strict=True):
-        assert row.status == "failed"
+        assert row.status == "quarantined"
         assert row.error.startswith(f"{bag}: lidar topic /absent/points is not in the bag")
         assert "/velodyne_points" in row.error  # what the bag does have
-    assert pd.read_parquet(tmp_path / "out" / "tracks.parquet").empty
+    with pytest.raises(SchemaError, match="no ingested bag has tracks"):
+        collect_tracks(tmp_path / "out")
 
 
 def test_invalid_sensors_file_is_a_config_error_and_writes_nothing(corpus, tmp_path):
@@ -167,7 +169,7 @@ def test_missing_and_odd_paths(corpus, tmp_path):
     (tmp_path / "sub").mkdir()
     result = ingest_bag(dotted, corpus.sensors, perceive=standin)
     assert result.ok, result.row.error
-    assert result.row.scene == "we..ird\\name"
+    assert result.row.scene == f"we..ird\\name-{result.row.bag_id[7:15]}"
 
 
 def flow_sample(bad: list[BadBag]) -> list[BadBag]:
@@ -197,12 +199,15 @@ def test_ingest_flow_quarantines_the_corpus_and_ingests_the_rest(corpus, prefect
     good_names = ["good_a.bag", "good..b\\c.mcap"]
     copy_bag(corpus.bases["ros1"], landing / good_names[0])
     copy_bag(corpus.bases["mcap"], landing / good_names[1])
-    entries = {}
+    entries, unseen = {}, {}
     for bad in flow_sample(corpus.bad):
         target = copy_bag(bad.path, landing / bad.name)
-        entries[bad.name] = bad
-        assert is_bag(target), f"the flow would not see {bad.name}"
-    ids = {p.name: bag_id(p) for p in landing.iterdir() if p.name != "sensors.yaml"}
+        if is_bag(target):
+            entries[bad.name] = bad
+        else:  # the one bag finder (prlp.paths) takes no lone .db3 file for a bag
+            assert bad.kind == "wrong_extension", f"the flow would not see {bad.name}"
+            unseen[bad.name] = bag_id(target)
+    ids = {p.name: bag_id(p) for p in landing.iterdir() if p.name not in {"sensors.yaml", *unseen}}
 
     summary = ingest(str(root))
 
@@ -233,11 +238,12 @@ def test_ingest_flow_quarantines_the_corpus_and_ingests_the_rest(corpus, prefect
         if not place.exists() or bag_id(place) != digest:
             lost.append(name)
     assert not lost
-    assert [p.name for p in landing.iterdir()] == []
-    manifest = pd.read_parquet(data / "interim" / "bags.manifest.parquet")
+    # landing holds only what is no bag, untouched
+    assert {p.name: bag_id(p) for p in landing.iterdir()} == unseen
+    manifest = pd.read_parquet(data / "interim" / "manifest.parquet")
     assert set(manifest["name"]) == set(ids)
     assert set(manifest.loc[manifest.status == "quarantined", "name"]) == expected_bad
-    tracks = pd.read_parquet(data / "interim" / "bags.tracks.parquet")
+    tracks = collect_tracks(data / "interim")
     good_ids = set(manifest.loc[manifest.status == "ingested", "bag_id"])
     assert set(tracks["bag_id"]) <= good_ids and len(tracks) == summary.tracks > 0
     _report(

@@ -123,13 +123,14 @@ def _state(root: Path) -> dict:
     Hidden ``.<name>.<random>.<suffix>`` files are the temporaries of an atomic write killed
     before its rename: complete but never renamed, never read; they are counted, not compared.
     """
+    from prlp.bags.partitions import collect_tracks
     from prlp.bags.reader import bag_id
 
     data = root / "data"
-    tracks = pd.read_parquet(data / "interim" / "bags.tracks.parquet")
+    tracks = collect_tracks(data / "interim")
     tracks = tracks.sort_values(["bag_id", "track_id", "frame"]).reset_index(drop=True)
-    manifest = pd.read_parquet(data / "interim" / "bags.manifest.parquet")
-    manifest = manifest.drop(columns=["ingested_at"]).sort_values("name").reset_index(drop=True)
+    manifest = pd.read_parquet(data / "interim" / "manifest.parquet")
+    manifest = manifest.sort_values("name").reset_index(drop=True)
     manifest["error"] = manifest["error"].str.replace(str(root), "<project>")  # paths differ
     folders = {
         f: sorted(
@@ -157,10 +158,10 @@ def _same(a: dict, b: dict) -> None:
 
 INGEST_KILLS = (
     ("flows.ingest:ingest_one.fn:2", "at the 2nd bag task"),
-    ("prlp.io:atomic_path:1", "inside the 1st atomic write (per-bag tracks)"),
-    ("prlp.io:atomic_path:3", "inside the 3rd atomic write"),
-    ("flows.bagstore:update_manifest:1", "before the manifest commit"),
-    ("flows.bagstore:rebuild_tracks:1", "after the manifest, before the tracks table"),
+    ("prlp.io:atomic_path:1", "inside the 1st atomic write (a tracks partition)"),
+    ("prlp.io:atomic_path:3", "inside the 3rd atomic write (error file)"),
+    ("flows.bagstore:write_error:1", "after the partitions, before the error file"),
+    ("prlp.bags.partitions:PartitionStore.commit:1", "before the manifest commit"),
     ("flows.bagstore:move:2", "between two bag moves"),
 )
 
@@ -215,6 +216,9 @@ def _ingest_kills(crash_bags, tmp_path, kills, n_random: int, key: str) -> None:
         summary = ingest(str(root))  # the rerun, in this process (same Prefect API)
         assert summary is not None
         _same(_state(root), expected)
+        # the rerun removed every temporary the kill left (only the lock file is hidden)
+        hidden = [p for p in (root / "data").rglob(".*") if p.name != ".ingest.lock"]
+        assert not hidden, (why, hidden)
         results.append({"point": why, "interrupted": interrupted, "temp_leftovers": len(leftovers)})
     assert sum(r["interrupted"] for r in results) >= len(kills)
     _report(

@@ -117,6 +117,28 @@ def test_no_unsafe_deserialization_in_the_code():
     assert not bad, bad
 
 
+def test_no_code_path_loads_a_model_through_mlflow_loaders():
+    """mlflow.pyfunc.load_model unpickles python_model.pkl: the platform uses its safe loader."""
+    call = re.compile(
+        r"\bmlflow\.(pyfunc|sklearn|pytorch)\.load_model\(|\bload_model\(\s*[\"']models:/"
+    )
+    bad = [f"{p}: {m.group(0)}" for p in _sources() for m in call.finditer(p.read_text())]
+    assert not bad, bad
+
+
+def test_a_model_config_cannot_pick_the_code_that_runs():
+    from prlp.errors import UnsafeModelError
+    from prlp.registry.pyfunc import load_class
+    from prlp.registry.serving import load_predictor
+
+    assert load_class("prlp.predictor:RiskPredictor").__name__ == "RiskPredictor"
+    for spec in ("os:system", "builtins:eval", "pickle:loads", "prlp.cli:main"):
+        with pytest.raises(UnsafeModelError, match="not an allowed prlp class"):
+            load_class(spec)
+    with pytest.raises(UnsafeModelError, match="is not allowed"):
+        load_predictor(REPO, {"predictor_class": "subprocess:Popen"})
+
+
 def test_registered_classifier_is_stored_as_skops(registry_setup, tmp_path):
     from prlp.registry.models import save_classifier_model
     from prlp.risk.classifier import LevelClassifier

@@ -1,0 +1,376 @@
+"""What each night of the demo did and measured, read back from the project, and its printout.
+
+:class:`NightSummary` is filled by :func:`collect_night` from the nightly flow's result, the
+tracks and features tables and the metrics files (through :mod:`prlp.metrics`, runtime view);
+:class:`DemoSummary` holds the nights and :func:`print_summary` prints them for a safety
+reviewer: the trajectory model against constant velocity, the end-to-end risk accuracy against
+persistence and constant velocity, level-change accuracy, Dangerous/Alert miss rates, warning
+lead time, the levels in plain words with their centroids, and the gate's decision with the
+numbers it compared (both nights side by side).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+__all__ = ["DemoSummary", "NightSummary", "collect_night", "describe_level", "print_summary"]
+
+LEVEL_WORDS: dict[str, str] = {
+    "Dangerous": "on a collision course soon and close: act now",
+    "Alert": "on a collision course soon but farther or approaching fast: be ready",
+    "Jointly Safe": "close but not on a collision course soon (slow, alongside)",
+    "Independently Safe": "far or moving away: no interaction",
+}
+"""The levels in plain words (the paper's section 3.2 descriptions)."""
+
+
+@dataclass
+class NightSummary:
+    """One night of the demo (one nightly flow run).
+
+    Attributes:
+        night: 1 or 2.
+        new_bags: Bags landed that night.
+        ingested: Bags the ingest perceived.
+        quarantined: Quarantined bag name → reason.
+        history_drives: Drives of the fleet history present (already tracks, not perceived).
+        pedestrians: Pedestrian tracks in the tracks table.
+        interacting: Tracks kept by the features stage (interacting with the ego vehicle).
+        states: Feature states (6.5 fps) the models learned from.
+        perceived_states: Of those, states from bags perceived by the real pipeline.
+        t_pred: Prediction horizon (frames).
+        ade: ADE at ``t_pred`` per model (``lstm``, ``cv``, ``served``), runtime view (m).
+        served: The trajectory model the predictor serves (``lstm`` or ``cv``).
+        risk: Runtime-view end-to-end numbers per predictor (``model``, ``cv``,
+            ``persistence``): ``accuracy``, ``change_accuracy``, ``dangerous_error``,
+            ``alert_error``.
+        lead_time: Warning lead time of the model (frames and s before a Dangerous onset).
+        levels: Level name → centroid (``x, y, vx, vy, ttc``).
+        naming_ok: Whether every level satisfied its semantic guard.
+        version: The new ``prlp-risk`` version.
+        promoted: The gate's decision.
+        reason: The gate's reason.
+        checks: The gate's checks (dataset, name, value, limit, passed) as recorded.
+        compared: The gate's numbers of the ``challenger`` and of the ``champion`` (None on
+            the first night), each ``{dataset: {metric: value}}``, with their ``audit_id``.
+        champion_before: The champion version before the night.
+        champion: The champion version after it.
+        run_id: MLflow run.
+        report: The run report of the retrain.
+        wall_s: Wall time of the night (s).
+    """
+
+    night: int
+    new_bags: list[str] = field(default_factory=list)
+    ingested: list[str] = field(default_factory=list)
+    quarantined: dict[str, str] = field(default_factory=dict)
+    history_drives: int = 0
+    pedestrians: int = 0
+    interacting: int = 0
+    states: int = 0
+    perceived_states: int = 0
+    t_pred: int = 5
+    ade: dict[str, float] = field(default_factory=dict)
+    served: str = "?"
+    risk: dict[str, dict[str, float]] = field(default_factory=dict)
+    lead_time: dict[str, float] = field(default_factory=dict)
+    levels: dict[str, dict[str, float]] = field(default_factory=dict)
+    naming_ok: bool | None = None
+    version: str | None = None
+    promoted: bool = False
+    reason: str = ""
+    checks: list[Any] = field(default_factory=list)
+    compared: dict[str, dict[str, Any]] = field(default_factory=dict)
+    champion_before: str | None = None
+    champion: str | None = None
+    run_id: str = ""
+    report: Path | None = None
+    wall_s: float = 0.0
+
+
+@dataclass
+class DemoSummary:
+    """The whole demo.
+
+    Attributes:
+        workspace: The demo project folder.
+        dataset: ``bags`` (the synthetic fleet) or a public dataset.
+        nights: The nights run.
+        wall_s: Wall time of the demo (s).
+        cpu_s: CPU time of the demo process and its children (s).
+        stages: Wall time per stage line (s).
+        tracking_uri: The MLflow store.
+        prefect_home: The Prefect home of the ephemeral API.
+        predicted: Input of ``prlp predict``; risk_table: its output; figures: its timelines.
+        predict_model: The model URI it used.
+        failed: What failed (a stage of the demo itself), None when the demo ran through.
+    """
+
+    workspace: Path
+    dataset: str
+    nights: list[NightSummary] = field(default_factory=list)
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    stages: dict[str, float] = field(default_factory=dict)
+    tracking_uri: str = ""
+    prefect_home: Path | None = None
+    predicted: Path | None = None
+    risk_table: Path | None = None
+    figures: list[Path] = field(default_factory=list)
+    predict_model: str = ""
+    failed: str | None = None
+
+    @property
+    def mlflow_ui(self) -> str:
+        """The command that opens the MLflow UI on the demo's store."""
+        return f"{_bin('mlflow')} ui --backend-store-uri {self.tracking_uri} --host 127.0.0.1"
+
+    @property
+    def prefect_ui(self) -> str:
+        """The command that opens the Prefect UI on the demo's (ephemeral API) database."""
+        return f"PREFECT_HOME={self.prefect_home} {_bin('prefect')} server start --host 127.0.0.1"
+
+
+def _bin(name: str) -> str:
+    path = Path(sys.executable).parent / name
+    return str(path) if path.exists() else name
+
+
+def _num(value: Any) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        return float("nan")
+    return out
+
+
+def _risk_numbers(entry: Any) -> dict[str, float]:
+    if not isinstance(entry, dict):
+        return {}
+    error = entry.get("error") or {}
+    return {
+        "accuracy": _num(entry.get("accuracy")),
+        "change_accuracy": _num(entry.get("change_accuracy")),
+        "dangerous_error": _num(error.get("Dangerous")),
+        "alert_error": _num(error.get("Alert")),
+    }
+
+
+def collect_night(night: NightSummary, root: Path, dataset: str, result: Any) -> None:
+    """Fill ``night`` from the nightly flow's ``result`` and the project's tables and metrics."""
+    import pandas as pd
+
+    from prlp.metrics import read_clustering, read_risk, read_trajectory
+
+    ingest = result.ingest
+    night.ingested = list(getattr(ingest, "ingested", []))
+    night.quarantined = dict(getattr(ingest, "quarantined", {}))
+    tracks = pd.read_parquet(root / "data" / "interim" / dataset / "tracks.parquet")
+    features = pd.read_parquet(root / "data" / "processed" / dataset / "features.parquet")
+    night.pedestrians = int(tracks["track_id"].nunique())
+    night.interacting = int(features["track_id"].nunique())
+    night.states = len(features)
+    if dataset == "bags":
+        history = features["scene"].astype(str).str.startswith("history_")
+        night.perceived_states = int((~history).sum())
+    metrics = root / "metrics"
+    traj = read_trajectory(metrics / "trajectory.json").get(dataset)
+    if traj is not None:
+        night.t_pred = traj.t_pred
+        night.ade = {m: _num(traj.at("ade", m)) for m in traj.ade}
+        night.served = str(traj.raw.get("served", "lstm"))
+    risk = read_risk(metrics / "risk.json").get(dataset)
+    if risk is not None:
+        raw = dict(risk.raw)
+        night.risk = {"model": _risk_numbers(raw)}
+        for name, entry in (raw.get("baselines") or {}).items():
+            night.risk[str(name)] = _risk_numbers(entry)
+        lead = (raw.get("lead_time") or {}).get("model") or {}
+        night.lead_time = {k: _num(v) for k, v in lead.items() if not isinstance(v, dict)}
+    clus = read_clustering(metrics / "clustering.json").get(dataset)
+    if clus is not None:
+        night.levels = {
+            str(k): {c: _num(x) for c, x in v.items()} if isinstance(v, dict) else {}
+            for k, v in clus.levels.items()
+        }
+        night.naming_ok = None if clus.naming is None else clus.naming.ok
+    retrain = result.retrain
+    night.run_id, night.version = retrain.run_id, retrain.version
+    night.promoted, night.reason = bool(retrain.promoted), retrain.reason
+    gate = getattr(retrain, "gate", {}) or {}
+    night.checks = list(gate.get("checks", []))
+    for role, key in (("challenger", "candidate"), ("champion", "champion")):
+        block = gate.get(key)
+        if isinstance(block, dict):
+            night.compared[role] = dict(block)
+    report = getattr(retrain, "report", None)
+    night.report = Path(report) if report else None
+    from prlp.registry.client import make_client
+    from prlp.registry.promotion import version_by_alias
+
+    champion = version_by_alias(make_client(), "prlp-risk", "champion")
+    night.champion = champion.version if champion is not None else None
+
+
+def describe_level(name: str, centroid: dict[str, float]) -> str:
+    """One level in plain words with its centroid (range, TTC, closing speed)."""
+    words = LEVEL_WORDS.get(name, "a cluster no level's semantic guard claims")
+    x, y = centroid.get("x", float("nan")), centroid.get("y", float("nan"))
+    ttc = centroid.get("ttc", float("nan"))
+    rng = math.hypot(x, y)
+    vx, vy = centroid.get("vx", float("nan")), centroid.get("vy", float("nan"))
+    closing = -(vx * x + vy * y) / rng if rng > 0 else float("nan")
+    return (
+        f"{words} — centroid {rng:.1f} m away (x {x:.1f}, y {y:.1f}), TTC {ttc:.1f} s, "
+        f"closing at {closing:.1f} m/s"
+    )
+
+
+def _f(value: float, digits: int = 3, unit: str = "") -> str:
+    return "n/a" if value is None or value != value else f"{value:.{digits}f}{unit}"
+
+
+def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
+    rows: list[tuple[str, str]] = []
+    bags = f"{len(n.ingested)} new bags perceived by the ingest"
+    if n.quarantined:
+        why = "; ".join(f"{k}: {v.split(': ')[-1][:60]}" for k, v in n.quarantined.items())
+        bags += f", {len(n.quarantined)} quarantined ({why})"
+    if n.history_drives:
+        bags += f"; fleet history: {n.history_drives} earlier drives already as tracks"
+    rows.append(("data", bags))
+    share = f", {n.perceived_states} from tonight's perceived bags" if n.perceived_states else ""
+    rows.append(
+        (
+            "pedestrians",
+            f"{n.pedestrians} tracks, {n.interacting} interacting with the ego vehicle, "
+            f"{n.states} states at 6.5 fps{share}",
+        )
+    )
+    lstm, cv = n.ade.get("lstm", float("nan")), n.ade.get("cv", float("nan"))
+    ratio = lstm / cv if cv and cv == cv else float("nan")
+    rows.append(
+        (
+            f"trajectory ADE@{n.t_pred} (runtime)",
+            f"LSTM {_f(lstm, unit=' m')} vs constant velocity {_f(cv, unit=' m')} "
+            f"(ratio {_f(ratio)}; target ≤ 0.85); served: {n.served}",
+        )
+    )
+    model, cv_r = n.risk.get("model", {}), n.risk.get("cv", {})
+    pers = n.risk.get("persistence", {})
+    for key, label in (
+        ("accuracy", "end-to-end accuracy"),
+        ("change_accuracy", "level-change acc."),
+    ):
+        rows.append(
+            (
+                label,
+                f"model {_f(model.get(key, float('nan')))} · constant velocity "
+                f"{_f(cv_r.get(key, float('nan')))} · persistence "
+                f"{_f(pers.get(key, float('nan')))}",
+            )
+        )
+    for key, label, target in (
+        ("dangerous_error", "Dangerous miss rate", "< 0.05"),
+        ("alert_error", "Alert miss rate", "< 0.15"),
+    ):
+        rows.append(
+            (
+                label,
+                f"model {_f(model.get(key, float('nan')))} (gate {target}) · constant velocity "
+                f"{_f(cv_r.get(key, float('nan')))} · persistence "
+                f"{_f(pers.get(key, float('nan')))}",
+            )
+        )
+    if n.lead_time:
+        rows.append(
+            (
+                "warning lead time",
+                f"Dangerous onsets warned {_f(n.lead_time.get('warned', float('nan')), 2)}; "
+                f"mean {_f(n.lead_time.get('mean_frames', float('nan')), 1)} frames "
+                f"({_f(n.lead_time.get('mean_s', float('nan')), 2)} s) ahead "
+                f"of {int(n.lead_time.get('n_onsets', 0) or 0)} onsets",
+            )
+        )
+    verdict = "[green]promoted[/]" if n.promoted else "[red]not promoted[/]"
+    rows.append(("gate", f"prlp-risk v{n.version} {verdict}: {n.reason}"))
+    for role, block in n.compared.items():
+        numbers = (block.get("datasets") or {}).values()
+        for m in numbers:
+            text = ", ".join(
+                f"{k} {_f(_num(v))}"
+                for k, v in sorted(m.items())
+                if isinstance(v, int | float) and not isinstance(v, bool)
+            )
+            audit = block.get("audit_id")
+            naming = m.get("naming_ok")
+            text += "" if naming is None else f", levels named {'ok' if naming else 'NOT ok'}"
+            rows.append((f"  {role}", text + (f" (audit set {audit})" if audit else "")))
+    for check in n.checks:
+        rows.append(("  check", _check_text(check)))
+    before = f"v{n.champion_before}" if n.champion_before else "none"
+    after = f"v{n.champion}" if n.champion else "none"
+    rows.append(("champion", f"{before} → {after}"))
+    rows.append(("night wall time", f"{n.wall_s:.0f} s"))
+    return rows
+
+
+def _check_text(check: Any) -> str:
+    if isinstance(check, dict):
+        ok = check.get("ok", check.get("passed"))
+        mark = "[green]ok[/]" if ok else "[red]FAILED[/]" if ok is not None else ""
+        parts = [str(check.get("name", check.get("check", "")))]
+        for key in ("dataset", "value", "challenger", "champion", "threshold", "limit"):
+            if key in check and check[key] is not None:
+                value = check[key]
+                parts.append(f"{key} {value:.3f}" if isinstance(value, float) else f"{key} {value}")
+        return f"{mark} " + ", ".join(p for p in parts if p)
+    return str(check)
+
+
+def print_summary(summary: DemoSummary, console: Any) -> None:
+    """The demo's closing summary (rich): every night, the levels, the commands to open UIs."""
+    from rich.table import Table
+
+    for n in summary.nights:
+        table = Table(title=f"prlp demo · night {n.night} ({summary.dataset})", show_header=False)
+        table.add_column(style="bold")
+        table.add_column()
+        for key, value in _night_rows(n):
+            table.add_row(key, value)
+        console.print(table)
+    last = summary.nights[-1] if summary.nights else None
+    if last is not None and last.levels:
+        table = Table(title="risk levels (last night), in plain words", show_header=False)
+        table.add_column(style="bold")
+        table.add_column()
+        for name, centroid in last.levels.items():
+            table.add_row(name, describe_level(name, centroid))
+        if last.naming_ok is False:
+            table.add_row("naming", "[red]a level's semantic guard is not satisfied[/]")
+        console.print(table)
+    if summary.figures:
+        console.print(
+            f"[bold]prlp predict:[/] {summary.predict_model} on {summary.predicted} → "
+            f"{summary.risk_table}, {len(summary.figures)} risk timelines in "
+            f"{summary.figures[0].parent}",
+            soft_wrap=True,
+            highlight=False,
+        )
+    console.print(
+        f"[bold]wall time:[/] {summary.wall_s:.0f} s ({summary.wall_s / 60:.1f} min); "
+        f"CPU time {summary.cpu_s:.0f} s",
+        highlight=False,
+    )
+    if summary.failed:
+        console.print(f"[red bold]demo failed:[/] {summary.failed}", highlight=False)
+    for what, text in (
+        ("HTML report", str(last.report) if last is not None and last.report else "-"),
+        ("MLflow UI", summary.mlflow_ui),
+        ("Prefect UI", summary.prefect_ui),
+    ):
+        console.print(f"[bold]{what}:[/]", text, soft_wrap=True, highlight=False)

@@ -1,0 +1,162 @@
+"""``prlp registry log | promote | regate | show`` on the default sqlite store: exit codes, audit.
+
+Every command runs as a real subprocess against a real sqlite MLflow store (the default store
+when no server is configured); the exit codes are the contract of :mod:`prlp.errors`: 0 done,
+1 failed (missing input), 3 the gate rejected the candidate.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from test_registry_support import REPO, make_predictor, risk_metrics, write_metrics_dir
+
+from prlp.errors import EXIT_ERROR, EXIT_REJECTED
+
+PRLP = [sys.executable, "-m", "prlp.cli"]
+
+
+@pytest.fixture(scope="module")
+def project(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    root = tmp_path_factory.mktemp("registry-cli")
+    pred, _ = make_predictor(lstm=False)
+    params = root / "params.yaml"
+    params.write_text("mlflow:\n  retries: 0\n  backoff_s: 0.05\n")
+    return {
+        "root": root,
+        "predictor": pred.save(root / "predictor"),
+        "params": params,
+        "uri": f"sqlite:///{root / 'mlflow.db'}",
+        "good": write_metrics_dir(root / "good", risk_metrics(0.01, 0.05, 0.95)),
+        "bad": write_metrics_dir(root / "bad", risk_metrics(0.30, 0.05, 0.95)),
+        "unnamed": write_metrics_dir(root / "unnamed", risk_metrics(0.0, 0.0, 0.99), False),
+    }
+
+
+def prlp(project: dict, *args: str, user: str = "tester") -> subprocess.CompletedProcess:
+    env = {
+        **os.environ,
+        "MLFLOW_TRACKING_URI": project["uri"],
+        "PRLP_HOME": str(project["root"] / "home"),
+        "PRLP_USER": user,
+        "COLUMNS": "250",
+    }
+    cmd = [*PRLP, "registry", *args, "--params", str(project["params"])]
+    return subprocess.run(
+        cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300, check=False
+    )
+
+
+def client(project: dict):
+    from mlflow import MlflowClient
+
+    return MlflowClient(tracking_uri=project["uri"], registry_uri=project["uri"])
+
+
+def log(project: dict, metrics: str) -> subprocess.CompletedProcess:
+    return prlp(
+        project, "log", "--metrics-dir", str(project[metrics]),
+        "--predictor-dir", str(project["predictor"]),
+    )  # fmt: skip
+
+
+def test_registry_commands_exit_codes_show_and_an_audited_regate(project, tmp_path):
+    # a missing metrics folder is an error, not an empty run
+    missing = prlp(project, "log", "--metrics-dir", str(tmp_path / "nope"))
+    assert missing.returncode == EXIT_ERROR, missing.stdout + missing.stderr
+    assert "nope: no such metrics folder" in missing.stderr
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert prlp(project, "log", "--metrics-dir", str(empty)).returncode == EXIT_ERROR
+
+    first = log(project, "good")
+    assert first.returncode == 0, first.stderr
+    assert "prlp-risk version 1: promoted" in first.stdout
+
+    # show on the sqlite store once an alias is set (mv.version is an int there)
+    shown = prlp(project, "show")
+    assert shown.returncode == 0, shown.stderr
+    assert "Traceback" not in shown.stderr and "NotRenderableError" not in shown.stderr
+    champion_rows = [ln for ln in shown.stdout.splitlines() if "prlp-risk " in ln and "champ" in ln]
+    assert champion_rows and " 1 " in champion_rows[0], shown.stdout
+
+    rejected = log(project, "bad")
+    assert rejected.returncode == EXIT_REJECTED, rejected.stdout + rejected.stderr
+    assert "prlp-risk version 2: rejected" in rejected.stdout
+    again = prlp(project, "promote", "--version", "2")
+    assert again.returncode == EXIT_REJECTED and "rejected" in again.stdout
+    unnamed = log(project, "unnamed")
+    assert unnamed.returncode == EXIT_REJECTED and "names not confirmed" in unnamed.stdout
+
+    # a champion whose recorded numbers are impossible (promoted before range checks) jams the
+    # gate: even a perfect candidate is rejected, until an operator re-gates with a reason
+    mlflow = client(project)
+    jam = json.loads(mlflow.get_model_version("prlp-risk", "1").tags["prlp.gate.metrics"])
+    jam["datasets"]["kitti"]["accuracy"] = 5.0
+    mlflow.set_model_version_tag("prlp-risk", "1", "prlp.gate.metrics", json.dumps(jam))
+    blocked = log(project, "good")
+    assert blocked.returncode == EXIT_REJECTED, blocked.stdout + blocked.stderr
+    assert "champion 1 has invalid recorded numbers on kitti" in blocked.stdout
+    short = prlp(project, "regate", "--version", "4", "--reason", "bad")
+    assert short.returncode == EXIT_ERROR and "at least 10 characters" in short.stderr
+    regated = prlp(
+        project, "regate", "--version", "4", "--reason", "v1 accuracy 5.0 is a logging bug",
+        user="alice",
+    )  # fmt: skip
+    assert regated.returncode == 0, regated.stdout + regated.stderr
+    assert "prlp-risk version 4: promoted: re-gate" in regated.stdout
+    assert mlflow.get_model_version_by_alias("prlp-risk", "champion").version in (4, "4")
+    tags = mlflow.get_model_version("prlp-risk", "4").tags
+    assert tags["prlp.gate.mode"] == "regate"
+    assert tags["prlp.gate.regate.reason"] == "v1 accuracy 5.0 is a logging bug"
+    assert tags["prlp.gate.regate.by"].startswith("alice@")
+    assert tags["prlp.gate.regate.champion_before"] == "1"
+    assert "alice@" in mlflow.get_model_version("prlp-risk", "1").tags["prlp.gate.superseded_by"]
+    assert "alice@" in mlflow.get_registered_model("prlp-risk").tags["prlp.gate.regate.last"]
+    run_tags = mlflow.get_run(tags["prlp.run_id"]).data.tags
+    assert run_tags["prlp.gate.regate.reason"] == "v1 accuracy 5.0 is a logging bug"
+    # a re-gate keeps every absolute rule: the rejected version stays rejected
+    still = prlp(project, "regate", "--version", "2", "--reason", "try the rejected one too")
+    assert still.returncode == EXIT_REJECTED and "Dangerous miss rate" in still.stdout
+    shown = prlp(project, "show")
+    assert shown.returncode == 0 and "(re-gate)" in shown.stdout, shown.stdout + shown.stderr
+
+
+def test_bad_arguments_exit_non_zero(project):
+    both = prlp(project, "promote", "--version", "1", "--run-id", "0" * 32)
+    assert both.returncode == EXIT_ERROR and "exactly one of" in both.stderr
+    injected = prlp(project, "promote", "--run-id", "x' or name='y")
+    assert injected.returncode == EXIT_ERROR and "not an MLflow run id" in injected.stderr
+    usage = prlp(project, "promote", "--no-such-option")
+    assert usage.returncode == 2
+
+
+PROBE = """
+import sys, typer
+from prlp import cli
+
+@cli.app.command("exit-probe", hidden=True)
+def probe(code: int, how: str) -> int:
+    if how == "exit":
+        raise typer.Exit(code)
+    if how == "system":
+        raise SystemExit(code)
+    return code
+
+sys.exit(cli.run(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("how", ["exit", "system", "return"])
+@pytest.mark.parametrize("code", [0, 3, 4])
+def test_cli_main_exits_with_the_code_a_command_returns_or_raises(how, code):
+    """``app(standalone_mode=False)`` returns typer.Exit's code: it must reach the shell."""
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, "exit-probe", str(code), how],
+        capture_output=True, text=True, timeout=120, cwd=REPO,
+    )  # fmt: skip
+    assert done.returncode == code, done.stderr
