@@ -27,7 +27,8 @@ always pass raw states; the paper's setting is ``false`` (raw states).
 switch removes the left/right split, but KMeans spends the freed cluster on another split of the
 safe states (toward vs away from the path, near vs far) rather than on a second low-TTC cluster,
 so the naming verdict does not change (KITTI still lacks Dangerous, DUT and the fleet Alert) and
-the bootstrap ARI moves within its resampling spread.
+the bootstrap ARI moves within its resampling spread. End to end, accuracy drops by under a
+point while level-change accuracy rises, but on different level definitions: not a clear win.
 """
 
 from __future__ import annotations
