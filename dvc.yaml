@@ -273,7 +273,7 @@ stages:
             cache: false
 
   # The served model: the production LSTM and the classifiers composed into a RiskPredictor
-  # (what the registry logs and `prlp risk predict` runs).
+  # (what the registry logs and `prlp predict` runs).
   assemble:
     foreach: ${datasets}
     do:
