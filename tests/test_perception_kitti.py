@@ -20,35 +20,12 @@ from prlp.bags.stream import iter_frames
 from prlp.bags.write import BagWriter
 from prlp.config import CameraParams, IngestParams, LidarParams
 from prlp.perception.fusion import project
+from prlp.perception.kitti_object import read_calibration
 from prlp.perception.pipeline import FramePerception
 
 pytestmark = pytest.mark.shared_data
 OBJECT = "sensors/kitti-object-000000-000005"
 RAW = "sensors/kitti-raw-2011_09_26-sfnd-10frames"
-
-
-def read_calib(path: Path) -> dict[str, np.ndarray]:
-    """KITTI object calibration → 4×4 ``lidar_to_base``, ``camera_to_base``, ``rect_to_base``, K."""
-    d = {}
-    for line in path.read_text().splitlines():
-        if ":" in line:
-            key, values = line.split(":", 1)
-            d[key] = np.array(values.split(), dtype=float)
-    p2 = d["P2"].reshape(3, 4)
-    r0, v2c, i2v = np.eye(4), np.eye(4), np.eye(4)
-    r0[:3, :3] = d["R0_rect"].reshape(3, 3)
-    v2c[:3] = d["Tr_velo_to_cam"].reshape(3, 4)
-    i2v[:3] = d["Tr_imu_to_velo"].reshape(3, 4)
-    k = p2[:, :3]
-    rect_to_cam2 = np.eye(4)
-    rect_to_cam2[:3, 3] = np.linalg.solve(k, p2[:, 3])  # image_2 sits beside the reference camera
-    imu_to_rect = r0 @ v2c @ i2v
-    return {
-        "k": k,
-        "lidar_to_base": np.linalg.inv(i2v),
-        "camera_to_base": np.linalg.inv(rect_to_cam2 @ imu_to_rect),
-        "rect_to_base": np.linalg.inv(imu_to_rect),
-    }
 
 
 def rpy(mat: np.ndarray) -> tuple[float, float, float]:
@@ -104,7 +81,7 @@ def write_kitti_bag(
 def _object_frame(root: Path, i: int) -> tuple[np.ndarray, np.ndarray, dict, list[np.ndarray]]:
     import cv2
 
-    calib = read_calib(root / f"training/calib/{i:06d}.txt")
+    calib = read_calibration(root / f"training/calib/{i:06d}.txt")
     scan = np.fromfile(root / f"training/velodyne/{i:06d}.bin", np.float32).reshape(-1, 4)
     image = cv2.imread(str(root / f"training/image_2/{i:06d}.png"))
     peds = []
@@ -161,7 +138,7 @@ def test_raw_drive_without_pedestrians_has_few_false_positives(
     import cv2
 
     root = shared_subdir(shared_data, RAW)
-    calib = read_calib(root / "calib_2011_09_26_kitti_object_format.txt")
+    calib = read_calibration(root / "calib_2011_09_26_kitti_object_format.txt")
     scans, images = [], []
     for i in range(10):
         scans.append(
