@@ -16,7 +16,8 @@ Prints median and p99 ms per frame, the real-time factor at the paper's 6.5 fps
 (frame period / median time; the target is ≥ 10×, i.e. ≤ 15.4 ms of the 154 ms frame budget),
 and the baseline's ratio; ``min`` is the least contended time
 and ``CPU`` the median CPU time of this process (both robust to a shared machine). Run:
-``.venv/bin/python benchmarks/bench_perception.py [--frames 200] [--beams 64|32]``.
+``.venv/bin/python benchmarks/bench_perception.py [--frames 200] [--beams 64|32]``;
+``--replay-kitti 0011,0015,0016,0017`` measures accuracy instead (:func:`replay_accuracy`).
 """
 
 from __future__ import annotations
@@ -126,7 +127,17 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--baseline-frames", type=int, default=10)
     parser.add_argument("--beams", type=int, choices=(32, 64), default=64)
+    parser.add_argument(
+        "--replay-kitti",
+        metavar="SCENES",
+        help="accuracy instead of speed: replay these KITTI tracking scenes (e.g. "
+        "0011,0015,0016,0017) in the simulator's 32-beam drive and score LiDAR-only tracks",
+    )
+    parser.add_argument("--replay-seconds", type=float, default=6.0)
     args = parser.parse_args()
+    if args.replay_kitti:
+        replay_accuracy(args.replay_kitti.split(","), args.replay_seconds)
+        return
     scans = make_scans(args.frames, beams=args.beams)
     n_pts = int(np.median([len(s) for s in scans]))
     params = IngestParams()
@@ -228,6 +239,52 @@ def main() -> None:
         f"{100 * med_ours / period:.1f} % of it (CPU {100 * np.median(t_ours[1]) / period:.1f} %); "
         f"target <= 10 % (>= 10x real time)"
     )
+
+
+def replay_accuracy(scenes: list[str], seconds: float) -> dict[str, float]:
+    """Recall/precision of LiDAR-only tracks on replayed KITTI scenes (simulated 32 beams).
+
+    The scenes' pedestrians (KITTI tracking labels under the shared data) walk the simulator's
+    world (:func:`prlp.sim.drive.write_drive`, default sensors: 32 beams); the tracks of
+    :func:`prlp.perception.pipeline.perceive` are scored against the simulator's truth
+    (visible, within 25 m, match within 0.75 m). Prints one line per scene and the pooled one.
+    """
+    import tempfile
+    from pathlib import Path
+
+    import pandas as pd
+
+    from prlp.bags.stream import iter_frames
+    from prlp.config import ImportParams
+    from prlp.datasets import load_kitti
+    from prlp.paths import shared_data_dir
+    from prlp.perception.evaluate import evaluate_tracks
+    from prlp.perception.pipeline import perceive
+    from prlp.sim.drive import DriveOptions, truth_path, write_drive
+
+    tracks = load_kitti(shared_data_dir() / "kitti-tracking", ImportParams())
+    keys = ("gt", "tp", "fp", "fn", "idsw")
+    total = dict.fromkeys(keys, 0.0)
+    sq = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for scene in scenes:
+            bag = write_drive(
+                Path(tmp) / f"{scene}.mcap", tracks, "mcap", seed=0, duration_s=seconds,
+                scene=scene, options=DriveOptions(detections=False),
+            )  # fmt: skip
+            truth = pd.read_parquet(truth_path(bag))
+            pred = perceive(iter_frames(bag), IngestParams(detector="lidar"), scene=scene)
+            m = evaluate_tracks(pred, truth, max_distance=0.75, max_range=25.0)
+            print(scene, " ".join(f"{k} {m[k]:.3f}" for k in (*keys, "recall", "precision")))
+            for k in keys:
+                total[k] += m[k]
+            sq += m["rmse"] ** 2 * m["tp"] if m["tp"] else 0.0
+    tp = total["tp"]
+    total["recall"] = tp / total["gt"] if total["gt"] else float("nan")
+    total["precision"] = tp / (tp + total["fp"]) if tp + total["fp"] else float("nan")
+    total["rmse"] = float(np.sqrt(sq / tp)) if tp else float("nan")
+    print("pooled", " ".join(f"{k} {v:.3f}" for k, v in total.items()))
+    return total
 
 
 def _real_kitti_frame() -> SensorFrame | None:

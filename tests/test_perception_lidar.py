@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from prlp.config import LidarParams
-from prlp.perception.lidar import ground_height, segment, to_base
+from prlp.perception.ground import ground_height, to_base
+from prlp.perception.lidar import segment
 
 SENSOR_Z = 1.9  # LiDAR above the ground at the vehicle (m)
 LIDAR_TO_BASE = np.array(

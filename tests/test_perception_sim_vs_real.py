@@ -25,6 +25,7 @@ from prlp.config import LidarParams
 from prlp.perception import lidar
 from prlp.perception import train_classifier as tc
 from prlp.perception.cluster_labels import TruthBoxes, inside
+from prlp.perception.ground import to_base
 from prlp.sim import lidar as lidar_sim
 
 pytestmark = pytest.mark.shared_data
@@ -51,7 +52,7 @@ def test_points_per_pedestrian_match_the_real_scans(shared_data: Path) -> None:
     ratios = []
     for frame in tc.real_frames(folder):
         sensor = frame.lidar_to_base[:2, 3]
-        pts = lidar.to_base(frame.points, frame.lidar_to_base)
+        pts = to_base(frame.points, frame.lidar_to_base)
         for obj in frame.objects:
             r = float(np.hypot(*(obj.xy - sensor)))
             if obj.kind != "Pedestrian" or obj.occluded != 0 or r > 25.0:
@@ -97,7 +98,7 @@ def test_ground_returns_match_the_real_scans(shared_data: Path) -> None:
     for path in sorted(folder.glob("*.bin"))[:3]:
         pts = np.fromfile(path, np.float32).reshape(-1, 4)
         scan = lidar.segment(pts, tf, params, 25.0)
-        xyz = lidar.to_base(pts, tf)
+        xyz = to_base(pts, tf)
         sensor = tf[:3, 3]
         d = scan.obstacles[:, :2] - sensor[:2]
         occupied = np.zeros(360, bool)

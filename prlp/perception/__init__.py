@@ -2,7 +2,11 @@
 
 Modules (import them directly; this package imports nothing heavy):
 
-* :mod:`~prlp.perception.lidar` — ground removal, BEV clustering, pedestrian test (``segment``);
+* :mod:`~prlp.perception.lidar` — the LiDAR detector on one scan (``segment``), wiring
+  :mod:`~prlp.perception.ground` (ground removal), :mod:`~prlp.perception.scan_geometry`
+  (density, azimuth step), :mod:`~prlp.perception.clusters` (range-adaptive clustering),
+  :mod:`~prlp.perception.features` (cluster features), :mod:`~prlp.perception.occlusion`
+  (partly hidden clusters), :mod:`~prlp.perception.decision` (pedestrian-vs-other decision);
 * :mod:`~prlp.perception.detect2d` — HOG, ONNX (YOLO-style) and recorded 2D boxes;
 * :mod:`~prlp.perception.fusion` — projection, box–cluster association, camera-only depth;
 * :mod:`~prlp.perception.tracking` — constant-velocity Kalman + Hungarian tracker (world frame);

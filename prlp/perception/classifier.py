@@ -1,7 +1,7 @@
 """The pedestrian-vs-other decision on LiDAR clusters: a logistic model stored as plain JSON.
 
 The model is a standardised logistic regression over the shape features of
-:func:`prlp.perception.lidar.cluster_features` (quadratic terms included, so a band such as
+:func:`prlp.perception.features.cluster_features` (quadratic terms included, so a band such as
 "top 1.2–2.0 m" is expressible). It is trained by :mod:`prlp.perception.train_classifier` on
 real labelled KITTI frames plus simulated scans of several sensors, and shipped as
 ``prlp/perception/models/pedestrian_classifier.json``: feature names, means, scales,

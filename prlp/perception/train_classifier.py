@@ -1,6 +1,6 @@
 """Fit the LiDAR pedestrian classifier on real labelled KITTI frames plus simulated scans.
 
-Samples are the plausible clusters (:class:`prlp.perception.lidar.Clusters`) of
+Samples are the plausible clusters (:class:`prlp.perception.features.Clusters`) of
 
 * every labelled KITTI object frame under a folder
   (:func:`prlp.perception.kitti_object.find_scans`), labelled by the share of their points in

@@ -89,6 +89,15 @@ SECTIONS: tuple[ReportSection, ...] = (
         "future states, with baselines (paper Figs. 13, 14).",
     ),
     ReportSection(
+        "perception",
+        "Pedestrian perception",
+        "perception.json",
+        ("perception",),
+        "Detection and tracking against labels: recall, precision, position RMSE and identity "
+        "switches within range, per source (written by: prlp perception evaluate -o "
+        "metrics/perception.json).",
+    ),
+    ReportSection(
         "gate",
         "Promotion gate",
         "gate.json",
@@ -233,6 +242,10 @@ def _render_metrics(key: str, data: Any) -> str:
         return "".join(_risk_table(ds, entry) for ds, entry in sorted(data.items()))
     if key == "gate" and isinstance(data, dict):
         return _gate_html(data)
+    if key == "perception":
+        from prlp.report.perception import perception_html
+
+        return perception_html(data)
     return _generic(data)
 
 
