@@ -6,17 +6,26 @@ extend each pedestrian's history, and the composed predictor runs on the 20 hist
 (:meth:`prlp.predictor.RiskPredictor.predict_arrays`: trajectory model → predicted ``x, y, vx,
 vy, ttc`` → Φ_all SVM with Platt probabilities → the level sequence of the next ``t_pred``
 frames). The same code serves the pyfunc model; the step's outputs are checked against the batch
-path (:meth:`RiskPredictor.predict` on the features table of the same raw samples) before timing.
+path (:meth:`RiskPredictor.predict` on the features table of the same raw samples) before timing,
+and the baseline's levels and probabilities against the served path's.
 
-Reported: p50 / p99 / max of the whole step and of its stages, for the LSTM and the
-constant-velocity trajectory model, beside the 154 ms frame budget (target p99 ≤ 2 ms).
+Reported: p50 / p99 / max of the whole step, as this thread's CPU time (the target: one core)
+and as wall time (includes waiting for a busy CPU: on a shared machine its tail is the
+scheduler's), and the filter / model stages, for the LSTM and the constant-velocity trajectory
+model × the cubic and Gaussian Φ_all, beside the 154 ms frame budget (target p99 ≤ 2 ms). The
+**baseline**, measured in the same run, is the path before the numpy evaluators
+(:mod:`prlp.risk.fast_svm`): scikit-learn's ``SVC.decision_function``, once for the levels and
+once more for the probabilities. The load average is printed before and after.
 
-Run: ``.venv/bin/python benchmarks/bench_online.py [--frames 2000] [--peds 20]``.
+Run: ``.venv/bin/python benchmarks/bench_online.py [--frames 2000] [--peds 20] [--interleave]``
+(``--interleave``: the configurations take turns frame by frame, each step starting with caches
+another one used, see :func:`run`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -29,6 +38,7 @@ from prlp.config import FeatureParams, InteractionRule, TrajectoryParams
 from prlp.features import compute_features
 from prlp.features.causal import OnlineCausalFilter
 from prlp.predictor import STATE, RiskPredictor
+from prlp.risk.classifier import LevelClassifier
 from prlp.risk.synthetic import crossing_features
 from prlp.risk.training import fit_classifier
 from prlp.trajectory import ConstantVelocityPredictor, fit_lstm
@@ -88,18 +98,59 @@ def make_predictors(seed: int, kernels: tuple[str, ...]) -> dict[str, RiskPredic
         )  # fmt: skip
         out[f"lstm+{kernel}"] = RiskPredictor(lstm, phi)
         out[f"cv+{kernel}"] = RiskPredictor(cv, phi)
+        out[f"lstm+{kernel} [baseline]"] = RiskPredictor(lstm, SklearnSVC(phi))
     return out
 
 
+class SklearnSVC(LevelClassifier):
+    """Baseline Φ_all: sklearn's ``SVC`` decisions, one pass for levels, one for probabilities.
+
+    The classifier path before :mod:`prlp.risk.fast_svm` (for the Gaussian kernel; the cubic one
+    had the closed form already, evaluated twice).
+    """
+
+    def __init__(self, clf: LevelClassifier) -> None:
+        super().__init__(clf.pipeline, clf.kernel, clf.features, clf.prob_a, clf.prob_b, clf.mirror)
+        self.evaluator_ = self.fast_ = None  # decision_function falls back to the SVC
+
+    def predict_with_proba(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # noqa: N803
+        """Levels and probabilities from two sklearn decision passes."""
+        return self.predict(X), super().predict_with_proba(X)[1]
+
+
 class OnlineStep:
-    """Per-frame state of the vehicle: the causal filter and the feature-rate histories."""
+    """Per-frame state of the vehicle: the causal filter and the feature-rate histories.
+
+    The histories of all pedestrians live in one array (slot, the newest ``max_obs + 1``
+    filtered positions, oldest first), shifted by one vectorised copy per frame, so building
+    the 20 histories of a frame is slicing, not 20 array constructions.
+    """
 
     def __init__(self, predictor: RiskPredictor, window_s: float, ttc_cap_s: float) -> None:
         self.predictor = predictor
-        self.filter = OnlineCausalFilter(window_s)
+        self.window_s = window_s
         self.ttc_cap_s = ttc_cap_s
-        self.history: dict[str, list[np.ndarray]] = {}
-        self.stages: dict[str, list[float]] = {"filter": [], "model": [], "total": [], "cpu": []}
+        self.reset()
+        self.stages: dict[str, list[float]] = {
+            "filter": [], "model": [], "total": [], "filter_cpu": [], "model_cpu": [], "cpu": []
+        }  # fmt: skip
+
+    def reset(self) -> None:
+        """Forget every pedestrian (a new scene)."""
+        self.filter = OnlineCausalFilter(self.window_s)
+        self.slot: dict[str, int] = {}
+        self.keep = self.predictor.max_obs + 1
+        self.buf = np.zeros((64, self.keep, 2))
+        self.length = np.zeros(64, dtype=np.int64)
+
+    def _slot(self, ped: str) -> int:
+        slot = self.slot.get(ped)
+        if slot is None:
+            slot = self.slot[ped] = len(self.slot)
+            if slot == len(self.length):
+                self.buf = np.concatenate([self.buf, np.zeros_like(self.buf)])
+                self.length = np.concatenate([self.length, np.zeros_like(self.length)])
+        return slot
 
     def __call__(
         self, g: float, new: list[tuple[str, float, float, float]]
@@ -107,31 +158,46 @@ class OnlineStep:
         start, cpu = time.perf_counter(), time.thread_time()
         for ped, t, x, y in new:
             self.filter.update(ped, t, x, y)
-        peds = sorted({p for p, *_ in new} | set(self.history))
+        peds = sorted({p for p, *_ in new} | set(self.slot))
         pos = self.filter.estimate(peds, g)
-        for ped, xy in zip(peds, pos, strict=True):
-            self.history.setdefault(ped, []).append(xy)
-            del self.history[ped][: -self.predictor.max_obs - 1]
-        ready = [p for p in peds if len(self.history[p]) >= self.predictor.min_obs]
-        mid = time.perf_counter()
+        slots = np.array([self._slot(p) for p in peds], dtype=np.int64)
+        self.buf[slots, :-1] = self.buf[slots, 1:]
+        self.buf[slots, -1] = pos
+        self.length[slots] = np.minimum(self.length[slots] + 1, self.keep)
+        lengths = self.length[slots].tolist()
+        min_obs, max_obs = self.predictor.min_obs, self.predictor.max_obs
+        take = [i for i, n in enumerate(lengths) if n >= min_obs]
+        ready = [peds[i] for i in take]
+        mid, mid_cpu = time.perf_counter(), time.thread_time()
         if not ready:
             return ready, np.zeros((0, 5, 5)), np.zeros((0, 5), dtype=object)
-        hist = [np.asarray(self.history[p][-self.predictor.max_obs :]) for p in ready]
-        last = np.array([h[-1] for h in hist])
+        hist = [self.buf[slots[i], self.keep - min(lengths[i], max_obs) :] for i in take]
+        last = self.buf[slots[take], -1]
         states, levels, _proba, _ = self.predictor.predict_arrays(hist, last)
-        end = time.perf_counter()
+        end, end_cpu = time.perf_counter(), time.thread_time()
         self.stages["filter"].append(mid - start)
         self.stages["model"].append(end - mid)
         self.stages["total"].append(end - start)
-        self.stages["cpu"].append(time.thread_time() - cpu)
+        self.stages["filter_cpu"].append(mid_cpu - cpu)
+        self.stages["model_cpu"].append(end_cpu - mid_cpu)
+        self.stages["cpu"].append(end_cpu - cpu)
         return ready, states, levels
 
 
 def run(
-    predictor: RiskPredictor, raw: pd.DataFrame, frames: int, params: FeatureParams
-) -> OnlineStep:
-    """Feed ``raw`` frame by frame (looping the scene with fresh ids) and time every step."""
-    step = OnlineStep(predictor, params.causal_window_s, params.ttc_cap_s)
+    predictors: dict[str, RiskPredictor], raw: pd.DataFrame, frames: int, params: FeatureParams
+) -> dict[str, OnlineStep]:
+    """Feed ``raw`` frame by frame (looping the scene with fresh ids) to every predictor.
+
+    With several predictors they run interleaved, frame by frame (each frame goes to every
+    predictor in turn): a change of the machine's load hits all of them alike, and each step
+    starts with caches another configuration has used (closer to a vehicle, which runs
+    perception between two frames, and slower than one configuration run alone).
+    """
+    steps = {
+        name: OnlineStep(p, params.causal_window_s, params.ttc_cap_s)
+        for name, p in predictors.items()
+    }
     per_scene = int((raw["t"].max()) * FPS)
     rows = raw.sort_values("t")
     t_all, ids = rows["t"].to_numpy(), rows["track_id"].to_numpy()
@@ -139,8 +205,8 @@ def run(
     done = 0
     rep = 0
     while done < frames:
-        step.filter = OnlineCausalFilter(params.causal_window_s)
-        step.history = {}
+        for step in steps.values():
+            step.reset()
         fed = 0
         for k in range(per_scene):
             g = k / FPS
@@ -148,12 +214,13 @@ def run(
             while fed < len(t_all) and t_all[fed] <= g + 1e-9:
                 new.append((f"{ids[fed]}-{rep}", t_all[fed], xy[fed, 0], xy[fed, 1]))
                 fed += 1
-            step(g, new)
+            for step in steps.values():
+                step(g, new)
             done += 1
             if done >= frames:
                 break
         rep += 1
-    return step
+    return steps
 
 
 def check_against_batch(
@@ -189,16 +256,32 @@ def check_against_batch(
 
 
 def pct(values: list[float]) -> tuple[float, float, float]:
+    """p50, p99 and max of durations (s) in ms."""
     ms = np.asarray(values) * 1e3
     return float(np.percentile(ms, 50)), float(np.percentile(ms, 99)), float(ms.max())
 
 
+def check_baseline(base: RiskPredictor, served: RiskPredictor, raw: pd.DataFrame) -> float:
+    """The baseline gives the served path's levels; returns the max |Δ probability|."""
+    params = FeatureParams(interaction=InteractionRule(enabled=False))
+    features = compute_features(raw, params)
+    a, b = base.predict(features), served.predict(features)
+    if not (a["level"].to_numpy() == b["level"].to_numpy()).all():
+        raise AssertionError("baseline and served levels differ")
+    cols = [c for c in a.columns if c.startswith("p_")]
+    return float(np.abs(a[cols].to_numpy() - b[cols].to_numpy()).max())
+
+
 def main() -> None:
+    """Check the online step against the batch path, then time every configuration."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000)
     parser.add_argument("--peds", type=int, default=20)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--kernels", nargs="+", default=["cubic", "gaussian"])
+    parser.add_argument(
+        "--interleave", action="store_true", help="run the configurations frame by frame"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
     params = FeatureParams(interaction=InteractionRule(enabled=False))
@@ -207,24 +290,52 @@ def main() -> None:
         raw = raw_scene(args.peds, seconds=12.0, seed=args.seed + 1)
         print(f"# Online step, {args.peds} pedestrians, one core, raw samples at {RAW_HZ:g} Hz")
         print(f"frame budget at {FPS} fps: {BUDGET_MS:.0f} ms; target p99 <= 2 ms")
-        print("wall = elapsed (includes waiting for a busy CPU); cpu = this thread's CPU time\n")
+        print("cpu = this thread's CPU time; wall = elapsed (includes waiting for a busy CPU)")
+        print("load average (1, 5, 15 min) before: {:.2f} {:.2f} {:.2f}\n".format(*os.getloadavg()))
         for name, predictor in predictors.items():
+            if name.endswith("[baseline]"):
+                served = predictors[name.removesuffix(" [baseline]")]
+                diff = check_baseline(predictor, served, raw)
+                print(f"{name}: same levels as the served path, max |Δ p| {diff:.1e}")
+                continue
             err, differ, compared = check_against_batch(predictor, raw, params)
             print(
                 f"{name}: online vs batch RiskPredictor.predict: max |state diff| {err:.1e}, "
                 f"{differ} of {compared} levels differ"
             )
-        head = f"{'model':14} {'stage':10} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8}"
-        print(f"\n{head} {'p99/budget':>11}")
-        for name, predictor in predictors.items():
-            run(predictor, raw, 200, params)  # warm-up
-            step = run(predictor, raw, args.frames, params)
-            for stage in ("filter", "model", "total", "cpu"):
-                p50, p99, top = pct(step.stages[stage])
-                label = {"total": "total wall", "cpu": "total cpu"}.get(stage, stage)
-                print(
-                    f"{name:14} {label:10} {p50:8.3f} {p99:8.3f} {top:8.3f} {p99 / BUDGET_MS:11.2%}"
-                )
+        if args.interleave:
+            run(predictors, raw, 200, params)  # warm-up
+            steps = run(predictors, raw, args.frames, params)
+        else:  # one configuration after the other (warm caches; the previous session's way)
+            steps = {}
+            for name, predictor in predictors.items():
+                run({name: predictor}, raw, 200, params)  # warm-up
+                steps.update(run({name: predictor}, raw, args.frames, params))
+        order = "interleaved frame by frame" if args.interleave else "one after the other"
+        print(f"\n## Whole step, {args.frames} frames, configurations run {order}")
+        print(f"(ms; budget {BUDGET_MS:.0f} ms; ratios of the cpu p99)")
+        print(
+            f"{'model':26} {'cpu p50':>8} {'cpu p99':>8} {'cpu max':>8} {'wall p50':>9} "
+            f"{'wall p99':>9} {'p99 cpu/budget':>15} {'p99 cpu/baseline':>17}"
+        )
+        for name, step in steps.items():
+            c50, c99, ctop = pct(step.stages["cpu"])
+            w50, w99, _ = pct(step.stages["total"])
+            kernel = name.split("+")[1].split()[0]
+            base = steps.get(f"lstm+{kernel} [baseline]")
+            ratio = f"{c99 / pct(base.stages['cpu'])[1]:17.2f}" if base is not None else ""
+            print(
+                f"{name:26} {c50:8.3f} {c99:8.3f} {ctop:8.3f} {w50:9.3f} {w99:9.3f} "
+                f"{c99 / BUDGET_MS:15.2%} {ratio}"
+            )
+        print("\n## Stages (cpu ms: p50 / p99)")
+        cols = ("filter p50", "filter p99", "model p50", "model p99")
+        print(f"{'model':26} " + " ".join(f"{c:>10}" for c in cols))
+        for name, step in steps.items():
+            f50, f99, _ = pct(step.stages["filter_cpu"])
+            m50, m99, _ = pct(step.stages["model_cpu"])
+            print(f"{name:26} {f50:10.3f} {f99:10.3f} {m50:10.3f} {m99:10.3f}")
+        print("\nload average (1, 5, 15 min) after: {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 if __name__ == "__main__":

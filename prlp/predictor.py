@@ -195,8 +195,8 @@ class RiskPredictor:
         ttc = time_to_collision(xy[..., 0], xy[..., 1], v[..., 0], v[..., 1], self.ttc_cap_s)
         states = np.concatenate([xy, v, ttc[..., None]], axis=2)
         flat = states.reshape(-1, 5)
-        levels = self.phi_all.predict(flat).reshape(n, t_pred)
-        proba = self.phi_all.predict_proba(flat).reshape(n, t_pred, len(LEVELS))
+        levels, proba = self.phi_all.predict_with_proba(flat)  # one decision pass
+        levels, proba = levels.reshape(n, t_pred), proba.reshape(n, t_pred, len(LEVELS))
         levels_ttc = None
         if self.phi_ttc is not None:
             levels_ttc = self.phi_ttc.predict(flat[:, 4:5]).reshape(n, t_pred)

@@ -13,7 +13,8 @@ from threadpoolctl import threadpool_limits
 
 from prlp import LEVELS
 from prlp.errors import InputError
-from prlp.risk.classifier import LevelClassifier, PolynomialSVM, make_svm, vote, vote_table
+from prlp.risk.classifier import LevelClassifier, make_svm
+from prlp.risk.fast_svm import PolynomialSVM, vote, vote_table
 from prlp.risk.training import classifier_study, fit_classifier
 
 

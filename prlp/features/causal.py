@@ -101,17 +101,18 @@ def local_linear(
     Returns:
         ``(n, c)`` estimates; the newest sample where the line is undetermined.
     """
-    u = np.clip(-d / window_s, 0.0, 1.0)
+    u = np.minimum(np.maximum(-d / window_s, 0.0), 1.0)
     w = np.where(inside, (1.0 - u**3) ** 3, 0.0)
     w[:, 0] = np.maximum(w[:, 0], 1e-12)  # the newest sample always counts
-    s0, s1, s2 = w.sum(1), (w * d).sum(1), (w * d * d).sum(1)
+    wd = w * d
+    s0, s1, s2 = w.sum(1), wd.sum(1), (wd * d).sum(1)
     det = s0 * s2 - s1 * s1
     ok = det > 1e-9 * np.maximum(s0 * s2, 1e-300)
     t0 = np.einsum("nm,nmc->nc", w, values)
-    t1 = np.einsum("nm,nmc->nc", w * d, values)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        line = (s2[:, None] * t0 - s1[:, None] * t1) / det[:, None]  # intercept at d = 0
-    return np.where(ok[:, None], line, values[:, 0])
+    t1 = np.einsum("nm,nmc->nc", wd, values)
+    out = values[:, 0].copy()  # the newest sample where the line is undetermined
+    np.divide(s2[:, None] * t0 - s1[:, None] * t1, det[:, None], out=out, where=ok[:, None])
+    return out  # intercept at d = 0
 
 
 class OnlineCausalFilter:
@@ -119,9 +120,11 @@ class OnlineCausalFilter:
 
     Keeps, per pedestrian id, the newest ``capacity`` raw samples in a ring buffer (all
     pedestrians in one array, so an estimate for every pedestrian is a few vectorised numpy
-    operations). :meth:`estimate` at time ``g`` equals :func:`causal_positions` at ``g`` over
-    the same samples as long as the window holds at most ``capacity`` samples (64: up to 64 Hz
-    for a 1 s window).
+    operations over the samples inside the window only). Every sample is written twice, at its
+    ring position and ``capacity`` further, so the newest samples of a pedestrian are always one
+    contiguous run of flat indices (no modulo when gathering). :meth:`estimate` at time ``g``
+    equals :func:`causal_positions` at ``g`` over the same samples (up to float rounding) as long
+    as the window holds at most ``capacity`` samples (64: up to 64 Hz for a 1 s window).
 
     Args:
         window_s: Past window of the fit (s).
@@ -135,9 +138,11 @@ class OnlineCausalFilter:
         self.capacity = int(capacity)
         self._slot: dict[str, int] = {}
         self._free: list[int] = []
-        self._buf = np.zeros((0, self.capacity, 3))
-        self._count = np.zeros(0, dtype=np.int64)
-        self._head = np.zeros(0, dtype=np.int64)
+        self._t = np.zeros(0)  # (slot · 2 capacity + ring position): sample times
+        self._xy = np.zeros((0, 2))  # the same rows: sample positions
+        # per-slot ring head and sample count as Python ints: updates are scalar work
+        self._count: list[int] = []
+        self._head: list[int] = []
 
     def update(self, ped: str, t: float, x: float, y: float) -> None:
         """Add a raw observation of ``ped`` (times must increase per pedestrian)."""
@@ -147,16 +152,22 @@ class OnlineCausalFilter:
             self._slot[ped] = slot
             self._count[slot], self._head[slot] = 0, -1
         head = (self._head[slot] + 1) % self.capacity
-        self._buf[slot, head] = (t, x, y)
+        at = 2 * self.capacity * slot + head
+        self._t[at] = self._t[at + self.capacity] = t
+        self._xy[at] = self._xy[at + self.capacity] = (x, y)
         self._head[slot] = head
-        self._count[slot] = min(self._count[slot] + 1, self.capacity)
+        if self._count[slot] < self.capacity:
+            self._count[slot] += 1
 
     def _grow(self) -> int:
         n = len(self._count)
-        self._buf = np.concatenate([self._buf, np.zeros((max(n, 8), self.capacity, 3))])
-        self._count = np.r_[self._count, np.zeros(max(n, 8), dtype=np.int64)]
-        self._head = np.r_[self._head, np.full(max(n, 8), -1, dtype=np.int64)]
-        self._free.extend(range(len(self._count) - 1, n, -1))
+        extra = max(n, 8)
+        rows = 2 * self.capacity * extra
+        self._t = np.concatenate([self._t, np.zeros(rows)])
+        self._xy = np.concatenate([self._xy, np.zeros((rows, 2))])
+        self._count.extend([0] * extra)
+        self._head.extend([-1] * extra)
+        self._free.extend(range(n + extra - 1, n, -1))
         return n
 
     def forget(self, ped: str) -> None:
@@ -171,15 +182,22 @@ class OnlineCausalFilter:
         Raises:
             KeyError: A pedestrian was never updated.
         """
-        slots = np.array([self._slot[p] for p in peds], dtype=np.int64)
-        width = max(int(self._count[slots].max()) if len(slots) else 1, 1)
-        age = np.arange(width)
-        rows = (self._head[slots][:, None] - age[None, :]) % self.capacity  # newest first
-        arr = self._buf[slots[:, None], rows]
-        d = arr[:, :, 0] - g
-        inside = (age[None, :] < self._count[slots][:, None]) & (d > -self.window_s)
+        slots = [self._slot[p] for p in peds]
+        if not slots:
+            return np.zeros((0, 2))
+        cap = self.capacity
+        counts = np.array([self._count[s] for s in slots], dtype=np.int64)
+        newest = np.array([2 * cap * s + cap + self._head[s] for s in slots], dtype=np.int64)
+        age = np.arange(max(int(counts.max()), 1))
+        rows = newest[:, None] - age[None, :]  # newest first, contiguous per pedestrian
+        d = self._t.take(rows) - g
+        # times fall with age, so the in-window samples are a prefix of each row: keep only
+        # the widest prefix (zero-weight samples add nothing to the fit)
+        inside = (age[None, :] < counts[:, None]) & (d > -self.window_s)
         inside[:, 0] = True
-        return local_linear(d, arr[:, :, 1:], inside, self.window_s)
+        width = int(inside.sum(axis=1).max())
+        values = self._xy.take(rows[:, :width], axis=0)
+        return local_linear(d[:, :width], values, inside[:, :width], self.window_s)
 
 
 def causal_state(xy: np.ndarray, fps: float, ttc_cap_s: float) -> np.ndarray:

@@ -27,7 +27,9 @@ from sklearn.model_selection import StratifiedKFold, cross_val_predict
 from prlp.config import ClassifierParams
 from prlp.errors import InputError, located
 from prlp.protocol import fold_summary
-from prlp.risk.classifier import LevelClassifier, fit_platt, make_svm, ovo, prediction_speed, vote
+from prlp.risk.classifier import LevelClassifier, fit_platt, make_svm
+from prlp.risk.fast_svm import ovo, vote
+from prlp.risk.kernel_study import prediction_speed
 from prlp.risk.symmetry import embed_states
 
 

@@ -31,7 +31,7 @@ from a literal reading of the paper, and why (measured in ``benchmarks/bench_tra
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -102,18 +102,20 @@ def pad_histories(
     Raises:
         ValueError: A history has fewer than two rows or the wrong number of columns.
     """
-    n = len(histories)
-    out = np.empty((n, max_obs, channels), dtype=np.float64)
-    lengths = np.empty(n, dtype=np.int64)
+    recent = []
     for i, h in enumerate(histories):
         h = np.asarray(h, dtype=np.float64)
         if h.ndim != 2 or h.shape[0] < 2 or h.shape[1] != channels:
             raise ValueError(f"history {i} has shape {h.shape}; need (t >= 2, {channels})")
-        h = h[-max_obs:]
-        k = len(h)
-        out[i, max_obs - k :] = h
-        out[i, : max_obs - k] = h[0]
-        lengths[i] = k
+        recent.append(h[-max_obs:])
+    if not recent:
+        return np.empty((0, max_obs, channels)), np.empty(0, dtype=np.int64)
+    lengths = np.array([len(h) for h in recent], dtype=np.int64)
+    # one gather from all rows: padding row j of history i repeats its oldest row
+    start = np.cumsum(lengths) - lengths
+    pad = max_obs - lengths
+    source = start[:, None] + np.maximum(np.arange(max_obs)[None, :] - pad[:, None], 0)
+    out = np.concatenate(recent).take(source, axis=0)
     np.nan_to_num(out[:, :, 2:], copy=False)  # missing ego speed / yaw rate
     return out, lengths
 
@@ -149,6 +151,25 @@ class TrajectoryNet(nn.Module):
         """Normalised outputs ``(n, t_pred, 2)`` from standardised step features."""
         _, (h, _) = self.lstm(x)
         return self.head(h[-1]).view(-1, self.t_pred, 2)
+
+    def infer(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`forward` for inference, bit for bit, without the modules' per-call overhead.
+
+        Calls the one ATen LSTM kernel ``nn.LSTM`` dispatches to (zero initial state, the
+        module's weights in its order) and the head's linear map directly: the module wrappers
+        (input checks, hooks, state allocation) cost as much as the recurrence itself for the
+        20 short histories of one online frame (``benchmarks/bench_online.py``). Run it under
+        ``torch.inference_mode``.
+        """
+        lstm = self.lstm
+        h0 = torch.zeros(lstm.num_layers, x.shape[0], lstm.hidden_size, dtype=x.dtype)
+        weights: list[torch.Tensor] = [w for layer in lstm.all_weights for w in layer]
+        _, h, _ = torch.lstm(
+            x, (h0, h0), weights, lstm.bias, lstm.num_layers, 0.0, False, False, True
+        )
+        return nn.functional.linear(h[-1], self.head.weight, self.head.bias).view(
+            -1, self.t_pred, 2
+        )
 
 
 class LSTMPredictor:
@@ -226,15 +247,17 @@ class LSTMPredictor:
         """Positions in the frame of ``history`` (the network's own frame)."""
         x = self.inputs(history, lengths)
         with torch.inference_mode():
-            out = sum(net(x) for net in self.nets_) / len(self.nets_)
+            outs = [net.infer(x) for net in self.nets_]
+            # one net: (0 + out) / 1 == out bit for bit, so skip the two tensor ops
+            out = outs[0] if len(outs) == 1 else cast(torch.Tensor, sum(outs)) / len(outs)
         return self.decode(out.double().numpy(), history)
 
     def inputs(self, history: np.ndarray, lengths: np.ndarray) -> torch.Tensor:
         """Standardised float32 step features for the network."""
         feats = step_features(history, lengths, self.absolute_position)
-        mean = self.nets_[0].in_mean.numpy()
-        std = self.nets_[0].in_std.numpy()
-        return torch.from_numpy(((feats - mean) / std).astype(np.float32))
+        np.subtract(feats, self.nets_[0].in_mean.numpy(), out=feats)
+        np.divide(feats, self.nets_[0].in_std.numpy(), out=feats)
+        return torch.from_numpy(feats.astype(np.float32))
 
     def decode(self, out: np.ndarray, history: np.ndarray) -> np.ndarray:
         """Positions from normalised network outputs."""
