@@ -76,7 +76,7 @@ risk:
     k: 4                      # number of risk levels; null = choose by the BIC/silhouette rule; paper: 4
     k_min: 2                  # smallest K of the sweep; paper: 2
     k_max: 8                  # largest K of the sweep; paper: 8
-    method: auto              # auto (BIC then silhouette) | kpca_kmc | sc
+    method: auto              # auto: among kpca_kmc, sc, tiered the ones naming all four levels, then silhouette | kpca_kmc | sc | tiered (TTC 2-means, then KPCA-KMC per tier)
     kpca_gamma: null          # RBF kernel width of KPCA; null = 1 / n_features
     kpca_components: 5        # KPCA components kept before KMeans
     sc_neighbors: 10          # kNN graph neighbours of spectral clustering

@@ -17,8 +17,9 @@ from sklearn.metrics import adjusted_rand_score
 from threadpoolctl import threadpool_limits
 
 from prlp import LEVELS
-from prlp.risk.classifier import LevelClassifier, make_svm, prediction_speed
+from prlp.risk.classifier import LevelClassifier, make_svm
 from prlp.risk.clustering import RiskClusterer
+from prlp.risk.kernel_study import prediction_speed
 from prlp.risk.naming import STATE_COLUMNS, name_levels
 from prlp.risk.synthetic import crossing_features
 
@@ -90,7 +91,8 @@ def bench_protocol(tracks: int) -> None:
     from prlp.config import ClassifierParams, ClusteringParams, Params
     from prlp.protocol import scene_groups
     from prlp.risk.evaluation import evaluate_risk
-    from prlp.risk.levels import discover_levels, stability
+    from prlp.risk.levels import discover_levels
+    from prlp.risk.stability import stability
 
     print(f"\n## Protocol costs, {tracks} synthetic tracks x 20 frames (CPU s, this process)")
     features = crossing_features(n_tracks=tracks, frames=20, seed=4)

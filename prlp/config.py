@@ -170,7 +170,7 @@ class ClusteringParams(Section):
     k: int | None = Field(4, ge=2)
     k_min: int = Field(2, ge=2)
     k_max: int = Field(8, ge=2)
-    method: Literal["auto", "kpca_kmc", "sc"] = "auto"
+    method: Literal["auto", "kpca_kmc", "sc", "tiered"] = "auto"
     kpca_gamma: float | None = None
     kpca_components: int = Field(5, ge=1)
     sc_neighbors: int = Field(10, ge=2)

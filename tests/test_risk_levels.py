@@ -16,12 +16,9 @@ from threadpoolctl import threadpool_limits
 from prlp.config import ClusteringParams, NamingParams
 from prlp.errors import InputError
 from prlp.io import write_parquet
-from prlp.risk.levels import (
-    DEFINITION_FORMAT,
-    discover_levels,
-    fit_level_model,
-    read_definition,
-)
+from prlp.risk.definition import DEFINITION_FORMAT, read_definition
+from prlp.risk.level_model import fit_level_model
+from prlp.risk.levels import discover_levels
 from prlp.risk.naming import STATE_COLUMNS
 from prlp.risk.synthetic import crossing_features
 

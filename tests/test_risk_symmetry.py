@@ -14,7 +14,9 @@ from prlp.config import ClassifierParams, ClusteringParams, NamingParams
 from prlp.features.kinematics import time_to_collision
 from prlp.predictor import RiskPredictor
 from prlp.risk.classifier import LevelClassifier
-from prlp.risk.levels import discover_levels, fit_level_model, read_definition
+from prlp.risk.definition import read_definition
+from prlp.risk.level_model import fit_level_model
+from prlp.risk.levels import discover_levels
 from prlp.risk.naming import STATE_COLUMNS, closing_speed
 from prlp.risk.symmetry import embed_states, mirror_canonical
 from prlp.risk.synthetic import crossing_features

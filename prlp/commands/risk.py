@@ -109,7 +109,7 @@ def cluster(
     if reference is None and cfg.risk.reference is not None:
         reference = Path(cfg.risk.reference.replace("{dataset}", dataset))
     if reference is not None:
-        from prlp.risk.levels import read_definition
+        from prlp.risk.definition import read_definition
 
         if not Path(reference).exists():
             raise InputError(located(reference, "no such reference level definition"))
@@ -295,8 +295,8 @@ def evaluate(
     """
     from prlp.config import load_params
     from prlp.io import read_json, update_json
+    from prlp.risk.definition import read_definition
     from prlp.risk.evaluation import evaluate_risk
-    from prlp.risk.levels import read_definition
 
     cfg = load_params(params)
     df, dataset = _features(features, dataset)

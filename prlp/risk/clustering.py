@@ -33,6 +33,14 @@ non-degenerate one: on trajectory data the kNN graph is a union of near-disconne
 and spectral clustering then tends to split off a few tiny components, which scores a high
 silhouette (one big cluster far from a few outliers) while describing no risk pattern.
 ``risk.clustering.k`` pins K (default 4, the paper's), ``risk.clustering.method`` the method.
+
+**Naming first** (``method: auto`` in :func:`prlp.risk.levels.discover_levels`): the candidates
+are ``kpca_kmc``, ``sc`` and ``tiered`` (:mod:`prlp.risk.tiered`: TTC split first, then KPCA-KMC
+inside each tier), each fitted at the chosen K (the K rule reads the KPCA-KMC sweep only). A
+candidate whose clusters do not name all four levels (:mod:`prlp.risk.naming`) is not a
+risk-level partition and loses to one that does; among the rest the degeneracy and silhouette
+rule above decides (:func:`choose_method`). When no candidate names all four levels the rule
+still picks one, says so in ``method_reason``, and the gate refuses on the missing levels.
 """
 
 from __future__ import annotations
@@ -49,8 +57,11 @@ from sklearn.preprocessing import StandardScaler
 
 from prlp.risk.embedding import KpcaEmbedding, SpectralEmbedding, default_gamma
 
-Method = Literal["kpca_kmc", "sc"]
+Method = Literal["kpca_kmc", "sc", "tiered"]
 METHODS: tuple[Method, ...] = ("kpca_kmc", "sc")
+"""Methods the K sweep runs (one embedding of all states each)."""
+CANDIDATES: tuple[Method, ...] = ("kpca_kmc", "sc", "tiered")
+"""Methods ``risk.clustering.method: auto`` chooses among (``tiered``: :mod:`prlp.risk.tiered`)."""
 
 
 MINIBATCH_ABOVE = 200_000
@@ -320,8 +331,27 @@ class Selection:
     method_reason: str
 
 
+@dataclass
+class Candidate:
+    """One candidate partition of the method choice, at the chosen K.
+
+    Attributes:
+        silhouette_std: Mean silhouette in the standardised feature space.
+        min_share: Share of the states in the smallest cluster.
+        missing: Levels its naming could not give (empty = names all four).
+    """
+
+    silhouette_std: float
+    min_share: float
+    missing: list[str]
+
+
 def select(
-    result: SweepResult, k: int | None = None, method: str = "auto", min_share: float = 0.02
+    result: SweepResult,
+    k: int | None = None,
+    method: str = "auto",
+    min_share: float = 0.02,
+    candidates: dict[str, Candidate] | None = None,
 ) -> Selection:
     """Apply the documented rule (module docstring): BIC minimum or SSE elbow, then silhouette.
 
@@ -331,6 +361,9 @@ def select(
         method: ``"auto"`` or a pinned method.
         min_share: A partition whose smallest cluster holds less than this share of the states
             is degenerate and loses to a non-degenerate one.
+        candidates: The partitions the method is chosen among, fitted at the chosen K with
+            their naming verdicts (:class:`Candidate`); a candidate that does not name all four
+            levels loses to one that does. None = the sweep's rows at K, naming not judged.
 
     Returns:
         The chosen K and method, the K the rule alone gives and the reasons.
@@ -350,6 +383,9 @@ def select(
         reason = f"pinned by risk.clustering.k (rule gives K={k_rule}: {reason})"
     if method != "auto":
         return Selection(chosen_k, method, k_rule, reason, "pinned by risk.clustering.method")  # type: ignore[arg-type]
+    if candidates:
+        best, why = choose_method(candidates, min_share)
+        return Selection(chosen_k, best, k_rule, reason, why)  # type: ignore[arg-type]
     rows = table[table.k == chosen_k].set_index("method")
     if rows.empty:
         rows = table.groupby("method")[["silhouette_std", "min_share"]].mean()
@@ -362,3 +398,41 @@ def select(
         for m, s in rows["silhouette_std"].items()
     )
     return Selection(chosen_k, best, k_rule, reason, f"higher standardised-space silhouette: {why}")  # type: ignore[arg-type]
+
+
+def choose_method(candidates: dict[str, Candidate], min_share: float) -> tuple[str, str]:
+    """The method rule among candidate partitions: naming first, then degeneracy, silhouette.
+
+    A candidate that does not name all four levels is not a risk-level partition and loses to
+    one that does; among the remaining ones a degenerate partition (smallest cluster below
+    ``min_share``) loses to a non-degenerate one, then the higher standardised-space silhouette
+    wins (ties: the order of ``candidates``). When no candidate names all four levels the rule
+    still picks one (the gate then refuses on the missing levels) and says so.
+
+    Returns:
+        The chosen method and the reason in words (``method_reason``).
+    """
+    names = list(candidates)
+    named = [m for m in names if not candidates[m].missing]
+    pool = named or names
+    healthy = [m for m in pool if candidates[m].min_share >= min_share] or pool
+
+    def score(m: str) -> float:
+        s = candidates[m].silhouette_std
+        return -2.0 if np.isnan(s) else s
+
+    best = max(healthy, key=lambda m: (score(m), -names.index(m)))
+    parts = []
+    for m in names:
+        c = candidates[m]
+        note = "names all four levels" if not c.missing else f"missing {', '.join(c.missing)}"
+        if c.min_share < min_share:
+            note += f", degenerate: smallest cluster {c.min_share:.1%}"
+        parts.append(f"{m}: silhouette {c.silhouette_std:.3f}, {note}")
+    if not named:
+        lead = "no candidate names all four levels (gate refuses); higher silhouette among all"
+    elif len(named) == 1:
+        lead = f"the only candidate that names all four levels is {best}"
+    else:
+        lead = "higher standardised-space silhouette among the candidates naming all four levels"
+    return best, f"{lead}: " + "; ".join(parts)

@@ -286,7 +286,7 @@ def evaluate_risk(
 
     Args:
         features: Features table (whole-track and causal columns).
-        definition: The reference level definition (:func:`prlp.risk.levels.read_definition`
+        definition: The reference level definition (:func:`prlp.risk.definition.read_definition`
             of ``clusters.json``): K, method, centroids and names every fold is aligned to.
         params: All parameters (``trajectory``, ``risk``, ``features.ttc_cap_s``, ``seed``).
         kernel: Kernel of Φ_all (the classifier study's best).
@@ -305,7 +305,7 @@ def evaluate_risk(
         InputError: Fewer scenes than folds, too few states, or a fold with one level.
     """
     from prlp.protocol import grouped_folds, scene_groups
-    from prlp.risk.levels import fit_level_model, require_states
+    from prlp.risk.level_model import fit_level_model, require_states
     from prlp.trajectory import ConstantVelocityPredictor
 
     seed, tp, rp = params.seed, params.trajectory, params.risk

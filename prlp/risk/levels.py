@@ -14,39 +14,40 @@ clusterings, the centroids (and hence the names and the alignment), the stabilit
 
 from __future__ import annotations
 
-import hashlib
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from sklearn.metrics import adjusted_rand_score
+from sklearn.preprocessing import StandardScaler
 
 from prlp.config import ClusteringParams, NamingParams
-from prlp.errors import InputError, located
 from prlp.risk.clustering import (
+    CANDIDATES,
     METHODS,
-    RiskClusterer,
+    Candidate,
+    Method,
     Selection,
     SweepResult,
     cluster_silhouettes,
     select,
+    silhouette,
     sweep,
 )
+from prlp.risk.definition import align_to, level_definition, read_definition
+from prlp.risk.level_model import Clusterer, make_clusterer, member_means, require_states
 from prlp.risk.naming import (
     STATE_COLUMNS,
     Alignment,
-    align,
     check_names,
+    name_clusters,
     name_levels,
     rule_text,
 )
+from prlp.risk.stability import stability
 from prlp.risk.symmetry import embed_states
-
-DEFINITION_FORMAT = "prlp.levels/1"
-"""Format tag of a reference level definition (:func:`level_definition`)."""
+from prlp.risk.tiered import TieredClusterer
 
 FEATURE_SETS: dict[str, tuple[str, ...]] = {
     "all": STATE_COLUMNS,
@@ -64,7 +65,7 @@ class LevelDiscovery:
     labels: pd.DataFrame
     sweep: SweepResult
     selection: Selection
-    clusterers: dict[str, RiskClusterer]
+    clusterers: dict[str, Clusterer]
     names: dict[str, list[str]]
     centroids: dict[str, np.ndarray]
     silhouettes: dict[str, dict[str, float]]
@@ -147,295 +148,45 @@ STATE_FRAMES: dict[bool, str] = {
 """The frame of the centroids in ``clusters.json``, in words, by ``mirror_symmetric``."""
 
 
-def level_definition(
-    clusterer: RiskClusterer,
-    centroids: np.ndarray,
-    names: list[str],
-    method: str,
-    rule: str,
-    dataset: str | None = None,
-    *,
-    mirror_symmetric: bool = False,
-) -> dict[str, Any]:
-    """A versioned, JSON-able reference level definition.
-
-    ``version`` is a content hash (sha256 of the centroids, names and scaler), so two definitions
-    with the same levels carry the same version and a re-clustering aligned to it can say which
-    definition it follows.
-
-    Args:
-        clusterer: The fitted S_all clusterer (for its scaler).
-        centroids: (K, 5) member means of ``x, y, vx, vy, ttc``.
-        names: Level name of every cluster.
-        method: Clustering method.
-        rule: The naming rule in words.
-        dataset: Dataset the levels were learned on.
-        mirror_symmetric: The states (and centroids) are mirror-canonical
-            (:mod:`prlp.risk.symmetry`).
-
-    Returns:
-        ``{"format", "version", "dataset", "features", "state_columns", "mirror_symmetric",
-        "k", "method", "centroids", "names", "scaler": {"mean", "scale"}, "rule"}``.
-    """
-    core: dict[str, Any] = {
-        "state_columns": list(STATE_COLUMNS),
-        "features": list(getattr(clusterer, "feature_names_", STATE_COLUMNS)),
-        "k": len(names),
-        "method": method,
-        "centroids": np.round(np.asarray(centroids, dtype=float), 9).tolist(),
-        "names": list(names),
-        "scaler": {
-            "mean": np.round(clusterer.scaler_.mean_, 9).tolist(),
-            "scale": np.round(clusterer.scaler_.scale_, 9).tolist(),
-        },
-    }
-    if mirror_symmetric:  # hashed only when set: raw definitions keep their earlier versions
-        core["mirror_symmetric"] = True
-    digest = hashlib.sha256(json.dumps(core, sort_keys=True).encode()).hexdigest()[:16]
-    return {
-        "format": DEFINITION_FORMAT,
-        "version": digest,
-        "dataset": dataset,
-        **core,
-        "mirror_symmetric": bool(mirror_symmetric),
-        "rule": rule,
-    }
+def _swept(method: str) -> Method:
+    """The sweep method behind a pinned method (``tiered`` runs KPCA-KMC inside its tiers)."""
+    return "kpca_kmc" if method == "tiered" else method  # type: ignore[return-value]
 
 
-def read_definition(content: dict[str, Any], source: str | Path | None = None) -> dict[str, Any]:
-    """The reference level definition inside a ``clusters.json`` or a definition file.
-
-    Args:
-        content: Parsed JSON: a definition (``format`` = :data:`DEFINITION_FORMAT`) or a
-            ``clusters.json`` holding one under ``definition`` (older files: built from their
-            ``centroids``/``cluster_names``/``scale``).
-        source: File name for error messages.
-
-    Raises:
-        InputError: Neither form.
-    """
-    if content.get("format") == DEFINITION_FORMAT:
-        return content
-    if isinstance(content.get("definition"), dict):
-        return content["definition"]
-    try:
-        return {
-            "format": DEFINITION_FORMAT,
-            "version": None,
-            "k": len(content["cluster_names"]["all"]),
-            "method": content.get("method"),
-            "centroids": content["centroids"]["all"],
-            "names": content["cluster_names"]["all"],
-            "scaler": {"mean": None, "scale": content["scale"]},
-        }
-    except (KeyError, TypeError) as exc:
-        raise InputError(located(source, "not a level definition or clusters.json")) from exc
-
-
-def _clusterer(params: ClusteringParams, k: int, method: str, seed: int) -> RiskClusterer:
-    return RiskClusterer(
-        n_clusters=k,
-        method=method,  # type: ignore[arg-type]
-        gamma=params.kpca_gamma,
-        n_components=params.kpca_components,
-        n_neighbors=params.sc_neighbors,
-        exact_max_states=params.exact_max_states,
-        nystrom_components=params.nystrom_components,
-        random_state=seed,
-    )
-
-
-def require_states(
-    n_states: int, k: int, min_per_cluster: int, source: str | Path | None, what: str = "states"
-) -> None:
-    """Refuse too few states for K clusters: at least ``k * min_per_cluster``.
-
-    Raises:
-        InputError: One line naming ``source``.
-    """
-    need = k * min_per_cluster
-    if n_states < need:
-        raise InputError(
-            located(
-                source,
-                f"only {n_states} {what}; need at least {need} ({min_per_cluster} per cluster "
-                f"for up to {k} clusters, risk.min_states_per_cluster)",
-            )
-        )
-
-
-@dataclass
-class LevelModel:
-    """A fitted level definition that labels states out of sample.
-
-    Attributes:
-        clusterer: Fitted clusterer of the S_all (or S_TTC) columns.
-        columns: Indices into ``STATE_COLUMNS`` the clusterer reads.
-        names: Level name of every cluster.
-        centroids: (K, 5) member means (mirror-canonical when ``mirror``).
-        missing: Levels whose guard no named cluster satisfies.
-        mirror: States are embedded mirror-canonically before clustering.
-    """
-
-    clusterer: RiskClusterer
-    columns: list[int]
-    names: list[str]
-    centroids: np.ndarray
-    missing: list[str]
-    mirror: bool = False
-
-    def clusters(self, states: np.ndarray) -> np.ndarray:
-        """Cluster of raw states (n, 5) in ``STATE_COLUMNS`` order (out of sample)."""
-        embedded = embed_states(states, STATE_COLUMNS, self.mirror)
-        return self.clusterer.predict(embedded[:, self.columns])
-
-    def predict(self, states: np.ndarray) -> np.ndarray:
-        """Level names of raw states (n, 5) in ``STATE_COLUMNS`` order."""
-        return np.asarray(self.names, dtype=object)[self.clusters(states)]
-
-
-def fit_level_model(
+def _fit_candidates(
     states: np.ndarray,
+    cols: list[int],
     params: ClusteringParams,
     k: int,
-    method: str,
     seed: int,
-    naming: NamingParams | None = None,
-    reference: dict[str, Any] | None = None,
-    columns: list[int] | None = None,
-    mirror: bool | None = None,
-) -> LevelModel:
-    """Cluster states (e.g. the training folds only) and name them, aligned to a reference.
-
-    Args:
-        states: (n, 5) raw states in ``STATE_COLUMNS`` order.
-        params: ``risk.clustering``.
-        k: Number of clusters.
-        method: Clustering method.
-        seed: Seed.
-        naming: Naming thresholds.
-        reference: A level definition (:func:`read_definition`) to align to; None = rule names.
-        columns: Columns clustered (default: ``params.features``).
-        mirror: Embed states mirror-canonically (None = ``params.mirror_symmetric``).
+    naming: NamingParams | None,
+    z: np.ndarray,
+) -> tuple[dict[str, Clusterer], dict[str, dict[str, Any]]]:
+    """Fit every candidate method at K and judge it: naming verdict, silhouette, smallest share.
 
     Returns:
-        The fitted level model.
+        The fitted candidates and, per method, ``{naming_ok, missing, silhouette, min_share}``
+        (or ``{error}`` when the method cannot fit these states, e.g. a TTC tier too small).
     """
-    mirror = params.mirror_symmetric if mirror is None else bool(mirror)
-    embedded = embed_states(states, STATE_COLUMNS, mirror)
-    cols = columns if columns is not None else [STATE_COLUMNS.index(c) for c in params.features]
-    clusterer = _clusterer(params, k, method, seed).fit(embedded[:, cols])
-    means = _means(embedded, clusterer.labels_, k)
-    if reference is not None and len(cols) == len(STATE_COLUMNS):
-        names = align_to(means, reference, mirror, naming).names
-    else:
-        names = name_levels(means, naming)
-    return LevelModel(clusterer, cols, names, means, check_names(means, names, naming), mirror)
-
-
-def align_to(
-    centroids: np.ndarray,
-    reference: dict[str, Any],
-    mirror: bool,
-    naming: NamingParams | None = None,
-) -> Alignment:
-    """Align centroids to a reference level definition in a common state frame.
-
-    Both sides are compared in the mirror-canonical frame when either is mirror-canonical
-    (centroids of a raw clustering mapped to their left-side image), else raw; the names are the
-    reference's (:func:`prlp.risk.naming.align`).
-
-    Args:
-        centroids: (K, 5) new centroids (mirror-canonical when ``mirror``).
-        reference: A level definition (:func:`read_definition`).
-        mirror: The new centroids are mirror-canonical.
-        naming: Naming thresholds for unmatched clusters.
-    """
-    ref = np.asarray(reference["centroids"], dtype=float)
-    new = np.asarray(centroids, dtype=float)
-    if mirror or bool(reference.get("mirror_symmetric", False)):
-        ref = embed_states(ref, STATE_COLUMNS, True)
-        new = embed_states(new, STATE_COLUMNS, True)
-    scale = reference.get("scaler", {}).get("scale")
-    usable = scale is not None and len(scale) == ref.shape[1]
-    std = np.asarray(scale, dtype=float) if usable else None
-    return align(new, ref, list(reference["names"]), std, naming)
-
-
-def _means(states: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
-    out = np.zeros((k, states.shape[1]))
-    for c in range(k):
-        members = states[labels == c]
-        out[c] = members.mean(axis=0) if len(members) else np.nan
-    return out
-
-
-def stability(
-    states: np.ndarray,
-    groups: np.ndarray,
-    reference_labels: np.ndarray,
-    reference_names: list[str],
-    params: ClusteringParams,
-    k: int,
-    method: str,
-    seed: int,
-    naming: NamingParams | None = None,
-) -> dict[str, Any]:
-    """Cluster stability over bootstrap resamples of scenes.
-
-    Each resample draws the scenes (groups) with replacement, refits the clustering on their
-    states, labels *every* state out of sample and compares with the full-data partition: the
-    adjusted Rand index (label-permutation free) and the share of states that keep their level
-    after aligning the resample's levels to the full-data ones (Hungarian on centroids).
-
-    Args:
-        states: (n, 5) states, already embedded (mirror-canonical when
-            ``params.mirror_symmetric``; the map is idempotent).
-        groups: Scene group of every state.
-        reference_labels: Full-data cluster of every state.
-        reference_names: Full-data level name of every cluster.
-        params: ``risk.clustering`` (``stability_resamples`` resamples).
-        k: Number of clusters.
-        method: Clustering method.
-        seed: Seed of the resampling.
-        naming: Naming thresholds.
-
-    Returns:
-        ``{"resamples", "groups", "ari": summary, "level_agreement": summary}`` (summaries as
-        :func:`prlp.protocol.fold_summary`); ``{"resamples": 0}`` when skipped.
-    """
-    from prlp.protocol import fold_summary
-
-    n = params.stability_resamples
-    unique = np.unique(np.asarray(groups).astype(str))
-    if n == 0 or len(unique) < 2:
-        return {"resamples": 0, "groups": len(unique), "reason": "fewer than 2 scenes or off"}
-    labels_str = np.asarray(groups).astype(str)
-    rows_of = {g: np.flatnonzero(labels_str == g) for g in unique}
-    ref_means = _means(states, reference_labels, k)
-    scale = states.std(axis=0) + 1e-9
-    ref_level = np.asarray(reference_names, dtype=object)[reference_labels]
-    rng = np.random.default_rng(seed)
-    aris, agree = [], []
-    for b in range(n):
-        pick = rng.choice(unique, size=len(unique), replace=True)
-        rows = np.concatenate([rows_of[g] for g in pick])
-        if len(rows) <= k:
+    fitted: dict[str, Clusterer] = {}
+    report: dict[str, dict[str, Any]] = {}
+    for method in CANDIDATES:
+        try:
+            model = make_clusterer(params, k, method, seed, cols).fit(states[:, cols])
+        except ValueError as exc:
+            report[method] = {"error": str(exc), "naming_ok": False}
             continue
-        model = fit_level_model(
-            states[rows], params, k, method, seed + b, naming,
-            {"centroids": ref_means, "names": reference_names, "scaler": {"scale": scale},
-             "mirror_symmetric": params.mirror_symmetric},
-        )  # fmt: skip
-        cluster = model.clusters(states)
-        aris.append(float(adjusted_rand_score(reference_labels, cluster)))
-        agree.append(float(np.mean(np.asarray(model.names, dtype=object)[cluster] == ref_level)))
-    return {
-        "resamples": len(aris),
-        "groups": len(unique),
-        "ari": fold_summary(aris),
-        "level_agreement": fold_summary(agree),
-    }
+        verdict = name_clusters(member_means(states, model.labels_, k), naming)
+        fitted[method] = model
+        report[method] = {
+            "naming_ok": verdict.ok,
+            "missing": verdict.missing,
+            "silhouette": silhouette(z, model.labels_, params.silhouette_sample, seed),
+            "min_share": float(np.bincount(model.labels_, minlength=k).min() / len(z)),
+        }
+        if isinstance(model, TieredClusterer):
+            report[method]["ttc_split_s"] = model.threshold_
+    return fitted, report
 
 
 def discover_levels(
@@ -451,8 +202,13 @@ def discover_levels(
 ) -> LevelDiscovery:
     """Sweep K, select K and method, cluster each feature set, name the levels.
 
-    Both methods are swept when ``params.method`` is ``auto``; a pinned method is swept alone.
-    The S_all levels are named by the guarded rule of :mod:`prlp.risk.naming` (or aligned to
+    Both sweep methods run when ``params.method`` is ``auto``; a pinned method is swept alone
+    (``tiered`` pinned: the KPCA-KMC sweep gives the K curves). With ``auto`` every candidate
+    (``kpca_kmc``, ``sc``, ``tiered``) is fitted at the chosen K and judged (naming verdict,
+    standardised silhouette, smallest share; ``naming.candidates`` of the description), and the
+    method rule of :func:`prlp.risk.clustering.choose_method` picks the one whose S_all clusters
+    are used. S_p and S_v have no TTC column: with ``tiered`` they are KPCA-KMC. The S_all
+    levels are named by the guarded rule of :mod:`prlp.risk.naming` (or aligned to
     ``reference``); ``naming`` in the description says whether every level's guard holds, and
     ``stability`` reports the bootstrap ARI over scenes.
 
@@ -482,7 +238,7 @@ def discover_levels(
     result = sweep(
         states[:, cols],
         range(params.k_min, params.k_max + 1),
-        methods=METHODS if params.method == "auto" else (params.method,),
+        methods=METHODS if params.method == "auto" else (_swept(params.method),),
         gamma=params.kpca_gamma,
         n_components=params.kpca_components,
         n_neighbors=params.sc_neighbors,
@@ -493,17 +249,29 @@ def discover_levels(
     )
     selection = select(result, params.k, params.method, params.min_cluster_share)
     k = selection.k
-    clusterers: dict[str, RiskClusterer] = {}
+    z = StandardScaler().fit_transform(states[:, cols])
+    fitted: dict[str, Clusterer] = {}
+    candidates: dict[str, dict[str, Any]] = {}
+    if params.method == "auto":
+        fitted, candidates = _fit_candidates(states, cols, params, k, seed, naming, z)
+        selection = select(
+            result, params.k, "auto", params.min_cluster_share,
+            {m: Candidate(c["silhouette"], c["min_share"], c["missing"])
+             for m, c in candidates.items() if "error" not in c},
+        )  # fmt: skip
+    clusterers: dict[str, Clusterer] = {}
     names: dict[str, list[str]] = {}
     centroids: dict[str, np.ndarray] = {}
     labels = features[["track_id", "frame"]].copy().reset_index(drop=True)
     for key, columns in FEATURE_SETS.items():
         idx = cols if key == "all" else [STATE_COLUMNS.index(c) for c in columns]
-        clusterer = _clusterer(params, k, selection.method, seed).fit(states[:, idx])
+        clusterer = fitted.get(selection.method) if key == "all" else None
+        if clusterer is None:
+            clusterer = make_clusterer(params, k, selection.method, seed, idx).fit(states[:, idx])
         clusterer.feature_names_ = [STATE_COLUMNS[i] for i in idx]
-        member_means = _means(states, clusterer.labels_, k)
-        clusterers[key], centroids[key] = clusterer, member_means
-        names[key] = name_levels(member_means, naming)
+        means = member_means(states, clusterer.labels_, k)
+        clusterers[key], centroids[key] = clusterer, means
+        names[key] = name_levels(means, naming)
         labels[f"cluster_{key}" if key != "all" else "cluster"] = clusterer.labels_
     alignment = None
     if reference is not None:
@@ -518,10 +286,10 @@ def discover_levels(
         "missing": missing,
         "rule": rule_text(naming if naming is not None else NamingParams()),
         "aligned_to": None if reference is None else read_definition(reference).get("version"),
+        "candidates": candidates,
     }
     labels["level"] = np.asarray(names["all"], dtype=object)[labels["cluster"].to_numpy()]
     labels["level_ttc"] = np.asarray(names["ttc"], dtype=object)[labels["cluster_ttc"].to_numpy()]
-    z = clusterers["all"].scaler_.transform(states[:, cols])
     sil_own, sil_std, per_point = {}, {}, {}
     for method in ("kpca_kmc", "sc"):
         row = result.table[(result.table.method == method) & (result.table.k == k)]
@@ -531,6 +299,11 @@ def discover_levels(
         sil_std[method] = float(row.silhouette_std.iloc[0])
         per_point[method] = cluster_silhouettes(
             z, result.labels[(method, k)], params.silhouette_sample, seed
+        )
+    if "tiered" in fitted:  # its own space is the standardised state (each tier embeds apart)
+        sil_own["tiered"] = sil_std["tiered"] = float(candidates["tiered"]["silhouette"])
+        per_point["tiered"] = cluster_silhouettes(
+            z, fitted["tiered"].labels_, params.silhouette_sample, seed
         )
     stable: dict[str, Any] = {"resamples": 0}
     if params.stability_resamples > 0 and "scene" in features.columns:

@@ -2,13 +2,18 @@
 
 **Naming rule** (:func:`name_clusters`), from cluster centroids in input units (means of
 ``x, y, vx, vy, ttc`` over each cluster's members, whatever features the clustering used). Each
-level has an *absolute guard* taken from the paper's descriptions (section 3.3.3), with the
-thresholds of ``risk.naming`` in ``params.yaml`` (range ``r = hypot(x, y)``, closing speed
-``c = -v·p/|p|``, longitudinal speed ``|vx|``, lateral drift ``d = sign(y)·vy``, positive when the
-pedestrian moves away from the vehicle's path):
+level has a *guard* taken from the paper's descriptions (section 3.3.3), with the thresholds of
+``risk.naming`` in ``params.yaml`` (range ``r = hypot(x, y)``, closing speed ``c = -v·p/|p|``,
+longitudinal speed ``|vx|``, lateral drift ``d = sign(y)·vy``, positive when the pedestrian moves
+away from the vehicle's path):
 
 * **Dangerous**: low TTC (``ttc <= ttc_low_s``) and close (``r <= near_m``);
-* **Alert**: low TTC, and farther (``r > near_m``) or approaching fast (``c >= fast_closing_mps``);
+* **Alert**: low TTC, and either *absolutely* far or fast (``r > near_m`` or
+  ``c >= fast_closing_mps``) or *relatively* far or fast compared with the cluster named
+  Dangerous ``D`` (``r > r_D`` or ``c > c_D``). The paper's words are relative: City "TTC is
+  small, the pedestrian is *relatively* far from the vehicle but with a high approaching speed";
+  Campus "similar to Cluster #3 [Dangerous], TTC is small" (it differs by side). The TTC guard
+  stays absolute: an Alert cluster always has ``ttc <= ttc_low_s``;
 * **Jointly Safe**: high TTC (``ttc >= ttc_high_s``), close, slow longitudinally
   (``|vx| <= slow_longitudinal_mps``);
 * **Independently Safe**: high TTC, and far or moving away (``c <= 0`` or ``d > 0``).
@@ -16,15 +21,20 @@ pedestrian moves away from the vehicle's path):
 Among the clusters that pass a level's guard, the level prefers (Hungarian assignment of the four
 levels to the K clusters, each cluster named at most once): Dangerous the nearest with the lowest
 TTC, Alert the farthest or fastest-approaching, Jointly Safe the nearest and slowest,
-Independently Safe the farthest or fastest-receding. When not every level can be given, the
-riskier levels win (Dangerous before Alert before Jointly Safe before Independently Safe: the
-conservative choice). A level no cluster can take (its guard fails everywhere, or the only
-candidates are taken by other levels) is **missing**: :attr:`Naming.ok` is false and the gate
-refuses the model. Clusters left without a level (K > 4, or a missing level) join the level, among
-those whose guard they pass, of the most similar named cluster (centroid quantities in units of
-the thresholds), or, when they pass no guard, the level of lowest guard violation; they are
-listed in :attr:`Naming.unguarded`. The names are never arbitrary: a reader can recompute them
-from the centroids and the thresholds.
+Independently Safe the farthest or fastest-receding. Because Alert's relative guard depends on
+which cluster is Dangerous, the assignment is solved once for every cluster ``D`` that passes
+Dangerous's guard (Dangerous fixed to ``D``) and the cheapest assignment wins (ties: the lowest
+``D``); with no such cluster Dangerous is missing and Alert has its absolute guard only. To
+recompute the names by hand: list the clusters passing each guard, try each Dangerous candidate,
+and keep the assignment that gives the most levels, riskier levels first, then the best
+preferences. When not every level can be given, the riskier levels win (Dangerous before Alert
+before Jointly Safe before Independently Safe: the conservative choice). A level no cluster can
+take (its guard fails everywhere, or the only candidates are taken by other levels) is
+**missing**: :attr:`Naming.ok` is false and the gate refuses the model. Clusters left without a
+level (K > 4, or a missing level) join the level, among those whose guard they pass, of the most
+similar named cluster (centroid quantities in units of the thresholds), or, when they pass no
+guard, the level of lowest guard violation; they are listed in :attr:`Naming.unguarded`. The
+names are never arbitrary: a reader can recompute them from the centroids and the thresholds.
 
 **Alignment** (:func:`align`): the new clusters are matched to a reference clustering's clusters by
 the Hungarian algorithm on the distance between centroids, measured in the reference's
@@ -76,7 +86,8 @@ def rule_text(rule: NamingParams) -> str:
     return (
         f"Dangerous: TTC <= {rule.ttc_low_s:g} s and range <= {rule.near_m:g} m; "
         f"Alert: TTC <= {rule.ttc_low_s:g} s and (range > {rule.near_m:g} m or closing speed "
-        f">= {rule.fast_closing_mps:g} m/s); "
+        f">= {rule.fast_closing_mps:g} m/s, or relatively: farther than the Dangerous centroid "
+        "or closing faster than it); "
         f"Jointly Safe: TTC >= {rule.ttc_high_s:g} s, range <= {rule.near_m:g} m and |vx| <= "
         f"{rule.slow_longitudinal_mps:g} m/s; "
         f"Independently Safe: TTC >= {rule.ttc_high_s:g} s and (range > {rule.near_m:g} m or "
@@ -99,14 +110,27 @@ def _distance(q: np.ndarray, a: int, b: int) -> float:
     return float(np.linalg.norm(q[a] - q[b]))
 
 
-def guards(centroids: np.ndarray, rule: NamingParams) -> dict[str, np.ndarray]:
-    """Which clusters pass each level's guard: ``{level: bool array (K,)}``."""
+def guards(
+    centroids: np.ndarray, rule: NamingParams, dangerous: int | None = None
+) -> dict[str, np.ndarray]:
+    """Which clusters pass each level's guard: ``{level: bool array (K,)}``.
+
+    Args:
+        centroids: (K, 5) centroids.
+        rule: Thresholds.
+        dangerous: The cluster named Dangerous, for Alert's relative guard (None = absolute
+            guard only). Dangerous's own guard is absolute either way.
+    """
     q = _quantities(np.asarray(centroids, dtype=float))
     low, high = q["ttc"] <= rule.ttc_low_s, q["ttc"] >= rule.ttc_high_s
     near = q["range"] <= rule.near_m
+    far_or_fast = ~near | (q["closing"] >= rule.fast_closing_mps)
+    if dangerous is not None:
+        d = int(dangerous)
+        far_or_fast = far_or_fast | (q["range"] > q["range"][d]) | (q["closing"] > q["closing"][d])
     return {
         DANGEROUS: low & near,
-        ALERT: low & (~near | (q["closing"] >= rule.fast_closing_mps)),
+        ALERT: low & far_or_fast,
         JOINTLY_SAFE: high & near & (q["vx_abs"] <= rule.slow_longitudinal_mps),
         INDEPENDENTLY_SAFE: high & (~near | (q["closing"] <= 0) | (q["drift"] > 0)),
     }
@@ -189,15 +213,26 @@ def name_clusters(centroids: np.ndarray, rule: NamingParams | None = None) -> Na
         raise ValueError(f"centroids must have shape (K, {len(STATE_COLUMNS)}), got {c.shape}")
     rule = rule if rule is not None else NamingParams()
     k = len(c)
-    ok_mask = guards(c, rule)
     pref = _preferences(c, rule)
-    cost = np.stack(
-        [
-            np.where(ok_mask[level], pref[level] - _PRIORITY[level], _INFEASIBLE + pref[level])
-            for level in ORDER
-        ]
-    )
-    rows, cols = linear_sum_assignment(cost)
+    passers: list[int | None] = list(np.flatnonzero(guards(c, rule)[DANGEROUS]).tolist())
+    dangerous_candidates = passers or [None]
+    best: tuple[float, dict[str, np.ndarray], np.ndarray, np.ndarray] | None = None
+    for d in dangerous_candidates:
+        mask = guards(c, rule, d)
+        if d is not None:
+            mask[DANGEROUS] = np.arange(k) == d
+        cost = np.stack(
+            [
+                np.where(mask[level], pref[level] - _PRIORITY[level], _INFEASIBLE + pref[level])
+                for level in ORDER
+            ]
+        )
+        rows, cols = linear_sum_assignment(cost)
+        total = float(cost[rows, cols].sum())
+        if best is None or total < best[0]:
+            best = (total, mask, rows, cols)
+    assert best is not None
+    _, ok_mask, rows, cols = best
     names = [""] * k
     missing = []
     for r, col in zip(rows, cols, strict=True):
@@ -316,9 +351,13 @@ def check_names(
     Returns:
         The missing levels, in :data:`ORDER`.
     """
-    ok_mask = guards(
-        np.asarray(centroids, dtype=float), rule if rule is not None else NamingParams()
-    )
+    c = np.asarray(centroids, dtype=float)
+    rule = rule if rule is not None else NamingParams()
+    absolute = guards(c, rule)
+    named_dangerous = [i for i, n in enumerate(names) if n == DANGEROUS and absolute[DANGEROUS][i]]
+    ok_mask = dict(absolute)
+    for d in named_dangerous:  # Alert's relative guard, against a valid Dangerous cluster
+        ok_mask[ALERT] = ok_mask[ALERT] | guards(c, rule, d)[ALERT]
     return [
         level
         for level in ORDER

@@ -18,7 +18,7 @@ its mirror image on the left side,
 The map is idempotent (canonical states map to themselves) and a mirrored pair of states maps to
 the same canonical state, so every model fed through :func:`embed_states` gives a mirrored pair
 the same level. It is applied in exactly two objects, which carry the flag in their saved form:
-:class:`prlp.risk.levels.LevelModel` / :func:`prlp.risk.levels.discover_levels` (clustering,
+:class:`prlp.risk.level_model.LevelModel` / :func:`prlp.risk.levels.discover_levels` (clustering,
 level centroids, naming, alignment, stability) and :class:`prlp.risk.classifier.LevelClassifier`
 (SVM training, CV, prediction and serving through :class:`prlp.predictor.RiskPredictor`). Callers
 always pass raw states; the paper's setting is ``false`` (raw states).
