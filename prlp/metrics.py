@@ -15,6 +15,9 @@ the metrics through them.
 Numbers are checked for type: a string or a boolean where a number belongs is an
 :class:`~prlp.errors.InputError` naming the file and the dotted key (never silently a number).
 A missing optional number is ``None``. Ranges are not checked here (that is the gate's rule).
+With ``lenient=True`` (the promotion gate's reading, :func:`parse_risk`) a value of the wrong
+type reads as absent instead (``None``, an empty block): only JSON numbers count, and the gate
+rejects absent numbers. A top-level ``"views"`` key (:data:`RESERVED_KEYS`) is no dataset.
 
 (One module on purpose, a little over 400 lines: the whole metrics contract in one place, four
 small parsers sharing one set of type checks.)
@@ -35,6 +38,7 @@ __all__ = [
     "ALERT",
     "DANGEROUS",
     "METRIC_FILES",
+    "RESERVED_KEYS",
     "ClassifierMetrics",
     "ClusteringMetrics",
     "KernelScore",
@@ -42,6 +46,7 @@ __all__ = [
     "RiskMetrics",
     "TrajectoryMetrics",
     "headline",
+    "parse_risk",
     "read_classifier",
     "read_clustering",
     "read_entry",
@@ -56,17 +61,22 @@ ALERT = "Alert"
 METRIC_FILES: tuple[str, ...] = ("trajectory", "clustering", "classifier", "risk")
 """The metrics files of the pipeline, one per step (``metrics/<step>.json``)."""
 
+RESERVED_KEYS = frozenset({"views"})
+"""Top-level keys of a metrics file that are not datasets."""
+
 T = TypeVar("T")
 
 
 class _Where:
-    """A file and a dotted key inside it, for error messages."""
+    """A file and a dotted key inside it, for error messages (``lenient``: see module doc)."""
 
-    def __init__(self, path: Path | None, key: str = "") -> None:
-        self.path, self.key = path, key
+    def __init__(self, path: Path | None, key: str = "", *, lenient: bool = False) -> None:
+        self.path, self.key, self.lenient = path, key, lenient
 
     def __truediv__(self, key: object) -> _Where:
-        return _Where(self.path, f"{self.key}.{key}" if self.key else str(key))
+        return _Where(
+            self.path, f"{self.key}.{key}" if self.key else str(key), lenient=self.lenient
+        )
 
     def fail(self, problem: str) -> InputError:
         where = f"key '{self.key}': " if self.key else ""
@@ -78,6 +88,8 @@ def _number(value: Any, where: _Where) -> float | None:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int | float):
+        if where.lenient:
+            return None
         raise where.fail(f"expected a number, got {type(value).__name__} {value!r}")
     return float(value)
 
@@ -86,12 +98,16 @@ def _mapping(value: Any, where: _Where, *, required: bool = True) -> Mapping[str
     if value is None and not required:
         return {}
     if not isinstance(value, Mapping):
+        if where.lenient:
+            return {}
         raise where.fail(f"expected an object, got {type(value).__name__}")
     return value
 
 
 def _numbers(value: Any, where: _Where) -> tuple[float, ...]:
     if not isinstance(value, list):
+        if where.lenient:
+            return ()
         raise where.fail(f"expected a list of numbers, got {type(value).__name__}")
     out = []
     for i, item in enumerate(value):
@@ -100,9 +116,27 @@ def _numbers(value: Any, where: _Where) -> tuple[float, ...]:
     return tuple(out)
 
 
+def _required(entry: Mapping[str, Any], key: str, where: _Where) -> float:
+    """The number under ``key`` (raises when absent, even when lenient)."""
+    value = _number(entry.get(key), where / key)
+    if value is None:
+        raise (where / key).fail("missing")
+    return value
+
+
+def _views(
+    entry: Mapping[str, Any], where: _Where, parse: Callable[[Any, _Where], T]
+) -> dict[str, T]:
+    """The further views of an entry (``"views": {name: entry}``), each parsed like the entry."""
+    block = _mapping(entry.get("views"), where / "views", required=False)
+    return {str(name): parse(view, where / "views" / name) for name, view in block.items()}
+
+
 def _str_or_none(value: Any, where: _Where) -> str | None:
     if value is None or isinstance(value, str):
         return value
+    if where.lenient:
+        return None
     raise where.fail(f"expected a string, got {type(value).__name__} {value!r}")
 
 
@@ -143,9 +177,7 @@ class TrajectoryMetrics:
     def parse(cls, entry: Any, where: _Where) -> TrajectoryMetrics:
         """Read one dataset entry (raises :class:`InputError` on a malformed one)."""
         entry = _mapping(entry, where)
-        t_pred = _number(entry.get("t_pred"), where / "t_pred")
-        if t_pred is None:
-            raise (where / "t_pred").fail("missing")
+        t_pred = _required(entry, "t_pred", where)
         curves: dict[str, dict[str, tuple[float, ...]]] = {}
         for metric in ("ade", "fde"):
             block = _mapping(entry.get(metric), where / metric)
@@ -160,10 +192,7 @@ class TrajectoryMetrics:
             horizons = tuple(int(h) for h in _numbers(study, where / "t_pred_study"))
         if lengths - {len(horizons)}:
             raise where.fail(f"curves of {sorted(lengths)} values for {len(horizons)} horizons")
-        views = {
-            str(name): cls.parse(view, where / "views" / name)
-            for name, view in _mapping(entry.get("views"), where / "views", required=False).items()
-        }
+        views = _views(entry, where, cls.parse)
         return cls(int(t_pred), horizons, curves["ade"], curves["fde"], views, entry)
 
 
@@ -209,9 +238,7 @@ class ClusteringMetrics:
     def parse(cls, entry: Any, where: _Where) -> ClusteringMetrics:
         """Read one dataset entry (raises :class:`InputError` on a malformed one)."""
         entry = _mapping(entry, where)
-        k = _number(entry.get("k"), where / "k")
-        if k is None:
-            raise (where / "k").fail("missing")
+        k = _required(entry, "k", where)
         sil = _mapping(entry.get("silhouette"), where / "silhouette", required=False)
         naming = None
         if entry.get("naming") is not None:
@@ -328,14 +355,15 @@ class RiskMetrics:
         errors = _mapping(entry.get("error"), where / "error", required=False)
         labels = entry.get("labels") or []
         if not isinstance(labels, list) or not all(isinstance(v, str) for v in labels):
-            raise (where / "labels").fail("expected a list of level names")
+            if not where.lenient:
+                raise (where / "labels").fail("expected a list of level names")
+            labels = []
         rows = entry.get("confusion") or []
         if not isinstance(rows, list):
-            raise (where / "confusion").fail("expected a list of rows")
-        views = {
-            str(name): cls.parse(view, where / "views" / name)
-            for name, view in _mapping(entry.get("views"), where / "views", required=False).items()
-        }
+            if not where.lenient:
+                raise (where / "confusion").fail("expected a list of rows")
+            rows = []
+        views = _views(entry, where, cls.parse)
         return cls(
             accuracy=_number(entry.get("accuracy"), where / "accuracy"),
             error={str(k): _number(v, where / "error" / k) for k, v in errors.items()},
@@ -349,47 +377,60 @@ class RiskMetrics:
 # --------------------------------------------------------------------------- readers
 
 
-def _read(path: str | Path, parse: Callable[[Any, _Where], T]) -> dict[str, T]:
+def _datasets(data: Any, where: _Where, parse: Callable[[Any, _Where], T]) -> dict[str, T]:
+    """Parse every dataset entry of a metrics object (the top level must be an object)."""
+    top = _mapping(data, _Where(where.path))
+    return {str(ds): parse(e, where / ds) for ds, e in top.items() if ds not in RESERVED_KEYS}
+
+
+def _read(path: str | Path, parse: Callable[[Any, _Where], T], lenient: bool) -> dict[str, T]:
     path = Path(path)
-    data = read_json(path)
-    where = _Where(path)
-    return {str(ds): parse(entry, where / ds) for ds, entry in _mapping(data, where).items()}
+    return _datasets(read_json(path), _Where(path, lenient=lenient), parse)
 
 
-def read_trajectory(path: str | Path) -> dict[str, TrajectoryMetrics]:
+def read_trajectory(path: str | Path, *, lenient: bool = False) -> dict[str, TrajectoryMetrics]:
     """``metrics/trajectory.json`` (or a per-dataset part): ``{dataset: TrajectoryMetrics}``.
 
-    Raises:
-        InputError: The file is missing, not JSON, or an entry is malformed.
-    """
-    return _read(path, TrajectoryMetrics.parse)
+    Every ``read_<step>`` reader has this contract.
 
-
-def read_clustering(path: str | Path) -> dict[str, ClusteringMetrics]:
-    """``metrics/clustering.json``: ``{dataset: ClusteringMetrics}``.
+    Args:
+        path: The metrics file.
+        lenient: Read values of the wrong type as absent instead of raising (module doc).
 
     Raises:
-        InputError: The file is missing, not JSON, or an entry is malformed.
+        InputError: The file is missing, not JSON, not an object, or (unless lenient) an
+            entry is malformed.
     """
-    return _read(path, ClusteringMetrics.parse)
+    return _read(path, TrajectoryMetrics.parse, lenient)
 
 
-def read_classifier(path: str | Path) -> dict[str, ClassifierMetrics]:
-    """``metrics/classifier.json``: ``{dataset: ClassifierMetrics}``.
+def read_clustering(path: str | Path, *, lenient: bool = False) -> dict[str, ClusteringMetrics]:
+    """``metrics/clustering.json``: ``{dataset: ClusteringMetrics}`` (see read_trajectory)."""
+    return _read(path, ClusteringMetrics.parse, lenient)
+
+
+def read_classifier(path: str | Path, *, lenient: bool = False) -> dict[str, ClassifierMetrics]:
+    """``metrics/classifier.json``: ``{dataset: ClassifierMetrics}`` (see read_trajectory)."""
+    return _read(path, ClassifierMetrics.parse, lenient)
+
+
+def read_risk(path: str | Path, *, lenient: bool = False) -> dict[str, RiskMetrics]:
+    """``metrics/risk.json``: ``{dataset: RiskMetrics}`` (see read_trajectory)."""
+    return _read(path, RiskMetrics.parse, lenient)
+
+
+def parse_risk(content: Any, *, lenient: bool = False) -> dict[str, RiskMetrics]:
+    """The content of ``metrics/risk.json`` already in memory, read as :func:`read_risk` does.
+
+    Args:
+        content: ``{dataset: {"accuracy": a, "error": {level: miss rate}, ...}}``.
+        lenient: Read values of the wrong type as absent (the gate's reading: a string, a
+            boolean or a list is not a number, and an absent number rejects the candidate).
 
     Raises:
-        InputError: The file is missing, not JSON, or an entry is malformed.
+        InputError: ``content`` is not an object, or (unless lenient) an entry is malformed.
     """
-    return _read(path, ClassifierMetrics.parse)
-
-
-def read_risk(path: str | Path) -> dict[str, RiskMetrics]:
-    """``metrics/risk.json``: ``{dataset: RiskMetrics}``.
-
-    Raises:
-        InputError: The file is missing, not JSON, or an entry is malformed.
-    """
-    return _read(path, RiskMetrics.parse)
+    return _datasets(content, _Where(None, lenient=lenient), RiskMetrics.parse)
 
 
 _READERS: dict[str, Callable[[str | Path], dict[str, Any]]] = {

@@ -24,54 +24,44 @@ import pyarrow as pa
 from prlp import LEVELS
 from prlp.errors import SchemaError, located
 
+
+def _fields(kind: pa.DataType, *names: str, nullable: bool = False) -> list[pa.Field]:
+    """Fields of one type (non-null unless ``nullable``), in the order named."""
+    return [pa.field(name, kind, nullable=nullable) for name in names]
+
+
+_ROW_KEY = [
+    *_fields(pa.string(), "dataset", "scene", "track_id"),
+    *_fields(pa.int64(), "frame"),
+    *_fields(pa.float64(), "t"),
+]
+"""The identity of a state: which pedestrian, at which frame and time (tracks and risk)."""
+
 TRACKS = pa.schema(
     [
-        pa.field("dataset", pa.string(), nullable=False),
-        pa.field("scene", pa.string(), nullable=False),
-        pa.field("track_id", pa.string(), nullable=False),
-        pa.field("frame", pa.int64(), nullable=False),
-        pa.field("t", pa.float64(), nullable=False),
-        pa.field("x", pa.float64(), nullable=False),
-        pa.field("y", pa.float64(), nullable=False),
-        pa.field("ego_speed", pa.float64(), nullable=True),
-        pa.field("ego_yaw_rate", pa.float64(), nullable=True),
-        pa.field("source", pa.string(), nullable=False),
+        *_ROW_KEY,
+        *_fields(pa.float64(), "x", "y"),
+        *_fields(pa.float64(), "ego_speed", "ego_yaw_rate", nullable=True),
+        *_fields(pa.string(), "source"),
     ]
 )
 
 FEATURES = pa.schema(
     [
         *TRACKS,
-        pa.field("vx", pa.float64(), nullable=False),
-        pa.field("vy", pa.float64(), nullable=False),
-        pa.field("ttc", pa.float64(), nullable=False),
+        *_fields(pa.float64(), "vx", "vy", "ttc"),
         # Runtime view: the same state from a past-only filter (prlp.features.causal).
-        pa.field("x_c", pa.float64(), nullable=False),
-        pa.field("y_c", pa.float64(), nullable=False),
-        pa.field("vx_c", pa.float64(), nullable=False),
-        pa.field("vy_c", pa.float64(), nullable=False),
-        pa.field("ttc_c", pa.float64(), nullable=False),
+        *_fields(pa.float64(), "x_c", "y_c", "vx_c", "vy_c", "ttc_c"),
     ]
 )
 
 RISK = pa.schema(
     [
-        pa.field("dataset", pa.string(), nullable=False),
-        pa.field("scene", pa.string(), nullable=False),
-        pa.field("track_id", pa.string(), nullable=False),
-        pa.field("frame", pa.int64(), nullable=False),
-        pa.field("t", pa.float64(), nullable=False),
-        pa.field("k", pa.int64(), nullable=False),
-        pa.field("x", pa.float64(), nullable=False),
-        pa.field("y", pa.float64(), nullable=False),
-        pa.field("vx", pa.float64(), nullable=False),
-        pa.field("vy", pa.float64(), nullable=False),
-        pa.field("ttc", pa.float64(), nullable=False),
-        pa.field("level", pa.string(), nullable=False),
-        *[
-            pa.field(f"p_{name.lower().replace(' ', '_')}", pa.float64(), nullable=False)
-            for name in LEVELS
-        ],
+        *_ROW_KEY,
+        *_fields(pa.int64(), "k"),
+        *_fields(pa.float64(), "x", "y", "vx", "vy", "ttc"),
+        *_fields(pa.string(), "level"),
+        *_fields(pa.float64(), *(f"p_{name.lower().replace(' ', '_')}" for name in LEVELS)),
     ]
 )
 

@@ -50,8 +50,9 @@ def test_threshold_is_strict():
 def test_candidate_beating_champion_is_promoted():
     d = decide(metrics(0.01, 0.05, 0.93), metrics(0.03, 0.10, 0.90), GATE, champion_version="1")
     assert d.promote and "champion 1" in d.reason
-    # per dataset: two thresholds + accuracy floor, two miss rates vs champion + accuracy
-    assert len(d.checks) == 6 * len(DATASETS)
+    # per dataset: two thresholds + accuracy floor, the same three against the best baseline,
+    # two miss rates vs champion + accuracy
+    assert len(d.checks) == 9 * len(DATASETS)
 
 
 def test_worse_than_champion_beyond_tolerance_is_rejected():
@@ -271,3 +272,47 @@ def test_dvc_lock_hashes_and_audit_id(tmp_path):
     (tmp_path / "bad.lock").write_text("just text")
     with pytest.raises(InputError, match=r"bad\.lock"):
         dvc_lock_hashes(tmp_path / "bad.lock")
+
+
+def _with_baselines(cand: dict, **baseline: dict) -> dict:
+    """``risk_metrics`` content whose baselines are replaced (cv / persistence entries)."""
+    for entry in cand.values():
+        entry["baselines"] = baseline
+    return cand
+
+
+def _gate_risk(risk: dict) -> GateMetrics:
+    return GateMetrics.from_risk_metrics(risk, clustering=naming(DATASETS))
+
+
+def test_candidate_a_baseline_beats_on_accuracy_is_rejected():
+    cv = {"accuracy": 0.95, "error": {"Dangerous": 0.04, "Alert": 0.12}}
+    risk = _with_baselines(risk_metrics(0.01, 0.05, 0.93), cv=cv, persistence=cv)
+    d = decide(_gate_risk(risk), None, GATE)
+    assert not d.promote and "accuracy >= best baseline" in d.reason
+    assert {c.name for c in d.checks if not c.passed} == {"accuracy >= best baseline"}
+
+
+def test_candidate_missing_more_dangerous_than_a_baseline_is_rejected():
+    # constant velocity misses fewer Dangerous states than the model: the model is not served
+    cv = {"accuracy": 0.80, "error": {"Dangerous": 0.004, "Alert": 0.30}}
+    persistence = {"accuracy": 0.70, "error": {"Dangerous": 0.20, "Alert": 0.30}}
+    risk = _with_baselines(risk_metrics(0.02, 0.05, 0.93), cv=cv, persistence=persistence)
+    d = decide(_gate_risk(risk), None, GATE)
+    failed = {c.name for c in d.checks if not c.passed}
+    assert not d.promote and failed == {"Dangerous miss rate <= best baseline + tolerance"}
+    check = next(c for c in d.checks if c.name.startswith("Dangerous miss rate <= best"))
+    assert check.limit == pytest.approx(0.004 + GATE.error_tolerance)
+
+
+def test_within_tolerance_of_the_best_baseline_is_promoted():
+    cv = {"accuracy": 0.93, "error": {"Dangerous": 0.018, "Alert": 0.05}}
+    risk = _with_baselines(risk_metrics(0.02, 0.05, 0.93), cv=cv, persistence=cv)
+    assert decide(_gate_risk(risk), None, GATE).promote
+
+
+@pytest.mark.parametrize("baselines", [{}, {"cv": "0.9"}, {"cv": {"accuracy": "0.9"}}])
+def test_candidate_without_baseline_numbers_is_rejected(baselines):
+    risk = _with_baselines(risk_metrics(0.01, 0.05, 0.93), **baselines)
+    d = decide(_gate_risk(risk), None, GATE)
+    assert not d.promote and "best baseline" in d.reason

@@ -131,9 +131,17 @@ def risk_metrics(dangerous: float, alert: float, accuracy: float, datasets=DATAS
                 "Dangerous": dangerous,
                 "Alert": alert,
             },
+            "baselines": WEAK_BASELINES,
         }
         for ds in datasets
     }
+
+
+WEAK_BASELINES = {
+    name: {"accuracy": 0.0, "error": {"Dangerous": 1.0, "Alert": 1.0}}
+    for name in ("cv", "persistence")
+}
+"""Baselines every candidate of :func:`risk_metrics` beats (their checks are not the subject)."""
 
 
 def write_metrics_dir(path: Path, risk: dict, naming_ok: bool = True) -> Path:

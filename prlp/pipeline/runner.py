@@ -1,7 +1,7 @@
 """The one subprocess runner of the project: git and DVC, with one error class.
 
 Every ``git`` or ``dvc`` call of the flows, the demo, the tests' harness and the benchmarks goes
-through :func:`run_command` (or its two shorthands :func:`run_git`, :func:`run_dvc`), so every
+through :func:`run_command` (or its two :class:`Tool` shorthands ``run_git``, ``run_dvc``), so every
 such call gets the same environment (:func:`dvc_env`) and fails the same way
 (:class:`CommandError`, its message ending with the tail of the command's output).
 """
@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from prlp.errors import PRLPError
@@ -20,6 +21,7 @@ from prlp.paths import REPO_ROOT
 __all__ = [
     "THREAD_VARS",
     "CommandError",
+    "Tool",
     "dvc_env",
     "run_command",
     "run_dvc",
@@ -78,74 +80,73 @@ def dvc_env(root: str | Path = REPO_ROOT, base: Mapping[str, str] | None = None)
     return env
 
 
-def run_command(
-    args: Sequence[str],
-    cwd: str | Path = REPO_ROOT,
-    *,
-    check: bool = True,
-    timeout: float | None = None,
-    env: Mapping[str, str] | None = None,
-) -> subprocess.CompletedProcess[str]:
-    """Run a command in ``cwd`` with captured text output.
+@dataclass(frozen=True)
+class Tool:
+    """The one runner: ``tool(args)`` runs ``prefix + args`` (see :data:`run_command`).
 
-    Args:
-        args: The command and its arguments.
-        cwd: Working directory (the project).
-        check: Raise :class:`CommandError` on a non-zero exit.
-        timeout: Seconds before the command is killed (then always an error).
-        env: Environment (default: :func:`dvc_env` of ``cwd``).
-
-    Returns:
-        The completed process.
-
-    Raises:
-        CommandError: The command failed (and ``check``), timed out or could not start.
+    Attributes:
+        prefix: The tool's command (``("git",)``; DVC as this interpreter's module; empty for
+            :data:`run_command`, which runs ``args`` as given).
     """
-    shown = " ".join(str(a) for a in args[:4])
-    try:
-        proc = subprocess.run(
-            [str(a) for a in args],
-            cwd=cwd,
-            env=dict(env) if env is not None else dvc_env(cwd),
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            check=False,
-        )
-    except subprocess.TimeoutExpired as exc:
-        raise CommandError(f"`{shown}` timed out after {timeout:g} s in {cwd}") from exc
-    except OSError as exc:
-        raise CommandError(f"`{shown}` could not start in {cwd}: {exc}") from exc
-    if check and proc.returncode != 0:
-        output = (proc.stdout or "") + (proc.stderr or "")
-        tail = "\n".join(output.strip().splitlines()[-_TAIL_LINES:])
-        raise CommandError(
-            f"`{shown}` failed in {cwd} (exit {proc.returncode}): {tail}", proc.returncode, output
-        )
-    return proc
+
+    prefix: tuple[str, ...] = ()
+
+    def __call__(
+        self,
+        args: Sequence[str],
+        cwd: str | Path = REPO_ROOT,
+        *,
+        check: bool = True,
+        timeout: float | None = None,
+        env: Mapping[str, str] | None = None,
+    ) -> subprocess.CompletedProcess[str]:
+        """Run ``prefix + args`` in ``cwd`` with captured text output.
+
+        Args:
+            args: The command and its arguments.
+            cwd: Working directory (the project).
+            check: Raise :class:`CommandError` on a non-zero exit.
+            timeout: Seconds before the command is killed (then always an error).
+            env: Environment (default: :func:`dvc_env` of ``cwd``).
+
+        Returns:
+            The completed process.
+
+        Raises:
+            CommandError: The command failed (and ``check``), timed out or could not start.
+        """
+        args = [*self.prefix, *args]
+        shown = " ".join(str(a) for a in args[:4])
+        try:
+            proc = subprocess.run(
+                [str(a) for a in args],
+                cwd=cwd,
+                env=dict(env) if env is not None else dvc_env(cwd),
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                check=False,
+            )
+        except subprocess.TimeoutExpired as exc:
+            raise CommandError(f"`{shown}` timed out after {timeout:g} s in {cwd}") from exc
+        except OSError as exc:
+            raise CommandError(f"`{shown}` could not start in {cwd}: {exc}") from exc
+        if check and proc.returncode != 0:
+            output = (proc.stdout or "") + (proc.stderr or "")
+            tail = "\n".join(output.strip().splitlines()[-_TAIL_LINES:])
+            raise CommandError(
+                f"`{shown}` failed in {cwd} (exit {proc.returncode}): {tail}",
+                proc.returncode,
+                output,
+            )
+        return proc
 
 
-def run_dvc(
-    args: Sequence[str],
-    cwd: str | Path = REPO_ROOT,
-    *,
-    check: bool = True,
-    timeout: float | None = None,
-    env: Mapping[str, str] | None = None,
-) -> subprocess.CompletedProcess[str]:
-    """Run ``dvc <args>`` with this interpreter's DVC; see :func:`run_command`."""
-    return run_command(
-        [sys.executable, "-m", "dvc", *args], cwd, check=check, timeout=timeout, env=env
-    )
+run_command = Tool()
+"""Run a command (``args`` as given) in ``cwd``; see :meth:`Tool.__call__`."""
 
+run_dvc = Tool((sys.executable, "-m", "dvc"))
+"""Run ``dvc <args>`` with this interpreter's DVC; see :func:`run_command`."""
 
-def run_git(
-    args: Sequence[str],
-    cwd: str | Path = REPO_ROOT,
-    *,
-    check: bool = True,
-    timeout: float | None = None,
-    env: Mapping[str, str] | None = None,
-) -> subprocess.CompletedProcess[str]:
-    """Run ``git <args>``; see :func:`run_command`."""
-    return run_command(["git", *args], cwd, check=check, timeout=timeout, env=env)
+run_git = Tool(("git",))
+"""Run ``git <args>``; see :func:`run_command`."""

@@ -9,7 +9,9 @@ Modules (import them directly; this package imports nothing heavy):
 * :mod:`prlp.registry.models`: the three registered models and their all-or-nothing
   registration.
 * :mod:`prlp.registry.gate`: the pure promotion rule (:func:`~prlp.registry.gate.decide`).
-* :mod:`prlp.registry.promotion`: aliases, the registry lock,
+* :mod:`prlp.registry.lock`: the registry mutex the gate runs under.
+* :mod:`prlp.registry.regate`: the audited re-gate (reason, who asked, records).
+* :mod:`prlp.registry.promotion`: aliases,
   :func:`~prlp.registry.promotion.register_and_gate`.
 * :mod:`prlp.registry.serving`: the one safe loader of the risk model
   (:func:`~prlp.registry.serving.load_risk_model`: promoted versions only, no pickle, no foreign

@@ -18,6 +18,10 @@ rejects the candidate with a one-sentence reason:
    (absent counts as not confirmed).
 5. **Absolute thresholds.** Dangerous miss rate ``< max_dangerous_error``, Alert miss rate
    ``< max_alert_error`` (strictly below) and accuracy ``>= min_accuracy`` (the floor).
+5b. **Against the baselines** (``baselines`` of each dataset entry: constant velocity and
+   persistence, scored on the same frames): accuracy ``>=`` the better baseline's, and each miss
+   rate ``<=`` the better baseline's ``+ error_tolerance``. The platform never serves a model that
+   a baseline beats; a candidate without baseline numbers fails these checks.
 6. **Against the champion** (when there is one): each miss rate ``<= champion +
    error_tolerance`` and accuracy ``>= champion - max_accuracy_drop`` on every dataset. The
    champion's numbers must themselves be complete and in range: a champion whose recorded
@@ -37,7 +41,7 @@ must re-evaluate the champion on the candidate's audit set (see
 
 **Re-gate** (``regate=True``): the comparison with the champion (step 6 and the audit-set rule)
 is skipped; steps 1-5 still apply. It is the documented way out when the champion's numbers were
-wrong; :func:`prlp.registry.promotion.gate_version` records who asked and why.
+wrong; :mod:`prlp.registry.regate` records who asked and why.
 
 Nothing here talks to MLflow; :mod:`prlp.registry.promotion` applies the decision.
 """
@@ -51,13 +55,14 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from prlp.config import GateParams
+from prlp.metrics import ALERT, DANGEROUS, RiskMetrics, parse_risk
 
-DANGEROUS = "Dangerous"
-ALERT = "Alert"
-RESERVED_KEYS = frozenset({"views"})
-"""Top-level keys of a metrics file that are not datasets."""
 _SLACK = 1e-12
 _NUMBERS = ("accuracy", "dangerous_error", "alert_error")
+_BASELINE_NUMBERS = ("baseline_accuracy", "baseline_dangerous_error", "baseline_alert_error")
+_RECORDED = _NUMBERS + _BASELINE_NUMBERS
+_BASELINES = ("cv", "persistence")
+"""The baselines of ``metrics/risk.json`` (constant velocity, persistence)."""
 
 
 @dataclass(frozen=True)
@@ -69,12 +74,18 @@ class DatasetMetrics:
         dangerous_error: Share of true Dangerous states predicted as another level.
         alert_error: Same for Alert.
         naming_ok: ``clustering.json[ds]["naming"]["ok"]`` (None when absent).
+        baseline_accuracy: Best accuracy of the baselines on the same frames (NaN: none).
+        baseline_dangerous_error: Lowest Dangerous miss rate of the baselines (NaN: none).
+        baseline_alert_error: Lowest Alert miss rate of the baselines (NaN: none).
     """
 
     accuracy: float
     dangerous_error: float
     alert_error: float
     naming_ok: bool | None = None
+    baseline_accuracy: float = math.nan
+    baseline_dangerous_error: float = math.nan
+    baseline_alert_error: float = math.nan
 
     def missing(self) -> list[str]:
         """Names of the numbers that are absent, not numbers, or not finite."""
@@ -109,36 +120,47 @@ class GateMetrics:
     ) -> GateMetrics:
         """Read the gate's numbers from the content of ``metrics/risk.json``.
 
+        ``risk`` is ``{dataset: {"accuracy": a, "error": {level: miss rate}, ...}}``, read by
+        :func:`prlp.metrics.parse_risk` in its lenient mode (a value that is not a JSON number
+        reads as absent, and becomes NaN: the candidate is rejected); then :meth:`from_risk`.
+        """
+        return cls.from_risk(parse_risk(risk, lenient=True), audit_id, clustering)
+
+    @classmethod
+    def from_risk(
+        cls,
+        risk: Mapping[str, RiskMetrics],
+        audit_id: str | None = None,
+        clustering: Mapping[str, Any] | None = None,
+    ) -> GateMetrics:
+        """The gate's numbers from typed risk metrics (:func:`prlp.metrics.read_risk`).
+
         Args:
-            risk: ``{dataset: {"accuracy": a, "error": {level: miss rate}, ...}}`` (runtime
-                view: the top-level keys of each entry; ``"views"`` is ignored).
+            risk: ``{dataset: RiskMetrics}`` (the runtime view; other views are ignored).
             audit_id: Identifier of the audit data the metrics were computed on.
             clustering: Content of ``metrics/clustering.json`` (for ``naming.ok``); None = no
                 naming information (the gate then refuses the candidate).
 
         Returns:
-            The gate metrics; absent or non-number values become NaN (and reject the candidate).
+            The gate metrics; absent numbers become NaN (and reject the candidate).
         """
-        out: dict[str, DatasetMetrics] = {}
-        for ds, block in risk.items():
-            if str(ds) in RESERVED_KEYS:
-                continue
-            entry: Mapping[str, Any] = block if isinstance(block, Mapping) else {}
-            raw_error = entry.get("error")
-            error: Mapping[str, Any] = raw_error if isinstance(raw_error, Mapping) else {}
-            out[str(ds)] = DatasetMetrics(
-                accuracy=_number(entry.get("accuracy")),
-                dangerous_error=_number(error.get(DANGEROUS)),
-                alert_error=_number(error.get(ALERT)),
+        out = {
+            str(ds): DatasetMetrics(
+                accuracy=_number(m.accuracy),
+                dangerous_error=_number(m.dangerous_error),
+                alert_error=_number(m.alert_error),
                 naming_ok=naming_ok(clustering, str(ds)),
+                **_best_baselines(m),
             )
+            for ds, m in risk.items()
+        }
         return cls(datasets=out, audit_id=audit_id)
 
     def to_json(self) -> str:
         """Compact JSON (used as a model-version tag); NaN is written as null."""
         body = {
             ds: {
-                **{k: (getattr(m, k) if _finite(getattr(m, k)) else None) for k in _NUMBERS},
+                **{k: (getattr(m, k) if _finite(getattr(m, k)) else None) for k in _RECORDED},
                 "naming_ok": m.naming_ok,
             }
             for ds, m in sorted(self.datasets.items())
@@ -151,7 +173,7 @@ class GateMetrics:
         raw = json.loads(text)
         datasets = {
             str(ds): DatasetMetrics(
-                **{k: _number(m.get(k)) for k in _NUMBERS},
+                **{k: _number(m.get(k)) for k in _RECORDED},
                 naming_ok=m.get("naming_ok") if isinstance(m.get("naming_ok"), bool) else None,
             )
             for ds, m in raw.get("datasets", {}).items()
@@ -313,7 +335,7 @@ def decide(
             )
     checks: list[Check] = []
     for ds, m in cand:
-        checks += _absolute_checks(ds, m, params)
+        checks += _absolute_checks(ds, m, params) + _baseline_checks(ds, m, params)
         ref = champion.datasets.get(ds) if compare and champion is not None else None
         if ref is not None:
             checks += _champion_checks(ds, m, ref, params)
@@ -361,6 +383,54 @@ def _absolute_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Che
             m.accuracy >= params.min_accuracy - _SLACK,
         ),
     ]
+
+
+def _baseline_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Check]:
+    """The candidate against the better baseline on the same frames (NaN baseline: fails)."""
+    checks = [
+        Check(
+            ds,
+            f"{name} miss rate <= best baseline + tolerance",
+            value,
+            best + params.error_tolerance,
+            _finite(best) and value <= best + params.error_tolerance + _SLACK,
+        )
+        for name, value, best in (
+            (DANGEROUS, m.dangerous_error, m.baseline_dangerous_error),
+            (ALERT, m.alert_error, m.baseline_alert_error),
+        )
+    ]
+    best = m.baseline_accuracy
+    checks.append(
+        Check(
+            ds,
+            "accuracy >= best baseline",
+            m.accuracy,
+            best,
+            _finite(best) and m.accuracy >= best - _SLACK,
+        )
+    )
+    return checks
+
+
+def _best_baselines(m: RiskMetrics) -> dict[str, float]:
+    """Best accuracy and lowest miss rates over the baselines of one dataset entry."""
+    raw = m.raw.get("baselines") if isinstance(m.raw, Mapping) else None
+    found = [raw.get(b) for b in _BASELINES] if isinstance(raw, Mapping) else []
+    entries: list[Mapping[str, Any]] = [e for e in found if isinstance(e, Mapping)]
+    errors: list[Mapping[str, Any]] = [
+        e["error"] if isinstance(e.get("error"), Mapping) else {} for e in entries
+    ]
+
+    def pick(values: list[Any], best: Any) -> float:
+        finite = [float(v) for v in values if _finite(v)]
+        return float(best(finite)) if finite else math.nan
+
+    return {
+        "baseline_accuracy": pick([e.get("accuracy") for e in entries], max),
+        "baseline_dangerous_error": pick([e.get(DANGEROUS) for e in errors], min),
+        "baseline_alert_error": pick([e.get(ALERT) for e in errors], min),
+    }
 
 
 def _champion_checks(

@@ -8,39 +8,22 @@ version stays registered and keeps ``challenger`` until a newer candidate arrive
 aliased ``champion``. Decision, reason and numbers are tags on the version and on the run, plus a
 markdown artifact ``gate/decision-v<version>.md`` on the run.
 
-**Re-gate.** When the champion's recorded numbers were wrong (for example promoted before the
-gate range-checked them, so every later candidate is rejected), an operator re-gates a version
-with a reason: ``prlp registry regate --version N --reason "..."``
-(:func:`gate_version` with ``regate_reason``). The comparison with the champion is skipped; every
-other rule still applies. Who asked (``$PRLP_USER``, else the login name, and the host), why and
-when are tags on the version (``prlp.gate.mode=regate``, ``prlp.gate.regate.*``), on its run,
-on the registered model (``prlp.gate.regate.last``) and on the champion it replaced
-(``prlp.gate.superseded_by``).
+**Re-gate** (``regate_reason``; :mod:`prlp.registry.regate`): the comparison with the champion
+is skipped, every other rule still applies, and who asked and why are recorded.
 
 **Concurrency.** An MLflow alias points at exactly one version, so there is always at most one
-champion; the danger of two retrains finishing together is a lost update (both compare with the
-old champion, the worse one writes last). The read-decide-write section therefore runs under
-:class:`RegistryLock`, a mutex *in the registry itself*: acquiring it creates the registered model
-``prlp-gate-lock``, which the store's unique name constraint lets exactly one client do, whether
-the clients are threads, processes or machines sharing the tracking server (sqlite or PostgreSQL
-behind it, or direct database URIs). A file lock would only serialize one machine, and a
-PostgreSQL advisory lock is out of reach of clients that talk HTTP to the server. The lock
-carries its owner and an expiry; a holder that crashed is taken over after ``lock_ttl_s`` (at
-once when it was a process of this host that no longer exists). As a
-fence, every decision increments ``prlp.gate.sequence`` on ``prlp-risk`` and the champion alias is
-read back after it is set: a mismatch (possible only after a stale-lock takeover race) raises.
+champion; the danger of two retrains finishing together is a lost update. The read-decide-write
+section therefore runs under :class:`prlp.registry.lock.RegistryLock`, a mutex in the registry
+itself. As a fence, every decision increments ``prlp.gate.sequence`` on ``prlp-risk`` and the
+champion alias is read back after it is set: a mismatch (possible only after a stale-lock
+takeover race) raises.
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import random
-import socket
 import tempfile
 import time
-import uuid
 from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -49,8 +32,10 @@ import pandas as pd
 
 from prlp.config import GateParams, MlflowParams, Params
 from prlp.errors import InputError, PRLPError, located
+from prlp.metrics import RiskMetrics, parse_risk, read_risk
 from prlp.registry.client import check_reachable, make_client, with_retries
 from prlp.registry.gate import GateDecision, GateMetrics, decide
+from prlp.registry.lock import RegistryLock
 from prlp.registry.models import (
     CLASSIFIER,
     MODEL_NAMES,
@@ -60,6 +45,7 @@ from prlp.registry.models import (
     log_models,
     register_bundle,
 )
+from prlp.registry.regate import check_reason, record_regate, regate_tags
 
 if TYPE_CHECKING:
     from mlflow import MlflowClient
@@ -67,127 +53,8 @@ if TYPE_CHECKING:
 
 CHAMPION = "champion"
 CHALLENGER = "challenger"
-LOCK_MODEL = "prlp-gate-lock"
 METRICS_TAG = "prlp.gate.metrics"
 SEQUENCE_TAG = "prlp.gate.sequence"
-
-
-class GateLockTimeoutError(PRLPError):
-    """Another promotion held the gate lock for longer than the timeout."""
-
-
-class RegistryLock:
-    """Cross-process, cross-machine mutex stored in the MLflow registry (see module docstring).
-
-    Args:
-        client: MLflow client.
-        params: ``lock_timeout_s`` (how long to wait), ``lock_ttl_s`` (when a lock is stale).
-        name: Registered-model name used as the lock.
-    """
-
-    def __init__(self, client: MlflowClient, params: MlflowParams, name: str = LOCK_MODEL) -> None:
-        self.client = client
-        self.params = params
-        self.name = name
-        self.token = f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
-
-    def __enter__(self) -> RegistryLock:
-        self.acquire()
-        return self
-
-    def __exit__(self, exc_type: object, *_: object) -> None:
-        if exc_type is None:
-            self.release()
-            return
-        with contextlib.suppress(Exception):  # keep the original error; the TTL frees the lock
-            self.release()
-
-    def acquire(self) -> None:
-        """Wait until this client holds the lock.
-
-        Raises:
-            GateLockTimeoutError: Still held by someone else after ``lock_timeout_s``.
-        """
-        from mlflow.exceptions import MlflowException
-
-        deadline = time.monotonic() + self.params.lock_timeout_s
-        while True:
-            expires = time.time() + self.params.lock_ttl_s
-            try:
-                with_retries(
-                    lambda e=expires: self.client.create_registered_model(
-                        self.name,
-                        tags={"owner": self.token, "expires_at": f"{e:.3f}"},
-                        description="Held while the PRLP promotion gate runs. Safe to delete "
-                        "when its expires_at (unix time) has passed.",
-                    ),
-                    "take the gate lock",
-                    self.params,
-                    self.client.tracking_uri,
-                )
-                return
-            except MlflowException as exc:
-                # A lost race shows as ALREADY_EXISTS, or as DOES_NOT_EXIST when the store's
-                # read-back after its IntegrityError finds the winner already released.
-                if exc.error_code not in ("RESOURCE_ALREADY_EXISTS", "RESOURCE_DOES_NOT_EXIST"):
-                    raise
-            holder = self._holder()
-            if holder is not None and (
-                float(holder.get("expires_at", "0")) < time.time()
-                or _dead_local_owner(holder.get("owner", ""))
-            ):
-                self._delete()  # stale: its owner died or overran the TTL
-                continue
-            if time.monotonic() > deadline:
-                owner = holder.get("owner", "?") if holder else "?"
-                raise GateLockTimeoutError(
-                    f"promotion gate lock {self.name!r} on {self.client.tracking_uri} still held "
-                    f"by {owner} after {self.params.lock_timeout_s:g} s"
-                )
-            time.sleep(0.05 + random.random() * 0.2)
-
-    def release(self) -> None:
-        """Drop the lock if this client still owns it."""
-        holder = self._holder()
-        if holder is not None and holder.get("owner") == self.token:
-            self._delete()
-
-    def _holder(self) -> dict[str, str] | None:
-        from mlflow.exceptions import MlflowException
-
-        try:
-            return dict(self.client.get_registered_model(self.name).tags)
-        except MlflowException as exc:
-            if exc.error_code == "RESOURCE_DOES_NOT_EXIST":
-                return None
-            raise
-
-    def _delete(self) -> None:
-        from mlflow.exceptions import MlflowException
-
-        try:
-            self.client.delete_registered_model(self.name)
-        except MlflowException as exc:
-            if exc.error_code != "RESOURCE_DOES_NOT_EXIST":
-                raise
-
-
-def _dead_local_owner(token: str) -> bool:
-    """Whether a lock token (``host:pid:nonce``) names a process of this host that is gone.
-
-    A retrain killed inside the gate would otherwise block the next one for ``lock_ttl_s``.
-    """
-    host, _, rest = token.partition(":")
-    pid = rest.partition(":")[0]
-    if host != socket.gethostname() or not pid.isdigit():
-        return False
-    try:
-        os.kill(int(pid), 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:  # alive, another user's
-        return False
-    return False
 
 
 def version_by_alias(client: MlflowClient, name: str, alias: str) -> ModelVersion | None:
@@ -246,8 +113,7 @@ def gate_version(
             too short, or the fence check failed; RegistryUnavailableError when the server is
             gone.
     """
-    if regate_reason is not None and len(regate_reason.strip()) < 10:
-        raise InputError("a re-gate needs a reason of at least 10 characters (--reason)")
+    check_reason(regate_reason)
 
     def retry(call: Callable[[], Any], what: str) -> Any:
         return with_retries(call, what, mlflow_params, client.tracking_uri)
@@ -297,16 +163,13 @@ def gate_version(
             )
         registered = retry(lambda: client.get_registered_model(RISK), "read the registry")
         sequence = int((registered.tags or {}).get(SEQUENCE_TAG, "0")) + 1
-        tags = {**decision.tags(), SEQUENCE_TAG: str(sequence), "prlp.gate.time": _now()}
-        tags["prlp.gate.mode"] = "gate" if regate_reason is None else "regate"
-        if regate_reason is not None:
-            tags.update(
-                {
-                    "prlp.gate.regate.reason": regate_reason.strip()[:5000],
-                    "prlp.gate.regate.by": actor(),
-                    "prlp.gate.regate.champion_before": str(champ.version) if champ else "none",
-                }
-            )
+        champ_version = str(champ.version) if champ is not None else None
+        tags = {
+            **decision.tags(),
+            SEQUENCE_TAG: str(sequence),
+            "prlp.gate.time": _now(),
+            **regate_tags(regate_reason, champ_version),
+        }
         for key, value in tags.items():
             retry(
                 lambda k=key, v=value: client.set_model_version_tag(RISK, candidate.version, k, v),
@@ -339,18 +202,14 @@ def gate_version(
             "tag registry",
         )
         if regate_reason is not None:
-            note = f"v{candidate.version} {decision.verdict} by {actor()}: {regate_reason.strip()}"
-            retry(
-                lambda: client.set_registered_model_tag(RISK, "prlp.gate.regate.last", note[:5000]),
-                "record the re-gate",
+            record_regate(
+                client,
+                retry,
+                decision,
+                regate_reason,
+                version=str(version),
+                champion_version=champ_version,
             )
-            if decision.promote and champ is not None and str(champ.version) != str(version):
-                retry(
-                    lambda: client.set_model_version_tag(
-                        RISK, str(champ.version), "prlp.gate.superseded_by", note[:5000]
-                    ),
-                    "record the re-gate on the old champion",
-                )
     _record_on_run(client, candidate, decision, tags, mlflow_params)
     return decision
 
@@ -402,7 +261,7 @@ def register_and_gate(
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
-    cand = GateMetrics.from_risk_metrics(risk, audit_id=audit_id, clustering=clustering)
+    cand = GateMetrics.from_risk(risk, audit_id=audit_id, clustering=clustering)
     logged = log_models(client, run_id, parts, mp, example)
     tags = {METRICS_TAG: cand.to_json(), "prlp.datasets": ",".join(sorted(cand.datasets))}
     for ds, m in sorted(cand.datasets.items()):
@@ -495,19 +354,12 @@ def _record_on_run(
     )
 
 
-def _risk_metrics(metrics: Mapping[str, Any] | Path) -> Mapping[str, Any]:
+def _risk_metrics(metrics: Mapping[str, Any] | Path) -> dict[str, RiskMetrics]:
+    """The candidate's risk metrics, given or read (leniently: the gate rejects bad numbers)."""
     if isinstance(metrics, Mapping):
-        return metrics
+        return parse_risk(metrics, lenient=True)
     path = Path(metrics)
-    if path.is_dir():
-        path = path / "risk.json"
-    try:
-        content = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(located(path, f"cannot read the risk metrics ({exc})")) from exc
-    if not isinstance(content, dict):
-        raise InputError(located(path, "expected one top-level key per dataset"))
-    return content
+    return read_risk(path / "risk.json" if path.is_dir() else path, lenient=True)
 
 
 def _clustering_metrics(metrics: Path) -> Mapping[str, Any] | None:
@@ -520,19 +372,6 @@ def _clustering_metrics(metrics: Path) -> Mapping[str, Any] | None:
     except (OSError, ValueError) as exc:
         raise InputError(located(path, f"cannot read the clustering metrics ({exc})")) from exc
     return content if isinstance(content, dict) else None
-
-
-def actor() -> str:
-    """Who runs this process, for audit tags: ``$PRLP_USER`` (else the login name) ``@host``."""
-    import getpass
-
-    user = os.environ.get("PRLP_USER")
-    if not user:
-        try:
-            user = getpass.getuser()
-        except (KeyError, OSError):
-            user = f"uid{os.getuid()}"
-    return f"{user}@{socket.gethostname()}"
 
 
 def _now() -> str:

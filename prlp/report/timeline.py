@@ -8,6 +8,7 @@ predicted level of every horizon k over time.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -61,15 +62,7 @@ def plot_prediction_timeline(risk: pd.DataFrame, track_id: str, out: Path) -> Pa
         )
     bx.set_ylabel("horizon k (frames)")
     bx.set_xlabel("observation time t (s)")
-    handles = [plt.Line2D([], [], marker="s", ls="", color=COLORS[n], label=n) for n in LEVELS]
-    bx.legend(handles=handles, fontsize=8, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.3))
-    fig.suptitle(f"pedestrian {track_id}: predicted risk-level sequence")
-    fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=90, metadata={"Software": None})
-    plt.close(fig)
-    return out
+    return _finish(fig, bx, f"pedestrian {track_id}: predicted risk-level sequence", out, -0.3)
 
 
 def timeline_agreement(timeline: pd.DataFrame, fps: float = 6.5) -> tuple[int, int]:
@@ -142,9 +135,19 @@ def plot_true_vs_predicted(timeline: pd.DataFrame, out: Path, fps: float = 6.5) 
     bx.set_xlabel("time (s)")
     share = f"{wrong}/{total} predictions wrong" if total else "no overlap with the truth"
     bx.set_title(f"true level and the predictions made for each time ({share})")
+    title = f"risk timeline of pedestrian {rows['track_id'].iloc[0]} (paper Fig. 13)"
+    return _finish(fig, bx, title, out, -0.18)
+
+
+def _finish(fig: Any, legend_ax: Any, title: str, out: Path, legend_y: float) -> Path:
+    """Level legend under ``legend_ax``, title, then write the PNG atomically and close."""
+    import matplotlib.pyplot as plt
+
     handles = [plt.Line2D([], [], marker="s", ls="", color=COLORS[n], label=n) for n in LEVELS]
-    bx.legend(handles=handles, fontsize=8, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.18))
-    fig.suptitle(f"risk timeline of pedestrian {rows['track_id'].iloc[0]} (paper Fig. 13)")
+    legend_ax.legend(
+        handles=handles, fontsize=8, ncol=4, loc="upper center", bbox_to_anchor=(0.5, legend_y)
+    )
+    fig.suptitle(title)
     fig.tight_layout()
     out = Path(out)
     with atomic_path(out) as tmp:

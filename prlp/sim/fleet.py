@@ -19,19 +19,13 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from prlp.errors import InputError
 from prlp.sim.agents import simulate
 from prlp.sim.scenes import BUILDERS, KINDS, MANEUVERS
-from prlp.sim.world import DT, Box, World, _add_clutter
+from prlp.sim.world import DT, Box, World, add_clutter, check_request
 
 
 def _simulate(kind: str, seed: int, duration_s: float, maneuver: str | None):
-    if kind not in BUILDERS:
-        raise InputError(f"unknown scene kind {kind!r}; expected one of {', '.join(KINDS)}")
-    if maneuver is not None and maneuver not in MANEUVERS:
-        raise InputError(f"unknown maneuver {maneuver!r}; expected one of {', '.join(MANEUVERS)}")
-    if duration_s <= 0:
-        raise InputError(f"scene duration must be positive (got {duration_s})")
+    check_request(("scene kind", kind, KINDS), maneuver, MANEUVERS, duration_s, duration_of="scene")
     rng = np.random.default_rng(seed)
     ego_plan, plans, layout = BUILDERS[kind](rng, duration_s, maneuver)
     t, ego, peds = simulate(ego_plan, plans, duration_s + 0.2, rng)
@@ -85,7 +79,7 @@ def scene_world(kind: str, seed: int, duration_s: float, maneuver: str | None = 
         name=f"{kind}_{seed}",
     )
     world.boxes.extend(_blocks(kind, layout["x_j"]))
-    _add_clutter(world, rng)
+    add_clutter(world, rng)
     return world
 
 

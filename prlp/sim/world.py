@@ -26,6 +26,7 @@ seed. Everything random comes from ``numpy.random.default_rng(seed)``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,6 +41,28 @@ MANEUVERS = ("straight", "right_turn")
 LANE_Y = -1.75  # ego lane centre (m)
 TURN_RADIUS = 9.0  # right-turn radius (m)
 FRONT_OVERHANG = 3.7  # rear axle to front bumper (m)
+
+
+def check_request(
+    kind: tuple[str, str, Sequence[str]],
+    maneuver: str | None,
+    maneuvers: Sequence[str],
+    duration_s: float,
+    *,
+    duration_of: str,
+) -> None:
+    """Refuse an unknown scene kind or maneuver, or a non-positive duration (:class:`InputError`).
+
+    ``kind`` is ``(what, name, allowed names)``, e.g. ``("scenario", "crossing", SCENARIOS)``;
+    ``duration_of`` names what lasts ``duration_s`` (``drive``, ``scene``) in the message.
+    """
+    what, name, names = kind
+    if name not in names:
+        raise InputError(f"unknown {what} {name!r}; expected one of {', '.join(names)}")
+    if maneuver is not None and maneuver not in maneuvers:
+        raise InputError(f"unknown maneuver {maneuver!r}; expected one of {', '.join(maneuvers)}")
+    if duration_s <= 0:
+        raise InputError(f"{duration_of} duration must be positive (got {duration_s})")
 
 
 @dataclass
@@ -171,12 +194,9 @@ def scenario_world(
         from prlp.sim.fleet import scene_world
 
         return scene_world(scenario, seed, duration_s, maneuver)
-    if scenario not in SCENARIOS:
-        raise InputError(f"unknown scenario {scenario!r}; expected one of {', '.join(SCENARIOS)}")
-    if maneuver is not None and maneuver not in MANEUVERS:
-        raise InputError(f"unknown maneuver {maneuver!r}; expected one of {', '.join(MANEUVERS)}")
-    if duration_s <= 0:
-        raise InputError(f"drive duration must be positive (got {duration_s})")
+    check_request(
+        ("scenario", scenario, SCENARIOS), maneuver, MANEUVERS, duration_s, duration_of="drive"
+    )
     rng = np.random.default_rng(seed)
     if scenario == "mixed":
         scenario = str(rng.choice(SCENARIOS[:3]))
@@ -262,7 +282,7 @@ def scenario_world(
         name=f"{scenario}_{maneuver}",
     )
     world.boxes.extend(_buildings(x_turn, maneuver))
-    _add_clutter(world, rng)
+    add_clutter(world, rng)
     return world
 
 
@@ -279,7 +299,7 @@ def _buildings(x_turn: float, maneuver: str) -> list[Box]:
     return blocks
 
 
-def _add_clutter(world: World, rng: np.random.Generator, spacing: float = 18.0) -> None:
+def add_clutter(world: World, rng: np.random.Generator, spacing: float = 18.0) -> None:
     """Poles and parked cars along the ego path, kept clear of the ego, pedestrians, buildings.
 
     Poles stand 7.0–7.8 m left / 4.0–4.8 m right of the ego lane centre (the sidewalk edges),
@@ -410,5 +430,5 @@ def tracks_world(
         ped_ids=ids,
         name=str(scene),
     )
-    _add_clutter(world, rng)
+    add_clutter(world, rng)
     return world

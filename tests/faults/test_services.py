@@ -297,7 +297,7 @@ def test_gate_lock_left_by_a_killed_local_process_is_taken_over_at_once(
 ):
     """A retrain SIGKILLed inside the gate must not block the next one for ``lock_ttl_s``."""
     from prlp.registry.client import make_client
-    from prlp.registry.promotion import LOCK_MODEL, GateLockTimeoutError, RegistryLock
+    from prlp.registry.lock import LOCK_MODEL, GateLockTimeoutError, RegistryLock
 
     monkeypatch.setenv("PRLP_HOME", str(tmp_path / "home"))
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
