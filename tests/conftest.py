@@ -32,6 +32,25 @@ def shared_data() -> Path:
     return path
 
 
+@pytest.fixture(scope="session")
+def prefect_harness(tmp_path_factory: pytest.TempPathFactory):
+    """One ephemeral Prefect API server for every in-process flow of the session.
+
+    Its own ``PREFECT_HOME`` (cached results persist there across sessions) and
+    ``prefect_test_harness(server_startup_timeout=60)``; a server start costs 8-18 s, so the
+    flow tests (``tests/test_flows.py``) and the fault tests share this one.
+    """
+    from prefect.settings import PREFECT_HOME, temporary_settings
+    from prefect.testing.utilities import prefect_test_harness
+
+    home = tmp_path_factory.mktemp("prefect-home")
+    with (
+        temporary_settings(updates={PREFECT_HOME: str(home)}),
+        prefect_test_harness(server_startup_timeout=60),
+    ):
+        yield
+
+
 def shared_subdir(shared: Path, name: str) -> Path:
     """A dataset folder under the shared data, skipping the test when it is missing."""
     path = shared / name

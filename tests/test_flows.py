@@ -1,4 +1,4 @@
-"""The Prefect flows on synthetic bags, under one Prefect test harness for the whole module.
+"""The Prefect flows on synthetic bags, under the session's one Prefect test harness.
 
 Bags are written once per session with :func:`prlp.sim.drive.write_drive` (LiDAR only, short
 drives) plus one truncated copy that must be quarantined.
@@ -23,16 +23,9 @@ GOOD = (("crossing", 1), ("yielding", 2), ("mixed", 3))
 
 
 @pytest.fixture(scope="module")
-def harness(tmp_path_factory: pytest.TempPathFactory):
-    from prefect.settings import PREFECT_HOME, temporary_settings
-    from prefect.testing.utilities import prefect_test_harness
-
-    home = tmp_path_factory.mktemp("prefect-home")
-    with (
-        temporary_settings(updates={PREFECT_HOME: str(home)}),
-        prefect_test_harness(server_startup_timeout=60),
-    ):
-        yield
+def harness(prefect_harness):
+    """The session's Prefect test harness (``tests/conftest.py``), shared with the fault tests."""
+    return prefect_harness
 
 
 @pytest.fixture(scope="session")

@@ -1,8 +1,7 @@
-"""Fixtures of the fault suite: the bad-bag corpus (built once a session) and one Prefect harness.
+"""Fixtures of the fault suite: the bad-bag corpus (built once a session), a saved predictor.
 
-The harness follows ``tests/test_flows.py``: its own ``PREFECT_HOME`` and
-``prefect_test_harness(server_startup_timeout=60)``, but session-scoped so every fault test that
-runs a flow shares one ephemeral API server.
+Fault tests that run a flow use ``prefect_harness`` of ``tests/conftest.py``: one ephemeral
+Prefect API server for the session, shared with ``tests/test_flows.py``.
 """
 
 from __future__ import annotations
@@ -32,19 +31,6 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> Corpus:
     root = tmp_path_factory.mktemp("corpus")
     bases = base_bags(root / "base")
     return Corpus(bases, sensors_file(root / "sensors.yaml"), build_corpus(root / "bad", bases))
-
-
-@pytest.fixture(scope="session")
-def prefect_harness(tmp_path_factory: pytest.TempPathFactory):
-    from prefect.settings import PREFECT_HOME, temporary_settings
-    from prefect.testing.utilities import prefect_test_harness
-
-    home = tmp_path_factory.mktemp("prefect-home")
-    with (
-        temporary_settings(updates={PREFECT_HOME: str(home)}),
-        prefect_test_harness(server_startup_timeout=60),
-    ):
-        yield
 
 
 @pytest.fixture(scope="session")

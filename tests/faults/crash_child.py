@@ -4,6 +4,17 @@ Usage::
 
     python crash_child.py ingest PROJECT_DIR
     python crash_child.py register TRACKING_URI PREDICTOR_DIR METRICS_DIR
+    python crash_child.py serve KIND SOCKET_FD
+
+``serve`` is a fork server (what :func:`faults.test_crash.run_child` uses): it imports, once,
+every module a job of ``KIND`` needs (:data:`WARM`; an import of mlflow, skops and scikit-learn
+costs 10-30 s a process on a loaded 2-core machine), then for each request received on the
+``SOCK_SEQPACKET`` socket ``SOCKET_FD`` (a JSON ``{"args", "env"}`` plus the stdout and stderr
+file descriptors) forks a fresh child that takes that environment and runs the job exactly as
+the plain command does (kill point, ``READY``, exit code), and answers ``{"pid"}`` then
+``{"code"}`` (the child's exit code, negative for a signal). Nothing has run in the server
+before a fork but imports, in one thread (checked), so every child starts from the state a new
+process has after its imports.
 
 ``PRLP_FAULT_KILL="<module>:<attribute>:<n>"`` wraps that function so the process kills itself
 with SIGKILL on its n-th call (before the call runs): a crash at a precise point, with no
@@ -21,8 +32,36 @@ import importlib
 import json
 import os
 import signal
+import socket
 import sys
+import threading
+import traceback
 from pathlib import Path
+
+WARM = {
+    "ingest": (
+        "flows.ingest",
+        "prlp.bags.ingest",
+        "prlp.bags.sensors",
+        "prlp.bags.reader",
+        "prefect.context",
+        "prefect.client.orchestration",
+    ),
+    "register": (
+        "mlflow",
+        "mlflow.artifacts",
+        "mlflow.pyfunc",
+        "mlflow.store.tracking.sqlalchemy_store",
+        "mlflow.store.model_registry.sqlalchemy_store",
+        "skops.io",
+        "prlp.registry.promotion",
+        "prlp.registry.tracking",
+        "prlp.registry.pyfunc",
+        "prlp.risk.classifier",
+        "prlp.features.causal",
+    ),
+}
+"""Modules the fork server imports before its first fork, by job kind."""
 
 
 def _die() -> None:
@@ -93,5 +132,53 @@ def main(argv: list[str]) -> int:
     return 0
 
 
+def serve(kind: str, fd: int) -> int:
+    """Fork server loop (see the module docstring); returns the exit code of this process.
+
+    In a forked child the loop returns the job's exit code, so the child leaves through the
+    normal interpreter exit (atexit handlers and all) like a plain ``crash_child.py`` process.
+    """
+    for name in WARM[kind]:
+        try:
+            importlib.import_module(name)
+        except ModuleNotFoundError as exc:  # a renamed module: the child imports what it needs
+            if exc.name != name:
+                raise
+    if threading.active_count() != 1:  # a fork would copy a half-held lock of another thread
+        raise RuntimeError(f"fork server has threads after imports: {threading.enumerate()}")
+    sock = socket.socket(fileno=fd)
+    sock.send(b'{"serving": true}')
+    while True:
+        message, fds, _, _ = socket.recv_fds(sock, 1 << 20, 2)
+        if not message:  # the test closed its end
+            return 0
+        request = json.loads(message)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:
+            sock.close()
+            os.dup2(fds[0], 1)
+            os.dup2(fds[1], 2)
+            for extra in fds:
+                os.close(extra)
+            os.environ.clear()
+            os.environ.update(request["env"])
+            try:
+                return main(request["args"])
+            except SystemExit as exc:
+                return exc.code if isinstance(exc.code, int) else 1
+            except BaseException:
+                traceback.print_exc()
+                return 1
+        for extra in fds:
+            os.close(extra)
+        sock.send(json.dumps({"pid": pid}).encode())
+        _, status = os.waitpid(pid, 0)
+        sock.send(json.dumps({"code": os.waitstatus_to_exitcode(status)}).encode())
+
+
 if __name__ == "__main__":
+    if sys.argv[1] == "serve":
+        sys.exit(serve(sys.argv[2], int(sys.argv[3])))
     sys.exit(main(sys.argv[1:]))

@@ -13,8 +13,10 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -44,36 +46,95 @@ def child_env(**extra: str) -> dict[str, str]:
     return env
 
 
-def run_child(args: list[str], env: dict[str, str], kill_after_s: float | None = None) -> dict:
-    """Run the child; with ``kill_after_s``, SIGKILL it that long after it printed READY."""
-    proc = subprocess.Popen(
-        [sys.executable, str(CHILD), *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        cwd=REPO,
-    )
-    assert proc.stdout is not None
-    line = proc.stdout.readline()
-    started = time.monotonic()
-    killed_by_us = False
-    if line.strip() == "READY" and kill_after_s is not None:
-        try:
-            proc.wait(timeout=kill_after_s)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGKILL)
-            killed_by_us = True
-    out, err = proc.communicate(timeout=300)
-    return {
-        "ready": line.strip() == "READY",
-        "code": proc.returncode,
-        "killed": proc.returncode == -signal.SIGKILL,
-        "killed_by_us": killed_by_us,
-        "seconds": time.monotonic() - started,
-        "stdout": out,
-        "stderr": err[-3000:],
-    }
+class ForkServer:
+    """``crash_child.py serve KIND``: one process that imports once and forks a child per job.
+
+    A plain child spends most of its life importing (mlflow, skops, scikit-learn, torch: 10-30 s
+    a process on a loaded 2-core machine) before it reaches the first kill point; forked from a
+    server that has done only those imports, each child is still a separate process that is
+    SIGKILLed for real, in a few seconds. ``env`` is the environment of the server and the base
+    of every child's (settings read at import time, e.g. Prefect's, must be right already).
+    """
+
+    def __init__(self, kind: str, env: dict[str, str], log: Path) -> None:
+        self.env = env
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.sock = ours
+        self.log = log
+        with log.open("wb") as out:
+            self.proc = subprocess.Popen(
+                [sys.executable, str(CHILD), "serve", kind, str(theirs.fileno())],
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                env=env,
+                cwd=REPO,
+                pass_fds=[theirs.fileno()],
+            )
+        theirs.close()
+        self.sock.settimeout(600)
+        assert self._receive() == {"serving": True}
+
+    def _receive(self) -> dict:
+        message = self.sock.recv(1 << 16)
+        if not message:
+            raise RuntimeError(f"fork server exited: {self.log.read_text()[-3000:]}")
+        return json.loads(message)
+
+    def close(self) -> None:
+        """Stop the server (it holds no state worth an orderly exit: only imports)."""
+        self.sock.close()
+        self.proc.kill()
+        self.proc.wait()
+
+    def __enter__(self) -> ForkServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def run(self, args: list[str], extra: dict[str, str], kill_after_s: float | None) -> dict:
+        """Run one job in a forked child (environment ``env`` + ``extra``); see run_child."""
+        read_end, write_end = os.pipe()
+        with tempfile.TemporaryFile() as err, os.fdopen(read_end, "r") as stdout:
+            request = json.dumps({"args": args, "env": {**self.env, **extra}}).encode()
+            socket.send_fds(self.sock, [request], [write_end, err.fileno()])
+            os.close(write_end)
+            pid = self._receive()["pid"]
+            line = stdout.readline()
+            started = time.monotonic()
+            killed_by_us = False
+            answer = None
+            if line.strip() == "READY" and kill_after_s is not None:
+                self.sock.settimeout(kill_after_s)
+                try:
+                    answer = self._receive()
+                except TimeoutError:
+                    os.kill(pid, signal.SIGKILL)  # not reaped yet: no answer sent
+                    killed_by_us = True
+                self.sock.settimeout(600)
+            if answer is None:
+                answer = self._receive()
+            out = stdout.read()
+            err.seek(0)
+            stderr = err.read().decode(errors="replace")
+        code = answer["code"]
+        return {
+            "ready": line.strip() == "READY",
+            "code": code,
+            "killed": code == -signal.SIGKILL,
+            "killed_by_us": killed_by_us,
+            "seconds": time.monotonic() - started,
+            "stdout": out,
+            "stderr": stderr[-3000:],
+        }
+
+
+def run_child(
+    server: ForkServer, args: list[str], extra: dict[str, str], kill_after_s: float | None = None
+) -> dict:
+    """Run a child job; with ``kill_after_s``, SIGKILL it that long after it printed READY."""
+    return server.run(args, extra, kill_after_s)
 
 
 def assert_no_partial_parquet(root: Path) -> list[Path]:
@@ -169,39 +230,57 @@ INGEST_KILLS = (
 CORE_INGEST = (INGEST_KILLS[1], INGEST_KILLS[5])
 
 
+@pytest.fixture(scope="module")
+def ingest_server(prefect_harness, tmp_path_factory):
+    """The fork server of the ingest children, on the session's Prefect API."""
+    from prefect.settings import PREFECT_API_URL
+
+    env = child_env(PREFECT_API_URL=str(PREFECT_API_URL.value()))
+    with ForkServer("ingest", env, tmp_path_factory.mktemp("fork-ingest") / "server.log") as s:
+        yield s
+
+
+@pytest.fixture(scope="module")
+def ingest_reference(ingest_server, crash_bags, tmp_path_factory):
+    """The uninterrupted ingest (a child, as the killed ones): its duration and its outputs."""
+    clean = _project(tmp_path_factory.mktemp("clean"), crash_bags)
+    reference = run_child(ingest_server, ["ingest", str(clean)], {})
+    assert reference["code"] == 0, reference["stderr"]
+    expected = _state(clean)
+    assert {n for n, _ in expected["folders"]["raw"]} >= {"a.bag", "b.mcap"}
+    return reference["seconds"], expected
+
+
 def test_ingest_killed_at_core_points_reruns_to_the_uninterrupted_result(
-    prefect_harness, crash_bags, tmp_path
+    ingest_server, ingest_reference, crash_bags, tmp_path
 ):
-    _ingest_kills(crash_bags, tmp_path, CORE_INGEST, n_random=1, key="ingest_crash_core")
+    _ingest_kills(
+        ingest_server, ingest_reference, crash_bags, tmp_path, CORE_INGEST, 1, "ingest_crash_core"
+    )
 
 
 @pytest.mark.slow
 def test_ingest_killed_anywhere_reruns_to_the_uninterrupted_result(
-    prefect_harness, crash_bags, tmp_path
+    ingest_server, ingest_reference, crash_bags, tmp_path
 ):
-    _ingest_kills(crash_bags, tmp_path, INGEST_KILLS, n_random=2, key="ingest_crash")
+    _ingest_kills(
+        ingest_server, ingest_reference, crash_bags, tmp_path, INGEST_KILLS, 2, "ingest_crash"
+    )
 
 
-def _ingest_kills(crash_bags, tmp_path, kills, n_random: int, key: str) -> None:
-    from prefect.settings import PREFECT_API_URL
-
+def _ingest_kills(server, reference, crash_bags, tmp_path, kills, n_random: int, key: str) -> None:
     from flows.ingest import ingest
 
-    env = child_env(PREFECT_API_URL=str(PREFECT_API_URL.value()))
-    clean = _project(tmp_path / "clean", crash_bags)
-    reference = run_child(["ingest", str(clean)], env)
-    assert reference["code"] == 0, reference["stderr"]
-    expected = _state(clean)
-    assert {n for n, _ in expected["folders"]["raw"]} >= {"a.bag", "b.mcap"}
+    reference_s, expected = reference
     rng = np.random.default_rng(SEED)
-    random_points = [float(x) for x in rng.uniform(0.1, 0.9, n_random) * reference["seconds"]]
+    random_points = [float(x) for x in rng.uniform(0.1, 0.9, n_random) * reference_s]
     points = [(spec, why, None) for spec, why in kills]
     points += [(None, f"random at {s:.2f} s", s) for s in random_points]
     results = []
     for i, (spec, why, delay) in enumerate(points):
         root = _project(tmp_path / f"kill{i}", crash_bags)
         extra = {"PRLP_FAULT_KILL": spec} if spec else {}
-        crashed = run_child(["ingest", str(root)], {**env, **extra}, kill_after_s=delay)
+        crashed = run_child(server, ["ingest", str(root)], extra, kill_after_s=delay)
         interrupted = crashed["killed"]
         if spec:
             assert interrupted, (why, crashed["code"], crashed["stderr"])
@@ -270,7 +349,7 @@ REGISTER_KILLS = (
     ("mlflow:MlflowClient.create_logged_model:2", "while logging the 2nd model"),
     ("mlflow:MlflowClient.create_model_version:2", "between the versions of one bundle"),
     ("mlflow:MlflowClient.set_model_version_tag:1", "before the bundle is marked registered"),
-    ("prlp.registry.promotion:RegistryLock.acquire:1", "before the gate"),
+    ("prlp.registry.lock:RegistryLock.acquire:1", "before the gate"),
     ("mlflow:MlflowClient.set_registered_model_alias:2", "between challenger/champion aliases"),
 )
 
@@ -282,27 +361,39 @@ MID_PROMOTION = (
 CORE_REGISTER = (REGISTER_KILLS[1],)
 
 
+@pytest.fixture(scope="module")
+def register_server(tmp_path_factory):
+    """The fork server of the registration children (each request names its store and home)."""
+    log = tmp_path_factory.mktemp("fork-register") / "server.log"
+    with ForkServer("register", child_env(), log) as server:
+        yield server
+
+
 def test_registration_killed_at_core_points_leaves_no_half_model_nor_new_champion(
-    registry_setup, tmp_path
+    register_server, registry_setup, tmp_path
 ):
-    _register_kills(registry_setup, tmp_path, CORE_REGISTER, 0, "registration_crash_core")
+    _register_kills(
+        register_server, registry_setup, tmp_path, CORE_REGISTER, 0, "registration_crash_core"
+    )
 
 
 @pytest.mark.slow
 def test_registration_killed_anywhere_never_leaves_a_half_model_or_a_new_champion(
-    registry_setup, tmp_path
+    register_server, registry_setup, tmp_path
 ):
-    _register_kills(registry_setup, tmp_path, REGISTER_KILLS, 2, "registration_crash")
+    _register_kills(
+        register_server, registry_setup, tmp_path, REGISTER_KILLS, 2, "registration_crash"
+    )
 
 
-def _register_kills(registry_setup, tmp_path, kills, n_random: int, key: str) -> None:
+def _register_kills(server, registry_setup, tmp_path, kills, n_random: int, key: str) -> None:
     from prlp.config import MlflowParams, Params
     from prlp.registry.promotion import register_and_gate
     from prlp.registry.tracking import log_retrain
 
     _, predictor, good, better, worse = registry_setup
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
-    env = child_env(PRLP_HOME=str(tmp_path / "home"), MLFLOW_TRACKING_URI=uri)
+    env = {"PRLP_HOME": str(tmp_path / "home"), "MLFLOW_TRACKING_URI": uri}
     os.environ["PRLP_HOME"] = str(tmp_path / "home")
     params = Params(mlflow=MlflowParams(tracking_uri=uri, retries=1, backoff_s=0.1))
     old_uri = os.environ.pop("MLFLOW_TRACKING_URI", None)
@@ -312,7 +403,7 @@ def _register_kills(registry_setup, tmp_path, kills, n_random: int, key: str) ->
         )
         assert first.promote and str(first.version) == "1"
         if n_random:  # the uninterrupted run times the random kills: same process as they
-            reference = run_child(["register", uri, str(predictor), str(worse)], env)
+            reference = run_child(server, ["register", uri, str(predictor), str(worse)], env)
             assert reference["code"] == 0, reference["stderr"]
             answer = json.loads(reference["stdout"].splitlines()[-1])
             answer = (str(answer["version"]), answer["promote"])
@@ -333,7 +424,7 @@ def _register_kills(registry_setup, tmp_path, kills, n_random: int, key: str) ->
         for spec, why, delay, metrics in points:
             extra = {"PRLP_FAULT_KILL": spec} if spec else {}
             crashed = run_child(
-                ["register", uri, str(predictor), str(metrics)], {**env, **extra}, delay
+                server, ["register", uri, str(predictor), str(metrics)], {**env, **extra}, delay
             )
             if spec:
                 assert crashed["killed"], (why, crashed["code"], crashed["stderr"])
