@@ -207,7 +207,7 @@ def segment(
         ceiling_slope=ceiling,
     )
     clusters = _with_occlusion(
-        clusters, labels[sub], sub_xy, np.column_stack([ox[::2], oy[::2]]), sensor3, spacing
+        clusters, labels[sub], sub_xy, (ox, oy), sensor3, spacing, params.ped_min_width_m
     )
     candidates, partial = decide(clusters, params, max_range)
     return LidarScan(
@@ -229,25 +229,34 @@ def _with_occlusion(
     clusters: Clusters,
     point_labels: np.ndarray,
     point_xy: np.ndarray,
-    obstacle_xy: np.ndarray,
+    obstacle: tuple[np.ndarray, np.ndarray],
     sensor: np.ndarray,
     spacing: float,
+    min_width: float,
 ) -> Clusters:
     """The clusters with their ``occluded`` column (:func:`occluded_sides`).
 
-    ``obstacle_xy`` may be every second obstacle return: a surface that hides a body holds
-    many returns, and half of them map it as well (at half the cost).
+    Only clusters narrower than ``min_width`` are tested: the decision reads ``occluded`` only
+    to excuse a body narrower than a whole one (:func:`decide`), so wider clusters keep 0 and a
+    scan without narrow clusters skips the range image. Every second obstacle return of
+    ``obstacle`` (x, y) maps the occluders: a surface that hides a body holds many returns, and
+    half of them map it as well (at half the cost).
     """
     if len(clusters) == 0:
         return clusters
-    row_of = np.full(int(max(point_labels.max(initial=0), clusters.ids.max())) + 1, -1)
-    row_of[clusters.ids] = np.arange(len(clusters))
-    rows = row_of[point_labels]
-    on = rows >= 0
-    bin_rad = spacing if np.isfinite(spacing) and spacing > 0 else float(np.radians(0.2))
-    occ = occluded_sides(
-        obstacle_xy, point_xy[on], rows[on], len(clusters), sensor[:2], bin_rad=bin_rad
-    )
+    narrow = np.flatnonzero(clusters.columns["width"] < min_width)
+    occ = np.zeros(len(clusters))
+    if len(narrow):
+        row_of = np.full(int(max(point_labels.max(initial=0), clusters.ids.max())) + 1, -1)
+        row_of[clusters.ids[narrow]] = np.arange(len(narrow))
+        rows = row_of[point_labels]
+        on = rows >= 0
+        bin_rad = spacing if np.isfinite(spacing) and spacing > 0 else float(np.radians(0.2))
+        ox, oy = obstacle
+        occ[narrow] = occluded_sides(
+            np.column_stack([ox[::2], oy[::2]]), point_xy[on], rows[on], len(narrow),
+            sensor[:2], bin_rad=bin_rad,
+        )  # fmt: skip
     return replace(clusters, columns={**clusters.columns, "occluded": occ})
 
 
