@@ -10,14 +10,9 @@ from threadpoolctl import threadpool_limits
 
 from prlp.config import ClassifierParams, ClusteringParams, Params
 from prlp.errors import InputError
-from prlp.risk.evaluation import (
-    bootstrap_difference,
-    bootstrap_rates,
-    evaluate_risk,
-    lead_times,
-    score,
-)
+from prlp.risk.evaluation import evaluate_risk
 from prlp.risk.levels import discover_levels
+from prlp.risk.scores import bootstrap_difference, bootstrap_rates, lead_times, score
 from prlp.risk.synthetic import crossing_features
 
 D, A, J, IS = "Dangerous", "Alert", "Jointly Safe", "Independently Safe"

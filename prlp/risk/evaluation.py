@@ -28,11 +28,8 @@ another, the paper's target-class error), level-change accuracy (true level at `
 from the level at ``t``) pooled and per horizon with bootstrap confidence intervals over scenes
 (and the paired model − cv difference), recall of transitions into Dangerous and Alert, the
 warning lead time of Dangerous onsets, and per-fold values with mean and spread.
-
-**Warning lead time**: for every true Dangerous onset (a frame labelled Dangerous whose previous
-frame in the segment is not), the largest ``L`` in ``1..t_pred`` such that the prediction made
-``L`` frames before the onset says Dangerous for the onset frame; 0 when no earlier prediction
-does (the onset was not warned of).
+The scores themselves, and the definition of the warning lead time, are in
+:mod:`prlp.risk.scores`.
 """
 
 from __future__ import annotations
@@ -45,152 +42,21 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from prlp import LEVELS
 from prlp.config import Params
 from prlp.errors import InputError, located
 from prlp.risk.naming import STATE_COLUMNS
+from prlp.risk.scores import (
+    RISKY,
+    bootstrap_difference,
+    bootstrap_rates,
+    lead_summary,
+    lead_times,
+    score,
+)
 from prlp.risk.training import fit_classifier
 
-RISKY = ("Dangerous", "Alert")
 PREDICTORS = ("model", "cv", "persistence")
 VIEWS = ("runtime", "paper")
-
-
-def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, Any]:
-    """Accuracy, balanced accuracy, macro-F1, confusion, miss rates, change and transition scores.
-
-    Args:
-        true: True future levels (m,).
-        pred: Predicted levels (m,).
-        current: True level of the observed state each prediction starts from (m,).
-
-    Returns:
-        ``{"accuracy", "balanced_accuracy", "macro_f1", "labels", "confusion", "error",
-        "change_accuracy", "transition_recall", "n", "n_change"}``.
-    """
-    index = {name: i for i, name in enumerate(LEVELS)}
-    true, pred, current = (np.asarray(a).astype(str) for a in (true, pred, current))
-    t = np.array([index[v] for v in true], dtype=np.int64)
-    p = np.array([index[v] for v in pred], dtype=np.int64)
-    confusion = np.zeros((len(LEVELS), len(LEVELS)), dtype=np.int64)
-    np.add.at(confusion, (t, p), 1)
-    support, predicted = confusion.sum(axis=1), confusion.sum(axis=0)
-    hit = np.diag(confusion)
-    error = {level: float(1 - hit[i] / support[i]) for i, level in enumerate(LEVELS) if support[i]}
-    recall = [hit[i] / support[i] for i in range(len(LEVELS)) if support[i]]
-    f1 = [
-        2 * hit[i] / (support[i] + predicted[i])
-        for i in range(len(LEVELS))
-        if support[i] + predicted[i]
-    ]
-    change = true != current
-    transition = {}
-    for level in RISKY:
-        into = change & (true == level)
-        transition[level] = float(np.mean(pred[into] == level)) if into.any() else None
-    return {
-        "accuracy": float(np.mean(t == p)) if len(t) else float("nan"),
-        "balanced_accuracy": float(np.mean(recall)) if recall else float("nan"),
-        "macro_f1": float(np.mean(f1)) if f1 else float("nan"),
-        "labels": list(LEVELS),
-        "confusion": confusion.tolist(),
-        "error": error,
-        "change_accuracy": float(np.mean(true[change] == pred[change])) if change.any() else None,
-        "transition_recall": transition,
-        "n": len(t),
-        "n_change": int(change.sum()),
-    }
-
-
-def bootstrap_rates(
-    correct: np.ndarray, total: np.ndarray, n_boot: int, seed: int
-) -> tuple[float | None, list[float | None]]:
-    """A rate ``Σ correct / Σ total`` over groups and its 95 % bootstrap interval over groups.
-
-    Args:
-        correct: Per group (scene) count of correct predictions (G,).
-        total: Per group count of predictions (G,).
-        n_boot: Bootstrap resamples of the groups (with replacement).
-        seed: Seed.
-
-    Returns:
-        The pooled rate and ``[low, high]`` (None when there is nothing to score).
-    """
-    correct, total = np.asarray(correct, float), np.asarray(total, float)
-    if total.sum() == 0:
-        return None, [None, None]
-    rng = np.random.default_rng(seed)
-    g = len(total)
-    weights = rng.multinomial(g, np.full(g, 1.0 / g), size=n_boot).astype(float)
-    num, den = weights @ correct, weights @ total
-    rates = num[den > 0] / den[den > 0]
-    lo, hi = np.percentile(rates, [2.5, 97.5]) if len(rates) else (np.nan, np.nan)
-    return float(correct.sum() / total.sum()), [float(lo), float(hi)]
-
-
-def bootstrap_difference(
-    correct_a: np.ndarray, correct_b: np.ndarray, total: np.ndarray, n_boot: int, seed: int
-) -> tuple[float | None, list[float | None]]:
-    """Paired difference of two rates on the same pairs, with a bootstrap interval over groups."""
-    total = np.asarray(total, float)
-    if total.sum() == 0:
-        return None, [None, None]
-    a, b = np.asarray(correct_a, float), np.asarray(correct_b, float)
-    rng = np.random.default_rng(seed)
-    g = len(total)
-    weights = rng.multinomial(g, np.full(g, 1.0 / g), size=n_boot).astype(float)
-    den = weights @ total
-    ok = den > 0
-    diff = (weights @ a)[ok] / den[ok] - (weights @ b)[ok] / den[ok]
-    lo, hi = np.percentile(diff, [2.5, 97.5])
-    return float((a.sum() - b.sum()) / total.sum()), [float(lo), float(hi)]
-
-
-def lead_times(
-    origin: np.ndarray, target: np.ndarray, row_levels: np.ndarray, predicted: np.ndarray
-) -> np.ndarray:
-    """Warning lead time (frames) of every true Dangerous onset (module docstring).
-
-    Args:
-        origin: Row of each observed state (n,).
-        target: Row ``k`` frames later, -1 past the segment end (n, T).
-        row_levels: True level of every row of the table.
-        predicted: Predicted levels (n, T).
-
-    Returns:
-        One lead time per onset that has at least one earlier prediction of it (0 = not warned).
-    """
-    t_pred = target.shape[1]
-    position = np.full(len(row_levels), -1, dtype=np.int64)
-    position[origin] = np.arange(len(origin))
-    is_d = row_levels == "Dangerous"
-    out = []
-    for row in np.flatnonzero(is_d):
-        if row == 0 or is_d[row - 1]:
-            continue
-        lead, seen = 0, False
-        for ahead in range(1, t_pred + 1):
-            o = row - ahead
-            if o < 0 or position[o] < 0 or target[position[o], ahead - 1] != row:
-                continue
-            seen = True
-            if predicted[position[o], ahead - 1] == "Dangerous":
-                lead = ahead
-        if seen:
-            out.append(lead)
-    return np.asarray(out, dtype=np.int64)
-
-
-def _lead_summary(leads: np.ndarray, fps: float) -> dict[str, Any]:
-    if len(leads) == 0:
-        return {"n_onsets": 0, "warned": None, "mean_frames": None, "median_frames": None}
-    return {
-        "n_onsets": len(leads),
-        "warned": float(np.mean(leads > 0)),
-        "mean_frames": float(leads.mean()),
-        "median_frames": float(np.median(leads)),
-        "mean_s": float(leads.mean() / fps),
-    }
 
 
 @dataclass
@@ -491,7 +357,7 @@ def _metrics(store: ViewPairs, n_boot: int, seed: int, fps: float) -> dict[str, 
     }
     metrics["accuracy_ci"] = {name: ci[name]["accuracy"] for name in PREDICTORS}
     metrics["lead_time"] = {
-        name: _lead_summary(np.concatenate(store.leads[name]), fps) for name in PREDICTORS
+        name: lead_summary(np.concatenate(store.leads[name]), fps) for name in PREDICTORS
     }
     per_fold: dict[str, Any] = {}
     for name in PREDICTORS:
