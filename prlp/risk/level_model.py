@@ -30,26 +30,28 @@ def make_clusterer(
     """
     cols = list(range(len(STATE_COLUMNS))) if columns is None else list(columns)
     ttc = STATE_COLUMNS.index("ttc")
+    embedding = embedding_options(params)
     if method == "tiered" and ttc in cols:
         return TieredClusterer(
-            n_clusters=k,
-            ttc_column=cols.index(ttc),
-            gamma=params.kpca_gamma,
-            n_components=params.kpca_components,
-            exact_max_states=params.exact_max_states,
-            nystrom_components=params.nystrom_components,
-            random_state=seed,
+            n_clusters=k, ttc_column=cols.index(ttc), random_state=seed, **embedding
         )
     return RiskClusterer(
         n_clusters=k,
         method="kpca_kmc" if method == "tiered" else method,  # type: ignore[arg-type]
-        gamma=params.kpca_gamma,
-        n_components=params.kpca_components,
         n_neighbors=params.sc_neighbors,
-        exact_max_states=params.exact_max_states,
-        nystrom_components=params.nystrom_components,
         random_state=seed,
+        **embedding,
     )
+
+
+def embedding_options(params: ClusteringParams) -> dict[str, Any]:
+    """The KPCA / Nystroem options of ``risk.clustering`` every clusterer takes."""
+    return {
+        "gamma": params.kpca_gamma,
+        "n_components": params.kpca_components,
+        "exact_max_states": params.exact_max_states,
+        "nystrom_components": params.nystrom_components,
+    }
 
 
 def require_states(

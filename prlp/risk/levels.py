@@ -36,7 +36,13 @@ from prlp.risk.clustering import (
     sweep,
 )
 from prlp.risk.definition import align_to, level_definition, read_definition
-from prlp.risk.level_model import Clusterer, make_clusterer, member_means, require_states
+from prlp.risk.level_model import (
+    Clusterer,
+    embedding_options,
+    make_clusterer,
+    member_means,
+    require_states,
+)
 from prlp.risk.naming import (
     STATE_COLUMNS,
     Alignment,
@@ -239,13 +245,10 @@ def discover_levels(
         states[:, cols],
         range(params.k_min, params.k_max + 1),
         methods=METHODS if params.method == "auto" else (_swept(params.method),),
-        gamma=params.kpca_gamma,
-        n_components=params.kpca_components,
         n_neighbors=params.sc_neighbors,
-        exact_max_states=params.exact_max_states,
-        nystrom_components=params.nystrom_components,
         silhouette_sample=params.silhouette_sample,
         random_state=seed,
+        **embedding_options(params),
     )
     selection = select(result, params.k, params.method, params.min_cluster_share)
     k = selection.k
