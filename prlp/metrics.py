@@ -328,7 +328,8 @@ class RiskMetrics:
         labels: Row/column labels of ``confusion``.
         confusion: Confusion counts (rows true, columns predicted).
         views: Further views (``paper``).
-        raw: The entry as read (baselines, change accuracy, lead times ...).
+        baselines: The baselines scored on the same frames (``cv``, ``persistence``).
+        raw: The entry as read (change accuracy, lead times ...).
     """
 
     accuracy: float | None
@@ -336,6 +337,7 @@ class RiskMetrics:
     labels: tuple[str, ...] = ()
     confusion: tuple[tuple[float, ...], ...] = ()
     views: dict[str, RiskMetrics] = field(default_factory=dict)
+    baselines: dict[str, RiskMetrics] = field(default_factory=dict)
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False)
 
     @property
@@ -364,12 +366,15 @@ class RiskMetrics:
                 raise (where / "confusion").fail("expected a list of rows")
             rows = []
         views = _views(entry, where, cls.parse)
+        block = _mapping(entry.get("baselines"), where / "baselines", required=False)
+        baselines = {str(b): cls.parse(e, where / "baselines" / b) for b, e in block.items()}
         return cls(
             accuracy=_number(entry.get("accuracy"), where / "accuracy"),
             error={str(k): _number(v, where / "error" / k) for k, v in errors.items()},
             labels=tuple(labels),
             confusion=tuple(_numbers(r, where / "confusion" / i) for i, r in enumerate(rows)),
             views=views,
+            baselines=baselines,
             raw=entry,
         )
 

@@ -415,21 +415,16 @@ def _baseline_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Che
 
 def _best_baselines(m: RiskMetrics) -> dict[str, float]:
     """Best accuracy and lowest miss rates over the baselines of one dataset entry."""
-    raw = m.raw.get("baselines") if isinstance(m.raw, Mapping) else None
-    found = [raw.get(b) for b in _BASELINES] if isinstance(raw, Mapping) else []
-    entries: list[Mapping[str, Any]] = [e for e in found if isinstance(e, Mapping)]
-    errors: list[Mapping[str, Any]] = [
-        e["error"] if isinstance(e.get("error"), Mapping) else {} for e in entries
-    ]
+    found = [m.baselines[b] for b in _BASELINES if b in m.baselines]
 
-    def pick(values: list[Any], best: Any) -> float:
+    def pick(values: list[float | None], best: Any) -> float:
         finite = [float(v) for v in values if _finite(v)]
         return float(best(finite)) if finite else math.nan
 
     return {
-        "baseline_accuracy": pick([e.get("accuracy") for e in entries], max),
-        "baseline_dangerous_error": pick([e.get(DANGEROUS) for e in errors], min),
-        "baseline_alert_error": pick([e.get(ALERT) for e in errors], min),
+        "baseline_accuracy": pick([b.accuracy for b in found], max),
+        "baseline_dangerous_error": pick([b.dangerous_error for b in found], min),
+        "baseline_alert_error": pick([b.alert_error for b in found], min),
     }
 
 
