@@ -126,6 +126,7 @@ stages:
         - prlp/errors.py
         - prlp/history.py
         - prlp/io.py
+        - prlp/parallel.py
         - prlp/protocol.py
         - prlp/schema.py
         - prlp/trajectory
@@ -152,6 +153,7 @@ stages:
         - prlp/errors.py
         - prlp/history.py
         - prlp/io.py
+        - prlp/parallel.py
         - prlp/protocol.py
         - prlp/schema.py
         - prlp/trajectory
@@ -189,6 +191,7 @@ stages:
         - prlp/config.py
         - prlp/errors.py
         - prlp/io.py
+        - prlp/parallel.py
         - prlp/protocol.py
         - prlp/report
         - prlp/risk
@@ -223,6 +226,7 @@ stages:
         - prlp/config.py
         - prlp/errors.py
         - prlp/io.py
+        - prlp/parallel.py
         - prlp/protocol.py
         - prlp/risk
         - prlp/schema.py
@@ -256,6 +260,7 @@ stages:
         - prlp/history.py
         - prlp/io.py
         - prlp/predictor.py
+        - prlp/parallel.py
         - prlp/protocol.py
         - prlp/report
         - prlp/risk
@@ -293,6 +298,7 @@ stages:
         - prlp/history.py
         - prlp/io.py
         - prlp/predictor.py
+        - prlp/parallel.py
         - prlp/protocol.py
         - prlp/risk
         - prlp/schema.py

@@ -22,7 +22,7 @@ from typing import Annotated, Any
 
 import typer
 
-from prlp.commands.options import ParamsOpt
+from prlp.commands.options import JobsOpt, ParamsOpt, resolve_jobs
 from prlp.errors import InputError, located
 
 app = typer.Typer(
@@ -284,6 +284,7 @@ def evaluate(
         Path | None, typer.Option("--plots-dir", help="Write Figs. 13–14 here.")
     ] = None,
     params: ParamsOpt = None,
+    jobs: JobsOpt = None,
 ) -> None:
     """Scene-grouped, repeated k-fold evaluation of future risk sequences (runtime and paper view).
 
@@ -308,7 +309,7 @@ def evaluate(
     with _one_blas_thread():
         result, timeline = evaluate_risk(
             df, definition, cfg, study["best"]["all"], study["best"].get("ttc"), kind,
-            progress=lambda m: _say(f"{dataset} {m}"), source=features,
+            progress=lambda m: _say(f"{dataset} {m}"), source=features, jobs=resolve_jobs(jobs),
         )  # fmt: skip
     if metrics is not None:
         update_json(metrics, dataset, result)

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from prlp.commands.options import ParamsOpt
+from prlp.commands.options import JobsOpt, ParamsOpt, resolve_jobs
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -103,6 +103,7 @@ def evaluate(
     ] = None,
     pool: Pool = None,
     params_path: ParamsOpt = None,
+    jobs: JobsOpt = None,
 ) -> None:
     """Scene-grouped, repeated CV of ADE/FDE (LSTM vs constant velocity, T_pred = 1..8, Fig. 7).
 
@@ -114,13 +115,14 @@ def evaluate(
     from rich.console import Console
 
     from prlp.io import update_json
+    from prlp.parallel import worker_cpu_seconds
     from prlp.trajectory import evaluate_study
     from prlp.trajectory.plots import write_plot_csv, write_plot_png
 
     dataset = _safe_dataset(dataset)
     console = Console(stderr=True)
     params, table = _load(features, params_path, dataset)
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu = time.perf_counter(), time.process_time() + worker_cpu_seconds()
     with console.status(f"{dataset}: cross-validating") as status:
         result = evaluate_study(
             table,
@@ -130,8 +132,10 @@ def evaluate(
             progress=lambda m: status.update(m),
             source=features,
             pool=_pool(pool),
+            jobs=resolve_jobs(jobs),
         )
-    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    wall = time.perf_counter() - start
+    cpu = time.process_time() + worker_cpu_seconds() - cpu  # this process and its workers
     update_json(output, dataset, result)
     write_plot_csv(result, plots_dir / f"trajectory_{dataset}.csv")
     write_plot_png(result, dataset, plots_dir / f"trajectory_{dataset}.png")

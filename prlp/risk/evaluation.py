@@ -44,6 +44,7 @@ import pandas as pd
 
 from prlp.config import Params
 from prlp.errors import InputError, located
+from prlp.parallel import map_folds
 from prlp.risk.naming import STATE_COLUMNS
 from prlp.risk.scores import (
     RISKY,
@@ -77,6 +78,16 @@ class ViewPairs:
     def add(self, name: str, store: dict[str, list[np.ndarray]], value: np.ndarray) -> None:
         """Append ``value`` to ``store[name]``."""
         store.setdefault(name, []).append(value)
+
+    def merge(self, other: ViewPairs) -> None:
+        """Append the pairs of a later fold (``other``), keeping the first best timeline."""
+        for name in ("true", "current", "k", "group", "fold", "ttc"):
+            getattr(self, name).extend(getattr(other, name))
+        for mine, theirs in ((self.preds, other.preds), (self.leads, other.leads)):
+            for name, values in theirs.items():
+                mine.setdefault(name, []).extend(values)
+        if other.timeline_changes > self.timeline_changes:
+            self.timeline, self.timeline_changes = other.timeline, other.timeline_changes
 
 
 def _timeline(sp: Any, truth: np.ndarray) -> tuple[pd.DataFrame, int]:
@@ -147,6 +158,7 @@ def evaluate_risk(
     views: tuple[str, ...] = VIEWS,
     progress: Callable[[str], None] | None = None,
     source: str | Path | None = None,
+    jobs: int = 1,
 ) -> tuple[dict[str, Any], pd.DataFrame]:
     """Scene-grouped, repeated k-fold evaluation of the composed predictor and its baselines.
 
@@ -162,6 +174,8 @@ def evaluate_risk(
             under ``views``.
         progress: Called with a message at each fold.
         source: File name for error messages.
+        jobs: Worker processes for the folds (:func:`prlp.parallel.map_folds`); the metrics
+            do not depend on it.
 
     Returns:
         The metrics (DESIGN.md ``risk.json`` entry of the first view plus ``views``) and the
@@ -171,11 +185,10 @@ def evaluate_risk(
         InputError: Fewer scenes than folds, too few states, or a fold with one level.
     """
     from prlp.protocol import grouped_folds, scene_groups
-    from prlp.risk.level_model import fit_level_model, require_states
-    from prlp.trajectory import ConstantVelocityPredictor
+    from prlp.risk.level_model import require_states
 
-    seed, tp, rp = params.seed, params.trajectory, params.risk
-    k_levels, method = int(definition["k"]), str(definition.get("method") or "kpca_kmc")
+    seed, rp = params.seed, params.risk
+    k_levels = int(definition["k"])
     require_states(len(features), k_levels, rp.min_states_per_cluster * rp.folds, source)
     data = features.reset_index(drop=True).copy()
     data["_group"] = scene_groups(data, rp.group_by)
@@ -188,62 +201,24 @@ def evaluate_risk(
                 f"risk.group_by); need at least as many {rp.group_by}s as folds",
             )
         )
-    states = data[list(STATE_COLUMNS)].to_numpy(dtype=float)
-    mirror = bool(definition.get("mirror_symmetric", False))  # the definition's state embedding
-    pairs = {view: ViewPairs() for view in views}
-    fold_no = 0
-    fps = None
-    fold_missing: list[list[str]] = []
-    for fold in grouped_folds(data["_group"].to_numpy(), rp.folds, rp.repeats, seed):
+    folds = list(grouped_folds(data["_group"].to_numpy(), rp.folds, rp.repeats, seed))
+    setting = _FoldSetting(definition, params, kernel, kernel_ttc, trajectory, views, source)
+    tasks = [(data, f.train, f.test, i, setting) for i, f in enumerate(folds)]
+
+    def done(i: int) -> None:
         if progress:
-            progress(f"repeat {fold.repeat + 1}/{rp.repeats} fold {fold.fold + 1}/{rp.folds}")
-        levels = fit_level_model(
-            states[fold.train], rp.clustering, k_levels, method, seed, rp.naming, definition,
-            mirror=mirror,
-        )  # fmt: skip
-        levels_ttc = fit_level_model(
-            states[fold.train], rp.clustering, k_levels, method, seed, rp.naming, columns=[4],
-            mirror=mirror,
-        )  # fmt: skip
-        fold_missing.append(levels.missing)
-        truth = levels.predict(states)
-        truth_ttc = levels_ttc.predict(states)
-        train_levels = truth[fold.train].astype(str)
-        if len(np.unique(train_levels)) < 2:
-            raise InputError(located(source, "a training fold has only one risk level"))
-        phi = fit_classifier(
-            states[fold.train], train_levels, kernel, rp.classifier, seed, STATE_COLUMNS,
-            mirror=mirror,
-        )  # fmt: skip
-        phi_ttc = None
-        if kernel_ttc is not None and len(np.unique(truth_ttc[fold.train])) > 1:
-            phi_ttc = fit_classifier(
-                states[fold.train][:, 4:5], truth_ttc[fold.train].astype(str), kernel_ttc,
-                rp.classifier, seed, ("ttc",),
-            )  # fmt: skip
-        train = data.iloc[fold.train]
-        test = data.iloc[fold.test].copy()
-        test["_level"] = truth[fold.test].astype(str)
-        test["_level_ttc"] = truth_ttc[fold.test].astype(str)
-        for view in views:
-            if trajectory == "lstm":
-                from prlp.trajectory import fit_lstm
-
-                model: Any = fit_lstm(train, tp, seed, view=view)
-            else:
-                from prlp.history import infer_fps
-
-                model = ConstantVelocityPredictor(t_pred=tp.t_pred, fps=infer_fps(data))
-            fps = float(model.fps)
-            cv_model = ConstantVelocityPredictor(
-                t_pred=tp.t_pred, fps=model.fps, input_columns=tuple(model.input_columns)
+            progress(
+                f"repeat {folds[i].repeat + 1}/{rp.repeats} fold {folds[i].fold + 1}/{rp.folds}"
             )
-            sp = _predictor(model, phi, phi_ttc, params, view).predict_states(test)
-            sp_cv = _predictor(cv_model, phi, None, params, view).predict_states(test)
-            if len(sp.origin) == 0:
-                continue
-            _collect(pairs[view], sp, sp_cv, phi, view, fold_no)
-        fold_no += 1
+
+    pairs = {view: ViewPairs() for view in views}
+    fold_missing: list[list[str]] = []
+    fps = None
+    for result in map_folds(_evaluate_fold, tasks, jobs, done):
+        fold_missing.append(result.missing)  # combined in fold order: same metrics for any jobs
+        fps = result.fps if result.fps is not None else fps
+        for view, fold_pairs in result.pairs.items():
+            pairs[view].merge(fold_pairs)
     out: dict[str, Any] = {}
     timeline = pd.DataFrame()
     for i, view in enumerate(views):
@@ -268,6 +243,93 @@ def evaluate_risk(
         else:
             out.setdefault("views", {})[view] = block
     return out, timeline
+
+
+@dataclass(frozen=True)
+class _FoldSetting:
+    """What every fold of :func:`evaluate_risk` shares (pickled once per task)."""
+
+    definition: dict[str, Any]
+    params: Params
+    kernel: str
+    kernel_ttc: str | None
+    trajectory: str
+    views: tuple[str, ...]
+    source: str | Path | None
+
+
+@dataclass
+class _FoldResult:
+    missing: list[str]
+    fps: float | None
+    pairs: dict[str, ViewPairs]
+
+
+def _evaluate_fold(
+    data: pd.DataFrame, train_rows: np.ndarray, test_rows: np.ndarray, fold_no: int,
+    setting: _FoldSetting,
+) -> _FoldResult:  # fmt: skip
+    """Steps 1-3 of the module docstring on one fold; the (origin, horizon) pairs per view.
+
+    A module-level function of plain inputs so that :func:`prlp.parallel.map_folds` can run it
+    in a worker.
+    """
+    from prlp.risk.level_model import fit_level_model
+    from prlp.trajectory import ConstantVelocityPredictor
+
+    definition, params, source = setting.definition, setting.params, setting.source
+    seed, tp, rp = params.seed, params.trajectory, params.risk
+    k_levels, method = int(definition["k"]), str(definition.get("method") or "kpca_kmc")
+    mirror = bool(definition.get("mirror_symmetric", False))  # the definition's state embedding
+    states = data[list(STATE_COLUMNS)].to_numpy(dtype=float)
+    levels = fit_level_model(
+        states[train_rows], rp.clustering, k_levels, method, seed, rp.naming, definition,
+        mirror=mirror,
+    )  # fmt: skip
+    levels_ttc = fit_level_model(
+        states[train_rows], rp.clustering, k_levels, method, seed, rp.naming, columns=[4],
+        mirror=mirror,
+    )  # fmt: skip
+    truth = levels.predict(states)
+    truth_ttc = levels_ttc.predict(states)
+    train_levels = truth[train_rows].astype(str)
+    if len(np.unique(train_levels)) < 2:
+        raise InputError(located(source, "a training fold has only one risk level"))
+    phi = fit_classifier(
+        states[train_rows], train_levels, setting.kernel, rp.classifier, seed, STATE_COLUMNS,
+        mirror=mirror,
+    )  # fmt: skip
+    phi_ttc = None
+    if setting.kernel_ttc is not None and len(np.unique(truth_ttc[train_rows])) > 1:
+        phi_ttc = fit_classifier(
+            states[train_rows][:, 4:5], truth_ttc[train_rows].astype(str), setting.kernel_ttc,
+            rp.classifier, seed, ("ttc",),
+        )  # fmt: skip
+    train = data.iloc[train_rows]
+    test = data.iloc[test_rows].copy()
+    test["_level"] = truth[test_rows].astype(str)
+    test["_level_ttc"] = truth_ttc[test_rows].astype(str)
+    out = _FoldResult(levels.missing, None, {})
+    for view in setting.views:
+        if setting.trajectory == "lstm":
+            from prlp.trajectory import fit_lstm
+
+            model: Any = fit_lstm(train, tp, seed, view=view)
+        else:
+            from prlp.history import infer_fps
+
+            model = ConstantVelocityPredictor(t_pred=tp.t_pred, fps=infer_fps(data))
+        out.fps = float(model.fps)
+        cv_model = ConstantVelocityPredictor(
+            t_pred=tp.t_pred, fps=model.fps, input_columns=tuple(model.input_columns)
+        )
+        sp = _predictor(model, phi, phi_ttc, params, view).predict_states(test)
+        sp_cv = _predictor(cv_model, phi, None, params, view).predict_states(test)
+        if len(sp.origin) == 0:
+            continue
+        out.pairs[view] = ViewPairs()
+        _collect(out.pairs[view], sp, sp_cv, phi, view, fold_no)
+    return out
 
 
 def _collect(store: ViewPairs, sp: Any, sp_cv: Any, phi: Any, view: str, fold_no: int) -> None:

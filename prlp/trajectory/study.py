@@ -32,6 +32,7 @@ import pandas as pd
 
 from prlp.config import TrajectoryParams
 from prlp.errors import InputError, located
+from prlp.parallel import map_folds
 from prlp.protocol import fold_summary, grouped_folds
 from prlp.trajectory.baseline import ConstantVelocityPredictor
 from prlp.trajectory.training import feature_windows, fit_windows
@@ -60,6 +61,7 @@ def evaluate_study(
     views: tuple[str, ...] = VIEWS,
     source: str | Path | None = None,
     pool: pd.DataFrame | None = None,
+    jobs: int = 1,
 ) -> dict[str, Any]:
     """Cross-validated ADE/FDE of the LSTM and constant velocity per horizon, in every view.
 
@@ -74,6 +76,8 @@ def evaluate_study(
         source: The features file, named in errors.
         pool: Features of *other* datasets added to every training fold (pooled training);
             never scored, so no test scene is ever trained on.
+        jobs: Worker processes for the folds (:func:`prlp.parallel.map_folds`); the result
+            does not depend on it.
 
     Returns:
         The first view's :func:`study_view` entry plus ``served`` (``"lstm"`` or ``"cv"``),
@@ -84,7 +88,7 @@ def evaluate_study(
         InputError: Fewer groups than folds, or no track long enough for a window.
     """
     results = {
-        view: study_view(features, params, seed, view, dataset, progress, source, pool)
+        view: study_view(features, params, seed, view, dataset, progress, source, pool, jobs)
         for view in views
     }
     out = dict(results[views[0]])
@@ -107,8 +111,9 @@ def study_view(
     progress: Callable[[str], None] | None = None,
     source: str | Path | None = None,
     pool: pd.DataFrame | None = None,
+    jobs: int = 1,
 ) -> dict[str, Any]:
-    """The ADE/FDE study of one view (see the module docstring; ``pool``: :func:`evaluate_study`).
+    """The ADE/FDE study of one view (``pool``, ``jobs``: :func:`evaluate_study`).
 
     Returns:
         ``{"view", "t_pred", "t_pred_study", "ade": {"lstm", "cv"}, "fde": {...}, "per_fold":
@@ -134,6 +139,22 @@ def study_view(
                 f"{params.folds} folds (trajectory.folds, trajectory.group_by)",
             )
         )
+    splits = list(grouped_folds(base.groups, params.folds, params.repeats, seed))
+    tasks = []
+    for split in splits:
+        test_groups = set(base.groups[split.test].astype(str).tolist())
+        train_t = horizons[-1:] if params.study_mode == "slice" else horizons
+        train = {t: _pooled(_select(by_t[t], test_groups, train=True), extra, t) for t in train_t}
+        test = {t: _select(by_t[t], test_groups, train=False) for t in horizons}
+        fold_seed = seed + 1000 * split.repeat + split.fold
+        tasks.append((train, test, params, fold_seed, fps, columns))
+
+    def done(i: int) -> None:
+        if progress:
+            rep, fold = splits[i].repeat, splits[i].fold
+            progress(f"{dataset} {view}: repeat {rep + 1} fold {fold + 1} (T_pred={t_max})")
+
+    fold_errors = map_folds(_split_errors, tasks, jobs, done)
     sums = {m: {t: np.zeros(2) for t in horizons} for m in MODELS}
     counts = dict.fromkeys(horizons, 0)
     folds_ade: dict[str, dict[int, list[float | None]]] = {
@@ -143,52 +164,22 @@ def study_view(
         m: {t: [] for t in horizons} for m in MODELS
     }
     ratios: list[float | None] = []
-    for split in grouped_folds(base.groups, params.folds, params.repeats, seed):
-        rep, fold = split.repeat, split.fold
-        test_groups = set(base.groups[split.test].astype(str).tolist())
-        fold_seed = seed + 1000 * rep + fold
-        sliced = None
-        if params.study_mode == "slice":
-            sliced = fit_windows(
-                _pooled(_select(by_t[t_max], test_groups, train=True), extra, t_max),
-                params,
-                fold_seed,
-                fps=fps,
-                columns=columns,
-            )
-            if progress:
-                progress(f"{dataset} {view}: repeat {rep + 1} fold {fold + 1} (T_pred={t_max})")
+    for errors in fold_errors:  # combined in fold order: the same sums for any ``jobs``
         for t in horizons:
-            test_w = _select(by_t[t], test_groups, train=False)
-            if len(test_w) == 0:
+            if t not in errors:
                 for m in MODELS:
                     folds_ade[m][t].append(None)
                     folds_fde[m][t].append(None)
                 continue
-            if sliced is None:
-                model = fit_windows(
-                    _pooled(_select(by_t[t], test_groups, train=True), extra, t),
-                    params,
-                    fold_seed,
-                    fps=fps,
-                    columns=columns,
-                )
-                pred = model.predict_padded(test_w.history, test_w.lengths)
-                if progress:
-                    progress(f"{dataset} {view}: repeat {rep + 1} fold {fold + 1} T_pred={t}")
-            else:
-                pred = sliced.predict_padded(test_w.history, test_w.lengths)[:, :t]
-            cv = ConstantVelocityPredictor(t, fps, columns).predict(test_w.histories())
-            fold_ade = {}
-            for name, p in (("lstm", pred), ("cv", cv)):
-                err_ade, err_fde = displacement_errors(p, test_w.future)
+            for name in MODELS:
+                err_ade, err_fde = errors[t][name]
                 sums[name][t] += (err_ade.sum(), err_fde.sum())
                 folds_ade[name][t].append(float(err_ade.mean()))
                 folds_fde[name][t].append(float(err_fde.mean()))
-                fold_ade[name] = float(err_ade.mean())
-            counts[t] += len(test_w)
+            counts[t] += len(errors[t]["lstm"][0])
             if t == params.t_pred:
-                ratios.append(fold_ade["lstm"] / fold_ade["cv"] if fold_ade["cv"] > 0 else None)
+                lstm, cv = float(errors[t]["lstm"][0].mean()), float(errors[t]["cv"][0].mean())
+                ratios.append(lstm / cv if cv > 0 else None)
     ade = {m: [float(sums[m][t][0] / counts[t]) for t in horizons] for m in MODELS}
     fde = {m: [float(sums[m][t][1] / counts[t]) for t in horizons] for m in MODELS}
     return {
@@ -252,6 +243,41 @@ def choose_served(result: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         and means["lstm"] < means["cv"]
     )
     return ("lstm" if better else "cv"), selection
+
+
+def _split_errors(
+    train: dict[int, Windows],
+    test: dict[int, Windows],
+    params: TrajectoryParams,
+    fold_seed: int,
+    fps: float,
+    columns: tuple[str, ...],
+) -> dict[int, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Per-window ADE/FDE of the LSTM and constant velocity on one fold's test windows.
+
+    A module-level function of plain inputs so that :func:`prlp.parallel.map_folds` can run it
+    in a worker. ``train`` holds the training windows of the largest horizon (``slice``) or of
+    every horizon (``per_horizon``); horizons without a test window are left out.
+    """
+    t_max = max(test)
+    sliced = None
+    if params.study_mode == "slice":
+        sliced = fit_windows(train[t_max], params, fold_seed, fps=fps, columns=columns)
+    out: dict[int, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    for t, test_w in sorted(test.items()):
+        if len(test_w) == 0:
+            continue
+        if sliced is None:
+            model = fit_windows(train[t], params, fold_seed, fps=fps, columns=columns)
+            pred = model.predict_padded(test_w.history, test_w.lengths)
+        else:
+            pred = sliced.predict_padded(test_w.history, test_w.lengths)[:, :t]
+        cv = ConstantVelocityPredictor(t, fps, columns).predict(test_w.histories())
+        out[t] = {
+            "lstm": displacement_errors(pred, test_w.future),
+            "cv": displacement_errors(cv, test_w.future),
+        }
+    return out
 
 
 def _select(windows: Windows, groups: set[str], *, train: bool) -> Windows:
