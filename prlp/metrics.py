@@ -438,6 +438,11 @@ def parse_risk(content: Any, *, lenient: bool = False) -> dict[str, RiskMetrics]
     return _datasets(content, _Where(None, lenient=lenient), RiskMetrics.parse)
 
 
+def parse_clustering(content: Any, *, lenient: bool = False) -> dict[str, ClusteringMetrics]:
+    """The content of ``metrics/clustering.json`` already in memory (see :func:`parse_risk`)."""
+    return _datasets(content, _Where(None, lenient=lenient), ClusteringMetrics.parse)
+
+
 _READERS: dict[str, Callable[[str | Path], dict[str, Any]]] = {
     "trajectory": read_trajectory,
     "clustering": read_clustering,

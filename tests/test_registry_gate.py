@@ -196,6 +196,31 @@ def test_unconfirmed_level_names_are_never_promoted(clustering):
     assert "vci-dut" in d.reason
 
 
+def _contradicting(kind: str) -> dict:
+    clustering = naming()
+    entry = clustering["vci-dut"]
+    if kind == "missing":
+        entry["naming"]["missing"] = ["Dangerous"]  # "ok" although a level has no cluster
+    elif kind == "levels":
+        del entry["levels"]["Dangerous"]  # "ok" although no level is called Dangerous
+    elif kind == "malformed":
+        entry["k"] = "four"  # the entry does not parse
+    else:
+        entry["naming"]["ok"] = "true"  # a string is not a verdict
+    return clustering
+
+
+@pytest.mark.parametrize("kind", ["missing", "levels", "malformed", "string"])
+def test_a_naming_verdict_that_contradicts_its_entry_is_not_confirmed(kind):
+    cand = GateMetrics.from_risk_metrics(
+        risk_metrics(0.01, 0.05, 0.95), clustering=_contradicting(kind)
+    )
+    assert cand.datasets["kitti"].naming_ok is True
+    assert not cand.datasets["vci-dut"].naming_ok
+    d = decide(cand, None, GATE)
+    assert not d.promote and "risk-level names not confirmed" in d.reason
+
+
 def test_gate_reads_the_runtime_view_not_the_paper_view():
     risk = risk_metrics(0.09, 0.1, 0.9)  # runtime view fails the Dangerous threshold
     for ds in risk:

@@ -14,8 +14,9 @@ rejects the candidate with a one-sentence reason:
    ``required`` argument) and every dataset the champion reports: a candidate cannot skip a
    comparison by leaving out a dataset or by reporting only datasets the champion lacks.
 4. **Level names.** ``metrics/clustering.json[ds]["naming"]["ok"]`` must be ``true`` for every
-   dataset: risk levels whose names the semantic rule could not confirm are never promoted
-   (absent counts as not confirmed).
+   dataset, with no ``missing`` level and all four levels in ``levels`` (:func:`naming_ok`):
+   risk levels whose names the semantic rule could not confirm are never promoted (absent or
+   self-contradicting counts as not confirmed).
 5. **Absolute thresholds.** Dangerous miss rate ``< max_dangerous_error``, Alert miss rate
    ``< max_alert_error`` (strictly below) and accuracy ``>= min_accuracy`` (the floor).
 5b. **Against the baselines** (``baselines`` of each dataset entry: constant velocity and
@@ -54,8 +55,10 @@ from collections.abc import Collection, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from prlp import LEVELS
 from prlp.config import GateParams
-from prlp.metrics import ALERT, DANGEROUS, RiskMetrics, parse_risk
+from prlp.errors import InputError
+from prlp.metrics import ALERT, DANGEROUS, RiskMetrics, parse_clustering, parse_risk
 
 _SLACK = 1e-12
 _NUMBERS = ("accuracy", "dangerous_error", "alert_error")
@@ -184,13 +187,22 @@ class GateMetrics:
 
 
 def naming_ok(clustering: Mapping[str, Any] | None, dataset: str) -> bool | None:
-    """``clustering[dataset]["naming"]["ok"]`` when it is a boolean, else None."""
-    if not isinstance(clustering, Mapping):
+    """Whether ``clustering.json`` confirms the four level names of ``dataset``.
+
+    The entry is read by :func:`prlp.metrics.parse_clustering` (leniently). True only when its
+    verdict ``naming.ok`` is true, ``naming.missing`` is empty and ``levels`` names all four
+    levels: a verdict that contradicts its own entry does not pass. None when the file, the
+    dataset's entry or its verdict is absent or unreadable (the gate refuses either way).
+    """
+    if not isinstance(clustering, Mapping) or dataset not in clustering:
         return None
-    entry = clustering.get(dataset)
-    naming = entry.get("naming") if isinstance(entry, Mapping) else None
-    ok = naming.get("ok") if isinstance(naming, Mapping) else None
-    return ok if isinstance(ok, bool) else None
+    try:
+        entry = parse_clustering({dataset: clustering[dataset]}, lenient=True)[dataset]
+    except InputError:
+        return None
+    if entry.naming is None:
+        return None
+    return entry.naming.ok and not entry.naming.missing and set(LEVELS) <= set(entry.levels)
 
 
 @dataclass(frozen=True)
