@@ -156,3 +156,19 @@ def test_raw_drive_without_pedestrians_has_few_false_positives(
             uv, depth = project(np.column_stack([dets.xy, np.zeros(len(dets))]), frame.camera)
             in_view += int(((depth > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < 1242)).sum())
     assert in_view <= 2  # no pedestrians in this drive: at most 2 stray detections in 10 frames
+
+
+def test_kitti_evaluation_scores_the_pedestrian_free_drive_apart(shared_data: Path) -> None:
+    from prlp.perception.kitti_eval import evaluate_kitti
+
+    folder = shared_subdir(shared_data, "sensors")
+    out = evaluate_kitti(folder, IngestParams(), seed=42, modes=("lidar",), held_out=False)
+    assert out["negative_frames"] == 10
+    rows = out["lidar"]["frames"]
+    drive = [r for r in rows if r["name"].startswith(RAW.split("/")[1])]
+    assert len(drive) == 10 and all(r["gt"] == 0 and r["tp"] == 0 for r in drive)
+    pooled, both = out["lidar"]["pooled"], out["lidar"]["with_negatives"]
+    assert pooled["frames"] == len(rows) - 10 and both["frames"] == len(rows)
+    # Every detection on the drive is a FP, counted only in the figures with the negatives.
+    assert both["fp"] == pooled["fp"] + sum(r["fp"] for r in drive)
+    assert both["gt"] == pooled["gt"] >= 15

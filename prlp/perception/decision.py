@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from prlp.config import LidarParams
 from prlp.perception.features import Clusters
+
+if TYPE_CHECKING:
+    from prlp.perception.classifier import PedestrianModel
 
 
 @dataclass(frozen=True)
@@ -53,14 +57,25 @@ def decide(
     """
     if len(clusters) == 0:
         return no_candidates(), no_candidates()
-    col = clusters.columns
-    in_range = np.hypot(clusters.centre[:, 0], clusters.centre[:, 1]) <= max_range
-    if params.decision == "rules":
-        is_strong, is_partial, score = rule_decision(clusters, params)
-    else:
+    model = None
+    if params.decision != "rules":
         from prlp.perception.classifier import load
 
         model = load(params.classifier)
+    return decide_with(clusters, params, max_range, model)
+
+
+def decide_with(
+    clusters: Clusters, params: LidarParams, max_range: float, model: PedestrianModel | None
+) -> tuple[Candidates, Candidates]:
+    """:func:`decide` with the given model (None = the hand-set rules)."""
+    if len(clusters) == 0:
+        return no_candidates(), no_candidates()
+    col = clusters.columns
+    in_range = np.hypot(clusters.centre[:, 0], clusters.centre[:, 1]) <= max_range
+    if model is None:
+        is_strong, is_partial, score = rule_decision(clusters, params)
+    else:
         score = model.probability(col)
         # Physical envelope on top of the model: a whole body is 1.0-2.1 m tall and at least
         # 0.25 m wide across the ray (by default); a lower, narrower or partial one may still

@@ -1,8 +1,14 @@
 """Held-out detection figures on labelled KITTI object frames: LiDAR alone and fused.
 
+Besides the labelled frames, the frames of the pedestrian-free KITTI raw drives
+(:func:`prlp.perception.train_classifier.negative_frames`) are scored: every detection on them in
+the camera's view is a FP. ``pooled`` counts the labelled frames only (comparable across
+versions), ``with_negatives`` all of them.
+
 For each frame the LiDAR classifier is, with ``held_out`` (the default), refitted without that
-frame (:func:`prlp.perception.train_classifier.fit` on the simulator plus the other frames), so
-no figure is a training-set figure. Each frame is then perceived by
+frame (:func:`prlp.perception.train_classifier.held_out_fit` on the simulator plus the other
+frames, threshold chosen without it; a negative drive is held out whole), so no figure is a
+training-set figure. Each frame is then perceived by
 :class:`prlp.perception.pipeline.FramePerception` twice: LiDAR only, and fused with the chosen
 2-D detector (HOG by default; ONNX when ``onnx_model`` is set), and scored by
 :func:`prlp.perception.evaluate.score_frame`.
@@ -45,25 +51,37 @@ def evaluate_kitti(
         ignore_cyclists: Count a detection on a cyclist neither way.
 
     Returns:
-        ``{mode: {"pooled": {...}, "frames": [...]}}`` plus ``"held_out"``.
+        ``{mode: {"pooled": {...}, "with_negatives": {...}, "frames": [...]}}`` plus
+        ``"held_out"``, ``"max_range_m"`` and ``"negative_frames"`` (how many were scored).
     """
     from prlp.perception import train_classifier as tc
 
     scans = find_scans(folder)
     frames = [read_frame(s, image="fusion" in modes, root=folder) for s in scans]
+    negatives = tc.negative_frames(folder, image="fusion" in modes)
     lp = params.lidar
-    out: dict[str, Any] = {"held_out": held_out, "max_range_m": max_range}
+    out: dict[str, Any] = {
+        "held_out": held_out,
+        "max_range_m": max_range,
+        "negative_frames": len(negatives),
+    }
     rows: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
+    models: dict[str, Path] = {}
     with tempfile.TemporaryDirectory() as tmp:
         if held_out:
             sim = tc.sim_samples(seed, lp)
-            per = {f.name: tc.frame_samples(f, lp) for f in frames}
-        for k, frame in enumerate(frames):
+            reals = tc.prepare(frames + negatives, lp, max_range)
+            validation = tc.sim_validation(seed, lp)
+        for k, frame in enumerate(frames + negatives):
             p_lidar = lp
             if held_out:
-                train = tc.Samples.concat([sim] + [s for n, s in per.items() if n != frame.name])
-                path = tc.fit(train).save(Path(tmp) / f"heldout{k}.json")
-                p_lidar = lp.model_copy(update={"decision": "model", "classifier": str(path)})
+                group = tc.holdout_group(frame.name)
+                if group not in models:
+                    model = tc.held_out_fit(sim, reals, lp, exclude=group, validation=validation)
+                    models[group] = model.save(Path(tmp) / f"heldout{len(models)}.json")
+                p_lidar = lp.model_copy(
+                    update={"decision": "model", "classifier": str(models[group])}
+                )
             for mode in modes:
                 detector = "lidar"
                 if mode == "fusion":
@@ -80,6 +98,11 @@ def evaluate_kitti(
                     ignore_cyclists=ignore_cyclists,
                 )
                 rows[mode].append({"name": frame.name, **row})
+    labelled = {f.name for f in frames}
     for mode in modes:
-        out[mode] = {"pooled": summarise(rows[mode]), "frames": rows[mode]}
+        out[mode] = {
+            "pooled": summarise([r for r in rows[mode] if r["name"] in labelled]),
+            "with_negatives": summarise(rows[mode]),
+            "frames": rows[mode],
+        }
     return out

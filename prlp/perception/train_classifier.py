@@ -7,15 +7,21 @@ Samples are the plausible clusters (:class:`prlp.perception.features.Clusters`) 
   the labelled 3-D boxes
   (:func:`prlp.perception.cluster_labels.label_clusters`); negatives only in the camera's view
   (labels exist only there) and outside ``DontCare`` boxes;
-* simulated static scenes (:func:`sim_scans`) of four sensors — 16, 32, 64 and 128 beams, at
-  different heights and resolutions — with people (cylinders), poles, cars, walls, bins and
-  hedges.
+* every frame of the pedestrian-free KITTI raw drives (:func:`negative_frames`): their
+  clusters in the camera's view are real negatives;
+* simulated static scenes (:func:`prlp.perception.sim_scenes.sim_scans`) of four sensors —
+  16, 32, 64 and 128 beams, at different heights and resolutions — with people (half of them a
+  body and a head), poles, cars, walls, bins, hedges and parked bicycles, some of them
+  see-through (foliage, fences, bicycles).
 
 The model is a class-balanced, L2-regularised logistic regression on standardised
 :data:`FEATURES`; real samples weigh ``real_weight`` times a simulated one, so the real frames are
-not drowned by the simulator's. :func:`leave_one_frame_out` gives held-out figures: each real
-frame is scored by a model trained without it. ``python -m prlp.perception.train_classifier
-FOLDER`` retrains and writes the shipped JSON.
+not drowned by the simulator's. Its threshold is the one of :data:`THRESHOLDS` with the best
+held-out F1 (:func:`held_out_fit`): the mean of the pooled detection F1 on the real frames,
+each group scored by a model fitted without it, and the F1 on simulated scenes never trained on.
+:func:`leave_one_frame_out` gives held-out figures: each real frame (a whole negative drive at
+once) is scored by a model — threshold included — fitted without it.
+``python -m prlp.perception.train_classifier FOLDER`` retrains and writes the shipped JSON.
 """
 
 from __future__ import annotations
@@ -27,12 +33,15 @@ from typing import Any
 
 import numpy as np
 
+from prlp.bags.frames import CameraModel
 from prlp.config import LidarParams
+from prlp.errors import InputError, located
 from prlp.perception import lidar
 from prlp.perception.classifier import SHIPPED, PedestrianModel, feature_matrix
 from prlp.perception.cluster_labels import TruthBoxes, label_clusters
+from prlp.perception.features import Clusters
 from prlp.perception.kitti_object import KittiFrame, find_scans, in_camera_view, read_frame
-from prlp.sim import lidar as lidar_sim
+from prlp.perception.sim_scenes import SENSORS, sim_scans
 
 #: Model inputs: sensor-independent shape features (no raw point count, no raw intensity, whose
 #: scales differ across sensors), with squares so that bands are expressible, and the headroom
@@ -52,25 +61,6 @@ FEATURES = (
     "log_fill^2",
     "headroom",
 )
-
-#: Share of simulated people with a companion 0.5–0.8 m away (groups the LiDAR must split).
-COMPANION_RATE = 0.35
-
-#: Simulated sensors (:class:`prlp.sim.lidar.LidarModel`): 16 beams on a low mount, the
-#: simulator's default 32 beams, KITTI's HDL-64E (checked against the real scans in
-#: ``tests/test_perception_sim_vs_real.py``) and a 128-beam sensor on a high mount.
-SENSORS = {
-    "vlp16": lidar_sim.LidarModel(
-        beams=16, min_elevation_deg=-15.0, max_elevation_deg=15.0, azimuth_steps=1800,
-        height_m=1.1,
-    ),
-    "hdl32": lidar_sim.LidarModel(),
-    "hdl64": lidar_sim.LidarModel.hdl64e(1.73),
-    "os128": lidar_sim.LidarModel(
-        beams=128, min_elevation_deg=-22.5, max_elevation_deg=22.5, azimuth_steps=2048,
-        height_m=2.0,
-    ),
-}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -147,92 +137,6 @@ def frame_samples(frame: KittiFrame, params: LidarParams, max_range: float = 40.
     return Samples(x, y[keep].astype(float), np.full(n, frame.name, object), np.ones(n, bool))
 
 
-def sim_scans(
-    seed: int, scenes_per_sensor: int = 3
-) -> list[tuple[str, np.ndarray, np.ndarray, TruthBoxes]]:
-    """Simulated static scenes: ``(name, points, lidar_to_base, pedestrian boxes)``.
-
-    Each scene (:func:`_scene`): 6–12 people (cylinders, radius 0.18–0.30 m, height 1.2–1.95 m)
-    at 3–35 m, a third of them with a companion 0.5–0.8 m away; poles and bollards, cars and
-    vans, bins, person-sized signs, kiosks and shrubs (1.6–2.6 m), hedges and a wall, seen by
-    each of :data:`SENSORS`. Objects may overlap: a person inside a car is hidden, as behind
-    one.
-    """
-    rng = np.random.default_rng(seed)
-    out = []
-    for name, model in SENSORS.items():
-        height = model.height_m
-        dirs, ring = model.rays()
-        for k in range(scenes_per_sensor):
-            peds, cyl, boxes = _scene(rng, height)
-            wall_y = rng.choice([-1, 1]) * rng.uniform(8.0, 15.0)
-            boxes.append([0.0, wall_y, 0.0, 80.0, 0.5, 0.0, 3.0])
-            b = np.array(boxes)
-            b[:, 5] -= height
-            b[:, 6] -= height
-            inten = rng.uniform(0.1, 0.7, size=len(cyl) + len(b))
-            pts, _, _ = lidar_sim.scan(model, dirs, ring, cyl, b, inten, rng)
-            tf = np.eye(4)
-            tf[2, 3] = height
-            truth = TruthBoxes(
-                peds[:, :2].copy(),
-                np.zeros(len(peds)),
-                2 * peds[:, 2],
-                2 * peds[:, 2],
-                np.full(len(peds), "pedestrian", dtype=object),
-            )
-            out.append((f"sim/{name}/{k}", pts, tf, truth))
-    return out
-
-
-def _spot(rng: np.random.Generator, lo: float = 3.0, hi: float = 35.0) -> tuple[float, float]:
-    """A random ground position ``lo``–``hi`` m from the sensor."""
-    r, a = rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi)
-    return r * np.cos(a), r * np.sin(a)
-
-
-def _scene(rng: np.random.Generator, height: float) -> tuple[np.ndarray, np.ndarray, list]:
-    """People ``(P, 4)`` (x, y, radius, height), all cylinders (LiDAR frame) and boxes."""
-    people: list[np.ndarray] = []
-    while len(people) < int(rng.integers(6, 13)):
-        r, a = rng.uniform(3.0, 35.0), rng.uniform(-np.pi, np.pi)
-        p = np.array([r * np.cos(a), r * np.sin(a)])
-        if all(np.hypot(*(p - q[:2])) > 0.9 for q in people):
-            people.append(np.r_[p, rng.uniform(0.18, 0.30), rng.uniform(1.2, 1.95)])
-            if rng.uniform() < COMPANION_RATE:  # a companion walking beside
-                a2 = rng.uniform(-np.pi, np.pi)
-                q2 = p + rng.uniform(0.5, 0.8) * np.array([np.cos(a2), np.sin(a2)])
-                if all(np.hypot(*(q2 - q[:2])) > 0.5 for q in people):
-                    people.append(np.r_[q2, rng.uniform(0.18, 0.24), rng.uniform(1.2, 1.95)])
-    peds = np.array(people)
-    others = []  # poles, trunks, bollards
-    for _ in range(int(rng.integers(4, 9))):
-        others.append([*_spot(rng), rng.uniform(0.05, 0.2), 0, rng.uniform(2.5, 6)])
-    for _ in range(int(rng.integers(1, 4))):
-        others.append([*_spot(rng), rng.uniform(0.08, 0.15), 0, rng.uniform(0.6, 1.2)])
-    cyl = np.vstack(
-        [
-            np.column_stack([peds[:, :3], np.full(len(peds), -height), peds[:, 3] - height]),
-            np.array(others).reshape(-1, 5) - np.array([0, 0, 0, height, height]),
-        ]
-    )
-    boxes: list[list[float]] = []
-    kinds = [
-        ((3, 7), (5.0, 35.0), (3.8, 5.5), (1.6, 2.0), (1.3, 2.3)),  # cars, vans
-        ((2, 5), (3.0, 30.0), (0.3, 1.0), (0.3, 0.8), (0.6, 1.4)),  # bins, boxes, bollards
-        ((2, 5), (3.0, 30.0), (0.3, 1.0), (0.1, 0.8), (1.6, 2.6)),  # signs, kiosks, shrubs
-        ((1, 3), (4.0, 30.0), (2.0, 8.0), (0.4, 1.0), (0.5, 1.6)),  # hedges, low walls
-    ]
-    for count, where, length, width, top in kinds:
-        for _ in range(int(rng.integers(*count))):
-            yaw = rng.uniform(-np.pi, np.pi)
-            boxes.append(
-                [*_spot(rng, *where), yaw, rng.uniform(*length), rng.uniform(*width), 0.0,
-                 rng.uniform(*top)]
-            )  # fmt: skip
-    return peds, cyl, boxes
-
-
 def sim_samples(seed: int, params: LidarParams, scenes_per_sensor: int = 3) -> Samples:
     """Labelled clusters of :func:`sim_scans` (all around: the simulator labels everything)."""
     parts = []
@@ -249,6 +153,54 @@ def sim_samples(seed: int, params: LidarParams, scenes_per_sensor: int = 3) -> S
 def real_frames(folder: Path) -> list[KittiFrame]:
     """Every labelled KITTI object frame under ``folder`` (without images)."""
     return [read_frame(s, image=False, root=folder) for s in find_scans(folder)]
+
+
+#: Real KITTI raw drives (folders under the data folder) known to hold no pedestrian (see
+#: their ``SOURCE.md``): every cluster they show in the camera's view is a real negative.
+NEGATIVE_DRIVES = ("kitti-raw-2011_09_26-sfnd-10frames",)
+
+
+def negative_frames(folder: Path, *, image: bool = False) -> list[KittiFrame]:
+    """The frames of every :data:`NEGATIVE_DRIVES` drive under ``folder`` (no labels).
+
+    A drive is the KITTI raw layout ``velodyne_points/data/*.bin`` (with
+    ``image_02/data/*.png``) plus one KITTI object-format calibration ``calib*.txt`` at its
+    root. Frame names are ``drive/stem``: :func:`holdout_group` holds a whole drive out at
+    once (its consecutive frames are near copies of each other).
+    """
+    from prlp.perception.kitti_object import read_calibration
+
+    out: list[KittiFrame] = []
+    for drive in NEGATIVE_DRIVES:
+        root = Path(folder) / drive
+        calibs = sorted(root.glob("calib*.txt"))
+        scans = sorted((root / "velodyne_points" / "data").glob("*.bin"))
+        if not calibs or not scans:
+            continue
+        cal = read_calibration(calibs[0])
+        for scan in scans:
+            img = None
+            width, height = 1242, 375
+            png = root / "image_02" / "data" / f"{scan.stem}.png"
+            if image and png.is_file():
+                import cv2
+
+                img = cv2.imread(str(png))
+                if img is None:
+                    raise InputError(located(png, "cannot read the image (not a PNG?)"))
+                height, width = img.shape[:2]
+            camera = CameraModel(cal["k"], int(width), int(height), cal["camera_to_base"])
+            pts = np.fromfile(scan, dtype=np.float32).reshape(-1, 4)
+            out.append(
+                KittiFrame(f"{drive}/{scan.stem}", pts, cal["lidar_to_base"], camera, img, ())
+            )
+    return out
+
+
+def holdout_group(name: str) -> str:
+    """What is held out with frame ``name``: its whole drive for a negative drive, else itself."""
+    head = name.split("/", 1)[0]
+    return head if head in NEGATIVE_DRIVES else name
 
 
 def fit(
@@ -276,6 +228,173 @@ def fit(
     )
 
 
+#: Decision thresholds tried by :func:`choose_threshold`.
+THRESHOLDS = tuple(round(0.5 + 0.05 * k, 2) for k in range(10))
+
+
+@dataclass(frozen=True)
+class RealFrame:
+    """A real frame prepared for fitting and scoring.
+
+    Attributes:
+        frame: The frame (labelled, or from a pedestrian-free drive).
+        samples: Its labelled clusters (:func:`frame_samples`).
+        clusters: Its plausible clusters as the detector sees them (scored with a model by
+            :func:`frame_detections`).
+        group: What is held out with it (:func:`holdout_group`).
+    """
+
+    frame: KittiFrame
+    samples: Samples
+    clusters: Clusters
+    group: str
+
+
+def prepare(
+    frames: list[KittiFrame], params: LidarParams, max_range: float = 25.0
+) -> list[RealFrame]:
+    """Samples and detector clusters of every frame (segmented once, scored by many models)."""
+    out = []
+    for f in frames:
+        scan = lidar.segment(f.points, f.lidar_to_base, _rules(params), max_range + 5.0)
+        out.append(RealFrame(f, frame_samples(f, params), scan.clusters, holdout_group(f.name)))
+    return out
+
+
+def frame_detections(
+    real: RealFrame, model: PedestrianModel, params: LidarParams, max_range: float = 25.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and probabilities of the candidates of ``real`` at any threshold of ``model``."""
+    from dataclasses import replace
+
+    from prlp.perception.decision import decide_with
+
+    cand, _ = decide_with(real.clusters, params, max_range + 5.0, replace(model, threshold=0.0))
+    return cand.xy, cand.score
+
+
+@dataclass(frozen=True)
+class SimScene:
+    """A simulated validation scene (never trained on): its clusters and their labels.
+
+    Attributes:
+        clusters: Plausible clusters as the detector sees them.
+        labels: :func:`~prlp.perception.cluster_labels.label_clusters` of each.
+        sensor_xy: The LiDAR position (base frame).
+    """
+
+    clusters: Clusters
+    labels: np.ndarray
+    sensor_xy: np.ndarray
+
+
+def sim_validation(
+    seed: int, params: LidarParams, scenes_per_sensor: int = 1, max_range: float = 25.0
+) -> list[SimScene]:
+    """Scenes of :func:`sim_scans` drawn with another seed than training's (``seed + 1``)."""
+    out = []
+    for _, pts, tf, truth in sim_scans(seed + 1, scenes_per_sensor):
+        scan = lidar.segment(pts, tf, _rules(params), max_range + 5.0)
+        out.append(SimScene(scan.clusters, label_clusters(scan, truth), scan.sensor_xy))
+    return out
+
+
+def _sim_f1(
+    scenes: list[SimScene], model: PedestrianModel, params: LidarParams, max_range: float
+) -> dict[float, float]:
+    """Cluster-level F1 of ``model`` on validation scenes at each of :data:`THRESHOLDS`."""
+    from dataclasses import replace
+
+    from prlp.perception.decision import decide_with
+
+    counts = {t: np.zeros(3) for t in THRESHOLDS}  # tp, fp, fn
+    loose = replace(model, threshold=0.0)
+    for sc in scenes:
+        cl = sc.clusters
+        near = np.hypot(*(cl.centre - sc.sensor_xy).T) <= max_range
+        cand, _ = decide_with(cl, params, max_range + 5.0, loose)
+        row = {int(c): k for k, c in enumerate(cl.ids)}
+        idx = np.array([row[int(c)] for c in cand.cluster], dtype=np.int64)
+        lab, ok = sc.labels[idx], near[idx]
+        positives = int(((sc.labels == 1) & near).sum())
+        for t in THRESHOLDS:
+            on = ok & (cand.score >= t)
+            tp = int((on & (lab == 1)).sum())
+            counts[t] += (tp, int((on & (lab == 0)).sum()), positives - tp)
+    return {t: 2 * c[0] / max(2 * c[0] + c[1] + c[2], 1.0) for t, c in counts.items()}
+
+
+def choose_threshold(
+    scored: list[tuple[RealFrame, np.ndarray, np.ndarray]],
+    sim_f1: dict[float, float] | None = None,
+    *,
+    max_range: float = 25.0,
+    max_distance: float = 1.0,
+) -> float:
+    """The :data:`THRESHOLDS` value with the best held-out F1 (ties: the lowest).
+
+    ``scored`` holds ``(frame, positions, probabilities)`` of candidates found by models that
+    did not see that frame (pooled real detection F1); ``sim_f1`` the F1 on simulated scenes
+    never trained on (:func:`_sim_f1`). With both, their mean is maximised: the decision
+    serves real sensors and the simulator's alike. 0.5 when neither has a pedestrian.
+    """
+    from prlp.perception.evaluate import score_frame, summarise
+
+    best, best_f1 = 0.5, -1.0
+    for t in THRESHOLDS:
+        parts = []
+        if scored:
+            rows = [
+                score_frame(xy[p >= t], r.frame, max_range=max_range, max_distance=max_distance)
+                for r, xy, p in scored
+            ]
+            s = summarise(rows)
+            if s["gt"]:
+                parts.append(2 * s["tp"] / max(2 * s["tp"] + s["fp"] + s["fn"], 1.0))
+        if sim_f1:
+            parts.append(sim_f1[t])
+        if not parts:
+            return 0.5
+        f1 = float(np.mean(parts))
+        if f1 > best_f1 + 1e-9:
+            best, best_f1 = float(t), f1
+    return best
+
+
+def held_out_fit(
+    sim: Samples,
+    reals: list[RealFrame],
+    params: LidarParams,
+    *,
+    exclude: str | None = None,
+    real_weight: float = 2.0,
+    validation: list[SimScene] | None = None,
+    info: dict[str, Any] | None = None,
+) -> PedestrianModel:
+    """Fit on the simulator and every frame not in group ``exclude``; threshold by inner CV.
+
+    The threshold is :func:`choose_threshold` on the detections of the training frames, each
+    group scored by a model fitted without it (and without ``exclude``), and on the
+    ``validation`` scenes (scored by the fitted model, which never saw them), so the frame
+    being evaluated never shapes its own decision.
+    """
+    from dataclasses import replace
+
+    train = [r for r in reals if r.group != exclude]
+    groups = sorted({r.group for r in train})
+    scored = []
+    for g in groups:
+        inner = Samples.concat([sim] + [r.samples for r in train if r.group != g])
+        model = fit(inner, real_weight=real_weight)
+        for r in train:
+            if r.group == g:
+                scored.append((r, *frame_detections(r, model, params)))
+    model = fit(Samples.concat([sim] + [r.samples for r in train]), real_weight=real_weight)
+    sim_f1 = _sim_f1(validation, model, params, 25.0) if validation else None
+    threshold = choose_threshold(scored, sim_f1)
+    return replace(model, threshold=threshold, info=info or {})
+
+
 def leave_one_frame_out(
     frames: list[KittiFrame],
     sim: Samples,
@@ -284,44 +403,58 @@ def leave_one_frame_out(
     max_range: float = 25.0,
     max_distance: float = 1.0,
     real_weight: float = 2.0,
-    threshold: float = 0.5,
+    negatives: list[KittiFrame] | None = None,
+    validation: list[SimScene] | None = None,
 ) -> tuple[dict[str, float], list[dict[str, Any]]]:
     """Held-out detection figures: each real frame scored by a model trained without it.
+
+    ``negatives`` (frames of pedestrian-free drives) train and are scored too (every detection
+    on them in the camera's view is a FP); a drive is held out whole. The model's threshold
+    is chosen without the held-out frame (:func:`held_out_fit`, with the simulated
+    ``validation`` scenes).
 
     Returns:
         ``(pooled, per_frame)`` as :func:`prlp.perception.evaluate.summarise` /
         :func:`~prlp.perception.evaluate.score_frame` (per frame with its ``name``).
     """
-    import tempfile
-
     from prlp.perception.evaluate import score_frame, summarise
 
-    per = {f.name: frame_samples(f, params) for f in frames}
+    reals = prepare(frames + list(negatives or []), params, max_range)
+    models: dict[str, PedestrianModel] = {}
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for k, frame in enumerate(frames):
-            train = Samples.concat([sim] + [s for n, s in per.items() if n != frame.name])
-            model = fit(train, real_weight=real_weight, threshold=threshold)
-            path = model.save(Path(tmp) / f"model{k}.json")
-            p = params.model_copy(update={"decision": "model", "classifier": str(path)})
-            scan = lidar.segment(frame.points, frame.lidar_to_base, p, max_range + 5.0)
-            row = score_frame(
-                scan.candidates.xy, frame, max_range=max_range, max_distance=max_distance
+    for r in reals:
+        if r.group not in models:
+            models[r.group] = held_out_fit(
+                sim, reals, params, exclude=r.group, real_weight=real_weight, validation=validation
             )
-            rows.append({"name": frame.name, **row})
+        model = models[r.group]
+        xy, p = frame_detections(r, model, params, max_range)
+        row = score_frame(
+            xy[p >= model.threshold], r.frame, max_range=max_range, max_distance=max_distance
+        )
+        rows.append({"name": r.frame.name, "threshold": model.threshold, **row})
     return summarise(rows), rows
 
 
 def train(
     folder: Path, params: LidarParams, seed: int, *, evaluate: bool = True
 ) -> PedestrianModel:
-    """Fit on every labelled frame under ``folder`` plus the simulator; held-out figures in info."""
+    """Fit on every real frame under ``folder`` plus the simulator; held-out figures in info.
+
+    Real frames: the labelled KITTI object frames and the pedestrian-free drives
+    (:func:`negative_frames`). The threshold is chosen by leave-one-group-out detection F1
+    (:func:`held_out_fit`).
+    """
     frames = real_frames(folder)
+    negatives = negative_frames(folder)
     sim = sim_samples(seed, params)
-    real = Samples.concat([frame_samples(f, params) for f in frames])
+    validation = sim_validation(seed, params)
+    reals = prepare(frames + negatives, params)
+    real = Samples.concat([r.samples for r in reals])
     info: dict[str, Any] = {
         "trained_on": {
             "real_frames": [f.name for f in frames],
+            "negative_frames": [f.name for f in negatives],
             "real_positive": int(real.y.sum()),
             "real_negative": int((real.y == 0).sum()),
             "sim_positive": int(sim.y.sum()),
@@ -331,9 +464,19 @@ def train(
         }
     }
     if evaluate and frames:
-        pooled, rows = leave_one_frame_out(frames, sim, params)
-        info["leave_one_frame_out"] = {"pooled": pooled, "frames": rows}
-    return fit(Samples.concat([sim, real]), info=info)
+        pooled, rows = leave_one_frame_out(
+            frames, sim, params, negatives=negatives, validation=validation
+        )
+        labelled = summarise_labelled(rows, {f.name for f in frames})
+        info["leave_one_frame_out"] = {"pooled": labelled, "with_negatives": pooled, "frames": rows}
+    return held_out_fit(sim, reals, params, validation=validation, info=info)
+
+
+def summarise_labelled(rows: list[dict[str, Any]], names: set[str]) -> dict[str, float]:
+    """Pooled figures of the rows of the labelled frames ``names`` only."""
+    from prlp.perception.evaluate import summarise
+
+    return summarise([r for r in rows if r["name"] in names])
 
 
 def main(argv: list[str] | None = None) -> None:
