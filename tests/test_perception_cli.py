@@ -57,6 +57,19 @@ def test_evaluate_without_a_source_or_with_a_missing_folder_is_one_line(tmp_path
 
 
 @pytest.mark.shared_data
+def test_evaluate_a_folder_of_pedestrian_free_frames_only_is_refused(
+    shared_data: Path, tmp_path: Path
+) -> None:
+    from prlp.perception.train_classifier import NEGATIVE_DRIVES
+
+    drive = NEGATIVE_DRIVES[0]
+    (tmp_path / drive).symlink_to(shared_subdir(shared_data, "sensors") / drive)
+    done = _run("evaluate", "--kitti", str(tmp_path), "--lidar-only", "--shipped")
+    assert done.returncode == 1, done.stdout
+    assert "no labelled KITTI object frame found" in done.stderr
+
+
+@pytest.mark.shared_data
 def test_train_classifier_writes_a_json_model(shared_data: Path, tmp_path: Path) -> None:
     folder = shared_subdir(shared_data, "sensors")
     out = tmp_path / "model.json"

@@ -103,7 +103,8 @@ def evaluate(
             max_distance=max_distance,
             ignore_cyclists=ignore_cyclists,
         )
-        if not result[modes[0]]["frames"]:
+        labelled = len(result[modes[0]]["frames"]) - int(result.get("negative_frames", 0))
+        if labelled <= 0:  # pedestrian-free drives alone score no recall
             raise InputError(located(kitti, "no labelled KITTI object frame found"))
         for mode in modes:
             typer.echo(_line(f"kitti {mode}", result[mode]["pooled"]))
