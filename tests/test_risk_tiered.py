@@ -213,3 +213,39 @@ def test_pinned_tiered_discovery_keeps_the_kpca_sweep_and_the_definition() -> No
     assert desc["naming"]["ok"]
     assert found.definition("synthetic")["method"] == "tiered"
     assert desc["stability"]["resamples"] == 2
+
+
+def _safe_world(seed: int, ttc_high: np.ndarray | None = None) -> np.ndarray:
+    """States whose high-TTC tier has two spatial blobs (x 3-10 m and 20-30 m), 25 % low TTC.
+
+    ``ttc_high``: the TTC values the high tier draws from (default uniform 9-10 s).
+    """
+    rng = np.random.default_rng(seed)
+    n, n_low = 800, 200
+    high = rng.uniform(9, 10, n - n_low) if ttc_high is None else rng.choice(ttc_high, n - n_low)
+    ttc = np.concatenate([rng.uniform(1, 4, n_low), high])
+    x = np.where(rng.random(n) < 0.5, rng.uniform(3, 10, n), rng.uniform(20, 30, n))
+    vx = -1.0 + rng.normal(0, 0.05, n)
+    return np.column_stack([x, rng.uniform(-3, 3, n), vx, rng.normal(0, 0.3, n), ttc])
+
+
+def _high_tier_split(est: TieredClusterer, x: np.ndarray, column: int) -> np.ndarray:
+    """Mean of ``column`` over the members of each high-tier cluster."""
+    high = x[:, 4] > est.threshold_
+    labels = est.labels_[high]
+    return np.array([x[high][labels == c, column].mean() for c in (2, 3)])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_tier_split_reads_the_whole_data_scale_not_the_leftover_ttc(seed: int) -> None:
+    # the high tier's TTC is 9.4 or 10.0 s: a tiny spread on the whole data's TTC scale, but a
+    # perfect two-point split once standardised within the tier; the tier's real structure is space
+    x = _safe_world(seed, ttc_high=np.array([9.4, 10.0]))
+    est = TieredClusterer(n_clusters=4, random_state=seed).fit(x)
+    means_x = _high_tier_split(est, x, 0)
+    assert abs(means_x[0] - means_x[1]) > 12  # near blob vs far blob
+    high = x[:, 4] > est.threshold_
+    for c in (2, 3):
+        share_cap = np.mean(x[high][est.labels_[high] == c, 4] == 10.0)
+        assert 0.3 < share_cap < 0.7  # both TTC values in each cluster: not a TTC split
+    assert np.array_equal(est.predict(x), est.labels_)

@@ -11,9 +11,22 @@ cluster only, so one of the risky levels has no cluster. :class:`TieredClusterer
   the split of the sorted TTC values with the least within-tier sum of squares, deterministic,
   no seed). The split point is the midpoint of the two tier means, learned from the data; it is
   not the naming threshold ``risk.naming.ttc_low_s``.
-* **Tier 2** runs the paper's KPCA-KMC (:class:`prlp.risk.clustering.RiskClusterer`, the same
-  embedding code and seed) with ``K // 2`` clusters on the low-TTC tier and ``K - K // 2`` on the
-  high-TTC tier, on the full state standardised within the tier.
+* **Tier 2** runs the paper's KPCA-KMC (the RBF kernel PCA of :mod:`prlp.risk.embedding`, then
+  KMeans, with the options and seed of :class:`prlp.risk.clustering.RiskClusterer`) with
+  ``K // 2`` clusters on the low-TTC tier and ``K - K // 2`` on the high-TTC tier, on the full
+  state standardised **once, on all the states** (``scaler_``, the level definition's scale).
+
+**Why one standardisation, not one per tier.** Inside a tier the TTC is what the tier already
+cut: in the high tier most states sit at the TTC cap (10 s) and the rest form a short tail, in
+the low tier it spans a few seconds. Standardising within the tier stretches that leftover TTC
+spread (and any other column the tier happens to narrow) back to unit variance, so it weighs as
+much as position; and that stretch factor depends on which scenes are in the data (the in-tier
+TTC standard deviation of KITTI's high tier was 0.13-0.84 s over four scene resamples). The
+leading kernel principal components inside a tier are nearly degenerate (on KITTI and VCI-DUT the
+first two carry 25-43 % and 20-26 % of the six leading eigenvalues), so such rescaling rotates
+the K = 2 split from one resample to the next. With the whole data's scale the tier's own
+spread decides, in the same units for both tiers and the naming (issue 14: bootstrap
+stability of :mod:`prlp.risk.stability`).
 
 Out of sample a state goes to its tier by the split point, then to that tier's nearest KMeans
 centre. Clusters ``0 .. K//2 - 1`` are the low-TTC tier's, the rest the high-TTC tier's. Whether
@@ -22,11 +35,15 @@ the result names the four levels is decided by :mod:`prlp.risk.naming`, as for e
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from sklearn.base import BaseEstimator, ClusterMixin
+from sklearn.cluster import KMeans, MiniBatchKMeans
 from sklearn.preprocessing import StandardScaler
 
-from prlp.risk.clustering import RiskClusterer, _member_means
+from prlp.risk.clustering import _kmeans, _member_means
+from prlp.risk.embedding import KpcaEmbedding, default_gamma
 
 
 def two_means_split(values: np.ndarray) -> float:
@@ -59,6 +76,28 @@ def two_means_split(values: np.ndarray) -> float:
     return float((left_s[best] / left_n[best] + right_s[best] / right_n[best]) / 2)
 
 
+@dataclass
+class TierModel:
+    """KPCA-KMC of one TTC tier, on states already in the common standardised units.
+
+    Attributes:
+        embedding: Fitted RBF kernel PCA (exact or Nyström) of the tier.
+        kmeans: KMeans fitted in that embedding.
+    """
+
+    embedding: KpcaEmbedding
+    kmeans: KMeans | MiniBatchKMeans
+
+    @property
+    def approximate(self) -> bool:
+        """Whether the embedding is the Nyström approximation."""
+        return self.embedding.approximate
+
+    def predict(self, z: np.ndarray) -> np.ndarray:
+        """Nearest KMeans centre of standardised states ``z`` (out-of-sample embedding)."""
+        return self.kmeans.predict(self.embedding.transform(z))
+
+
 class TieredClusterer(ClusterMixin, BaseEstimator):
     """Split states on TTC (1-D 2-means), then KPCA-KMC inside each tier.
 
@@ -75,8 +114,8 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
     Attributes:
         threshold_: Learned TTC split point (s): ``ttc <= threshold_`` is the low tier.
         tier_clusters_: Clusters of the (low, high) tier.
-        tier_models_: Fitted :class:`RiskClusterer` of the (low, high) tier.
-        scaler_: Standardisation of the whole input (the level definition's scale).
+        tier_models_: Fitted :class:`TierModel` of the (low, high) tier.
+        scaler_: Standardisation of the whole input, used inside both tiers.
         labels_: Cluster of every training state, 0..K-1.
         centroids_: Cluster means in the input units, shape (K, n_features).
         approximate_: Whether either tier used the approximation.
@@ -103,17 +142,22 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
         self.n_init = n_init
         self.random_state = random_state
 
-    def _tier_model(self, k: int) -> RiskClusterer:
-        return RiskClusterer(
-            n_clusters=k,
-            method="kpca_kmc",
-            gamma=self.gamma,
+    def _space(self, x: np.ndarray) -> np.ndarray:
+        """States in the whole input's standardised units (the space of both tiers)."""
+        return self.scaler_.transform(x)
+
+    def _fit_tier(self, z: np.ndarray, k: int) -> tuple[TierModel, np.ndarray]:
+        """KPCA-KMC with ``k`` clusters of one tier's standardised states; model and labels."""
+        embedding = KpcaEmbedding(
+            gamma=default_gamma(z.shape[1], self.gamma),
             n_components=self.n_components,
             exact_max_states=self.exact_max_states,
             nystrom_components=self.nystrom_components,
-            n_init=self.n_init,
             random_state=self.random_state,
         )
+        coords = embedding.fit_transform(z)
+        km = _kmeans(coords, k, embedding.approximate, self.n_init, self.random_state)
+        return TierModel(embedding, km), km.predict(coords)
 
     def fit(self, X: np.ndarray, y: object = None) -> TieredClusterer:  # noqa: N803
         """Cluster the states ``X`` (n, n_features) in input units.
@@ -129,6 +173,7 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
             raise ValueError(f"need a 2-D array with more than {self.n_clusters} rows")
         self.n_features_in_ = x.shape[1]
         self.scaler_ = StandardScaler().fit(x)
+        z = self._space(x)
         self.threshold_ = two_means_split(x[:, self.ttc_column])
         low = x[:, self.ttc_column] <= self.threshold_
         k_low = self.n_clusters // 2
@@ -141,13 +186,13 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
                 raise ValueError(
                     f"a TTC tier has {int(mask.sum())} states, need more than its {k} clusters"
                 )
-            model = self._tier_model(k).fit(x[mask])
-            labels[mask] = model.labels_ + offset
+            model, tier_labels = self._fit_tier(z[mask], k)
+            labels[mask] = tier_labels + offset
             models.append(model)
             offset += k
         self.tier_models_ = tuple(models)
         self.labels_ = labels
-        self.approximate_ = any(m.approximate_ for m in models)
+        self.approximate_ = any(m.approximate for m in models)
         self.centroids_ = _member_means(x, labels, self.n_clusters)
         return self
 
@@ -155,10 +200,11 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
         """Cluster of new states: tier by the split point, then that tier's nearest centre."""
         x = np.asarray(X, dtype=float)
         low = x[:, self.ttc_column] <= self.threshold_
+        z = self._space(x)
         out = np.empty(len(x), dtype=int)
         offset = 0
         for mask, model, k in zip((low, ~low), self.tier_models_, self.tier_clusters_, strict=True):
             if mask.any():
-                out[mask] = model.predict(x[mask]) + offset
+                out[mask] = model.predict(z[mask]) + offset
             offset += k
         return out
