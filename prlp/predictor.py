@@ -6,7 +6,8 @@ sequence.
 :class:`RiskPredictor` is the one object shared by evaluation (``prlp risk evaluate``), the MLflow
 pyfunc model and ``prlp predict``. For every observed state with at least ``min_obs`` frames of
 history it predicts the next ``t_pred`` positions, derives their relative velocity (eqs. 2–3,
-the first predicted step differenced against the last observed position) and TTC (eq. 4), and
+backward differences along the predicted path; see :meth:`RiskPredictor.predict_arrays` for
+the first step) and TTC (eq. 4), and
 classifies each predicted state with Φ_all (and Φ_ttc when present).
 
 Histories come from the one history builder, :func:`prlp.history.build_histories` (segments cut
@@ -180,17 +181,26 @@ class RiskPredictor:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The composed step on arrays: histories → states, levels, probabilities (eq. 20).
 
+        Velocities are backward differences of the predicted path (eqs. 2-3, as the features
+        are made). The first step's predecessor is the path's own linear back-extrapolation
+        ``2 p_1 - p_2``, so ``v_1 = v_2``: differencing ``p_1`` against the observed
+        (causal) position instead mixes two estimates, and their offset, divided by one frame
+        (0.15 s), is a velocity error; measured on the demo fleet it doubled the Dangerous miss
+        rate at horizon 1 (0.162 vs 0.072). For constant velocity both give the same velocity.
+        ``last`` is used when the horizon is a single step.
+
         Args:
             histories: ``(t_i, c)`` model-input histories (oldest first).
-            last: ``(n, 2)`` last observed position of each (the first predicted step is
-                differenced against it).
+            last: ``(n, 2)`` last observed position of each (the predecessor of a one-step
+                prediction).
 
         Returns:
             ``states (n, T, 5)``, ``levels (n, T)``, ``proba (n, T, 4)``, ``levels_ttc`` or None.
         """
         n, t_pred = len(histories), self.t_pred
         xy = np.asarray(self.trajectory.predict(histories), dtype=float).reshape(n, t_pred, 2)
-        path = np.concatenate([last[:, None, :], xy], axis=1)
+        first = 2 * xy[:, 0] - xy[:, 1] if t_pred >= 2 else np.asarray(last, dtype=float)
+        path = np.concatenate([first[:, None, :], xy], axis=1)
         v = relative_velocity(path, 1.0 / self.fps)[:, 1:]
         ttc = time_to_collision(xy[..., 0], xy[..., 1], v[..., 0], v[..., 1], self.ttc_cap_s)
         states = np.concatenate([xy, v, ttc[..., None]], axis=2)

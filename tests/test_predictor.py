@@ -140,10 +140,11 @@ def test_short_tracks_give_no_rows(setup: tuple[pd.DataFrame, RiskPredictor]) ->
 
 @pytest.mark.shared_data
 def test_real_kitti_levels(shared_data: Path) -> None:
+    from conftest import shared_subdir
+
     from prlp.config import FeatureParams, ImportParams
     from prlp.datasets.kitti import load_kitti
     from prlp.features import compute_features
-    from tests.conftest import shared_subdir
 
     tracks = load_kitti(shared_subdir(shared_data, "kitti-tracking"), ImportParams())
     features = compute_features(tracks, FeatureParams())

@@ -130,10 +130,11 @@ def test_fold_summary() -> None:
 @pytest.mark.shared_data
 def test_real_scene_groups_never_split_a_pedestrian(shared_data: Path) -> None:
     """KITTI: one group per sequence. VCI-DUT: no pedestrian of a clip in two groups."""
+    from conftest import shared_subdir
+
     from prlp.config import ImportParams
     from prlp.datasets.kitti import load_kitti
     from prlp.datasets.vci import load_vci
-    from tests.conftest import shared_subdir
 
     kitti = load_kitti(shared_subdir(shared_data, "kitti-tracking"), ImportParams())
     groups = scene_groups(kitti)
