@@ -84,6 +84,21 @@ def test_predicted_states_follow_eqs_2_to_4(
     assert row.ttc == pytest.approx(float(time_to_collision(row.x, row.y, row.vx, row.vy)))
 
 
+def test_first_predicted_velocity_is_the_paths_own(
+    setup: tuple[pd.DataFrame, RiskPredictor],
+) -> None:
+    features, predictor = setup
+    track = features[features.track_id == features.track_id.iloc[0]]
+    histories = [track[["x_c", "y_c"]].to_numpy(float)[: 6 + i] for i in range(4)]
+    last = np.array([h[-1] for h in histories])
+    states, levels, _, _ = predictor.predict_arrays(histories, last)
+    # an observed position 0.3 m off the model's path does not turn into a 2 m/s velocity
+    moved, moved_levels, _, _ = predictor.predict_arrays(histories, last + 0.3)
+    np.testing.assert_array_equal(states, moved)
+    np.testing.assert_array_equal(levels, moved_levels)
+    np.testing.assert_allclose(states[:, 0, 2:4], states[:, 1, 2:4])  # v1 = v2 on a CV path
+
+
 def test_runtime_view_ignores_the_whole_track_columns(
     setup: tuple[pd.DataFrame, RiskPredictor],
 ) -> None:
