@@ -165,6 +165,24 @@ def test_truth_points_are_where_the_lidar_sees_them(tmp_path: Path) -> None:
     assert abs(int(near.sum()) - row["n_points"]) <= 0.2 * row["n_points"]
 
 
+def test_a_drive_pedestrian_narrows_at_the_head(tmp_path: Path) -> None:
+    from prlp.sim.drive import SHOULDER_RATIO
+
+    bag = write_drive(tmp_path / "h.bag", "crossing", "ros1", seed=4, duration_s=1.0)
+    truth = pd.read_parquet(truth_path(bag))
+    frame = next(iter_frames(bag))
+    row = truth[(truth["frame"] == 0)].sort_values("n_points").iloc[-1]
+    base = frame.points[:, :3] @ frame.lidar_to_base[:3, :3].T + frame.lidar_to_base[:3, 3]
+    near = np.hypot(base[:, 0] - row["x"], base[:, 1] - row["y"]) < 0.4
+    z = base[near, 2]
+    top = z.max()
+    lateral = np.abs(base[near, 1] - row["y"])  # across the ray for a pedestrian ahead
+    head = lateral[z > SHOULDER_RATIO * top + 0.05]
+    body = lateral[(z > 0.6) & (z < 0.7 * top)]
+    assert len(head) >= 3 and len(body) >= 10
+    assert head.max() < 0.7 * body.max()  # the head is narrower than the body
+
+
 def test_synth_is_deterministic_for_a_seed(tmp_path: Path) -> None:
     a = write_drive(tmp_path / "a" / "d.bag", "mixed", "ros1", seed=11, duration_s=1.0)
     b = write_drive(tmp_path / "b" / "d.bag", "mixed", "ros1", seed=11, duration_s=1.0)

@@ -162,9 +162,9 @@ def _porous(rng: np.random.Generator, boxes: list) -> None:
 #: (shoulder height ≈ 0.82 × stature; head breadth ≈ 0.15–0.2 m with hair).
 SHOULDER_RATIO = 0.82
 HEAD_RADIUS_M = (0.08, 0.11)
-#: Share of simulated people with a head; the rest are plain cylinders (as the drive
-#: simulator's people are): a real person's head and shoulders do not always show in a scan
-#: (hoods, bags, arms, carried things, coarse vertical resolution).
+#: Share of simulated people with a head; the rest are plain cylinders: a real person's head
+#: and shoulders do not always show in a scan (hoods, bags, arms, carried things, coarse
+#: vertical resolution). The drive simulator's people (:mod:`prlp.sim.drive`) all have heads.
 HEAD_SHARE = 0.5
 
 

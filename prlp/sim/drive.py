@@ -4,7 +4,8 @@ Sensor set-up (all in ``base_link``: origin rear-axle midpoint, x forward, y lef
 
 * ``/velodyne_points``: PointCloud2, frame ``velodyne`` at (1.5, 0, 1.8) m, no rotation; 10 Hz,
   32 beams (−30.67°…+10.67°), 0.2° azimuth steps (57,600 rays, ~50k returns), 80 m range,
-  σ = 2 cm range noise, 2 % dropout; points packed as x, y, z, intensity, ring, time (22 bytes).
+  σ = 2 cm range noise, 2 % dropout; points packed as x, y, z, intensity, ring, time (22 bytes);
+  a pedestrian is a body cylinder and a narrower head (:data:`SHOULDER_RATIO`).
 * ``/camera/image_raw/compressed`` (JPEG; ``image="raw"``: ``/camera/image_raw``, bgr8): 10 Hz,
   stamped 12 ms after the sweep, frame ``camera_optical``; ``/camera/camera_info`` with every
   image: 640×480, f = 500 px (65° horizontal field of view), or KITTI's 1242×375, f = 721 px
@@ -59,6 +60,11 @@ TOPICS = {
     "tf_static": "/tf_static",
 }
 _INTENSITY = {"ped": 0.35, "pole": 0.5, "car": 0.7, "building": 0.25}
+#: A simulated pedestrian is a body up to ``SHOULDER_RATIO`` x its height and a head above it
+#: of ``HEAD_RADIUS_RATIO`` x the body radius (shoulder height ~ 0.82 x stature; head breadth
+#: 0.15-0.2 m): a real scan of a person narrows at the top, a single cylinder does not.
+SHOULDER_RATIO = 0.82
+HEAD_RADIUS_RATIO = 0.45
 
 
 @dataclass(frozen=True)
@@ -152,6 +158,14 @@ def _objects(world: World, ego: np.ndarray, peds_xy: np.ndarray) -> dict[str, np
     }
 
 
+def _body_and_head(peds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body and head cylinders ``(x, y, radius, z0, z1)`` of pedestrians ``(x, y, r, 0, h)``."""
+    bodies = peds.copy()
+    bodies[:, 4] = SHOULDER_RATIO * peds[:, 4]
+    heads = np.column_stack([peds[:, :2], HEAD_RADIUS_RATIO * peds[:, 2], bodies[:, 4], peds[:, 4]])
+    return bodies, heads
+
+
 def _sweep(
     world: World,
     ego: np.ndarray,
@@ -163,7 +177,8 @@ def _sweep(
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     obj = _objects(world, ego, peds_xy)
     lx, ly, lz = LIDAR_XYZ
-    cyl = np.vstack([obj["peds"], obj["poles"]])
+    bodies, heads = _body_and_head(obj["peds"])
+    cyl = np.vstack([bodies, obj["poles"], heads])
     cyl_l = cyl.copy()
     cyl_l[:, 0] -= lx
     cyl_l[:, 1] -= ly
@@ -174,15 +189,17 @@ def _sweep(
     boxes_l[:, 5:7] -= lz
     intensity = np.concatenate(
         [
-            np.full(len(obj["peds"]), _INTENSITY["ped"]),
+            np.full(len(bodies), _INTENSITY["ped"]),
             np.full(len(obj["poles"]), _INTENSITY["pole"]),
+            np.full(len(heads), _INTENSITY["ped"]),
             np.array([_INTENSITY.get(k, 0.3) for k in obj["box_kind"]]),
         ]
     )
     points, rings, labels = lidar_sim.scan(opt.lidar, dirs, ring, cyl_l, boxes_l, intensity, rng)
     n_points = np.bincount(labels[labels >= 0], minlength=len(cyl) + len(boxes_l))
+    n_peds, first_head = len(obj["ped_idx"]), len(bodies) + len(obj["poles"])
     counts = np.zeros(len(world.ped_ids), dtype=np.int64)
-    counts[obj["ped_idx"]] = n_points[: len(obj["ped_idx"])]
+    counts[obj["ped_idx"]] = n_points[:n_peds] + n_points[first_head : first_head + n_peds]
     obj["ped_points"] = counts
     return points, rings, obj
 
