@@ -166,7 +166,7 @@ def test_truth_points_are_where_the_lidar_sees_them(tmp_path: Path) -> None:
 
 
 def test_a_drive_pedestrian_narrows_at_the_head(tmp_path: Path) -> None:
-    from prlp.sim.drive import SHOULDER_RATIO
+    from prlp.sim.sweep import SHOULDER_RATIO
 
     bag = write_drive(tmp_path / "h.bag", "crossing", "ros1", seed=4, duration_s=1.0)
     truth = pd.read_parquet(truth_path(bag))

@@ -5,7 +5,7 @@ Sensor set-up (all in ``base_link``: origin rear-axle midpoint, x forward, y lef
 * ``/velodyne_points``: PointCloud2, frame ``velodyne`` at (1.5, 0, 1.8) m, no rotation; 10 Hz,
   32 beams (−30.67°…+10.67°), 0.2° azimuth steps (57,600 rays, ~50k returns), 80 m range,
   σ = 2 cm range noise, 2 % dropout; points packed as x, y, z, intensity, ring, time (22 bytes);
-  a pedestrian is a body cylinder and a narrower head (:data:`SHOULDER_RATIO`).
+  a pedestrian is a body cylinder and a narrower head (:mod:`prlp.sim.sweep`).
 * ``/camera/image_raw/compressed`` (JPEG; ``image="raw"``: ``/camera/image_raw``, bgr8): 10 Hz,
   stamped 12 ms after the sweep, frame ``camera_optical``; ``/camera/camera_info`` with every
   image: 640×480, f = 500 px (65° horizontal field of view), or KITTI's 1242×375, f = 721 px
@@ -45,10 +45,10 @@ from prlp.bags.write import FORMATS, BagWriter, Format
 from prlp.errors import InputError, located
 from prlp.sim import lidar as lidar_sim
 from prlp.sim.camera import CameraSpec, pedestrian_box, render
+from prlp.sim.sweep import LIDAR_XYZ, objects_in_base, sweep
 from prlp.sim.world import World, scenario_world, tracks_world
 
 START_NS = 1_700_000_000 * 1_000_000_000  # stamp of the first sweep
-LIDAR_XYZ = (1.5, 0.0, 1.8)
 OPTICAL_RPY = (-np.pi / 2, 0.0, -np.pi / 2)  # camera_link (x forward) → optical (z forward)
 TOPICS = {
     "lidar": "/velodyne_points",
@@ -59,12 +59,6 @@ TOPICS = {
     "detections": "/detections",
     "tf_static": "/tf_static",
 }
-_INTENSITY = {"ped": 0.35, "pole": 0.5, "car": 0.7, "building": 0.25}
-#: A simulated pedestrian is a body up to ``SHOULDER_RATIO`` x its height and a head above it
-#: of ``HEAD_RADIUS_RATIO`` x the body radius (shoulder height ~ 0.82 x stature; head breadth
-#: 0.15-0.2 m): a real scan of a person narrows at the top, a single cylinder does not.
-SHOULDER_RATIO = 0.82
-HEAD_RADIUS_RATIO = 0.45
 
 
 @dataclass(frozen=True)
@@ -119,89 +113,6 @@ def truth_path(bag: str | Path) -> Path:
     """Where the ground truth of a bag is written: ``<bag>.truth.parquet`` beside it."""
     bag = Path(bag)
     return bag.with_name(bag.name + ".truth.parquet")
-
-
-def _to_base(ego: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    c, s = np.cos(ego[2]), np.sin(ego[2])
-    d = xy - ego[:2]
-    return np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
-
-
-def _objects(world: World, ego: np.ndarray, peds_xy: np.ndarray) -> dict[str, np.ndarray]:
-    """Pedestrians, poles and boxes in the base frame at one instant."""
-    present = np.isfinite(peds_xy).all(axis=1)
-    ped_idx = np.flatnonzero(present)
-    ped_base = _to_base(ego, peds_xy[present]) if present.any() else np.zeros((0, 2))
-    poles = np.array([[p.x, p.y, p.radius, p.height] for p in world.poles]).reshape(-1, 4)
-    pole_base = _to_base(ego, poles[:, :2]) if len(poles) else np.zeros((0, 2))
-    boxes = np.array([[b.x, b.y, b.yaw, b.length, b.width, b.height] for b in world.boxes]).reshape(
-        -1, 6
-    )
-    box_base = _to_base(ego, boxes[:, :2]) if len(boxes) else np.zeros((0, 2))
-    return {
-        "ped_idx": ped_idx,
-        "peds": np.column_stack(
-            [ped_base, world.radii[ped_idx], np.zeros(len(ped_idx)), world.heights[ped_idx]]
-        ),
-        "poles": np.column_stack([pole_base, poles[:, 2], np.zeros(len(poles)), poles[:, 3]]),
-        "boxes": np.column_stack(
-            [
-                box_base,
-                boxes[:, 2] - ego[2],
-                boxes[:, 3],
-                boxes[:, 4],
-                np.zeros(len(boxes)),
-                boxes[:, 5],
-            ]
-        ),
-        "box_kind": np.array([b.kind for b in world.boxes]),
-    }
-
-
-def _body_and_head(peds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Body and head cylinders ``(x, y, radius, z0, z1)`` of pedestrians ``(x, y, r, 0, h)``."""
-    bodies = peds.copy()
-    bodies[:, 4] = SHOULDER_RATIO * peds[:, 4]
-    heads = np.column_stack([peds[:, :2], HEAD_RADIUS_RATIO * peds[:, 2], bodies[:, 4], peds[:, 4]])
-    return bodies, heads
-
-
-def _sweep(
-    world: World,
-    ego: np.ndarray,
-    peds_xy: np.ndarray,
-    opt: DriveOptions,
-    dirs: np.ndarray,
-    ring: np.ndarray,
-    rng: np.random.Generator,
-) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    obj = _objects(world, ego, peds_xy)
-    lx, ly, lz = LIDAR_XYZ
-    bodies, heads = _body_and_head(obj["peds"])
-    cyl = np.vstack([bodies, obj["poles"], heads])
-    cyl_l = cyl.copy()
-    cyl_l[:, 0] -= lx
-    cyl_l[:, 1] -= ly
-    cyl_l[:, 3:5] -= lz
-    boxes_l = obj["boxes"].copy()
-    boxes_l[:, 0] -= lx
-    boxes_l[:, 1] -= ly
-    boxes_l[:, 5:7] -= lz
-    intensity = np.concatenate(
-        [
-            np.full(len(bodies), _INTENSITY["ped"]),
-            np.full(len(obj["poles"]), _INTENSITY["pole"]),
-            np.full(len(heads), _INTENSITY["ped"]),
-            np.array([_INTENSITY.get(k, 0.3) for k in obj["box_kind"]]),
-        ]
-    )
-    points, rings, labels = lidar_sim.scan(opt.lidar, dirs, ring, cyl_l, boxes_l, intensity, rng)
-    n_points = np.bincount(labels[labels >= 0], minlength=len(cyl) + len(boxes_l))
-    n_peds, first_head = len(obj["ped_idx"]), len(bodies) + len(obj["poles"])
-    counts = np.zeros(len(world.ped_ids), dtype=np.int64)
-    counts[obj["ped_idx"]] = n_points[:n_peds] + n_points[first_head : first_head + n_peds]
-    obj["ped_points"] = counts
-    return points, rings, obj
 
 
 def _colours(n: int, seed: int) -> list[tuple[int, int, int]]:
@@ -336,7 +247,7 @@ def _record(
                 msg = bag.odometry(stamp, x, y, yaw, speed, yaw_rate, topic=topic)
                 bag.write(topic, msgs.ODOMETRY, stamp, msg)
             elif kind == 1:
-                points, rings, obj = _sweep(world, ego, peds_xy, opt, dirs, ring, rng)
+                points, rings, obj = sweep(world, ego, peds_xy, opt.lidar, dirs, ring, rng)
                 topic = TOPICS["lidar"]
                 bag.write(
                     topic,
@@ -346,7 +257,7 @@ def _record(
                 )
                 truth_rows += _truth(world, ego, peds_xy, obj, k, time, opt, scene_name)
             else:
-                obj = _objects(world, ego, peds_xy)
+                obj = objects_in_base(world, ego, peds_xy)
                 peds = [
                     (obj["peds"][i, :2], obj["peds"][i, 2], obj["peds"][i, 4], colours[j])
                     for i, j in enumerate(obj["ped_idx"])
