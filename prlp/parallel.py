@@ -18,6 +18,7 @@ result.
 from __future__ import annotations
 
 import atexit
+import math
 import multiprocessing
 import os
 import time
@@ -25,6 +26,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -39,8 +41,33 @@ _THREAD_VARS = (
 )
 
 
+CGROUP_ROOT = Path("/sys/fs/cgroup")
+
+
+def cgroup_cpus(root: Path = CGROUP_ROOT) -> int | None:
+    """CPUs a container's CPU quota allows (cgroup v2 ``cpu.max`` or v1 CFS quota), or None.
+
+    A container limited to 2 CPUs on a 64-core host still sees all 64 in its affinity mask;
+    its quota is what it may use.
+    """
+    try:
+        quota, period = (root / "cpu.max").read_text().split()[:2]
+    except (OSError, ValueError):
+        try:
+            quota = (root / "cpu" / "cpu.cfs_quota_us").read_text().strip()
+            period = (root / "cpu" / "cpu.cfs_period_us").read_text().strip()
+        except OSError:
+            return None
+    if quota in ("max", "-1") or not quota.isdigit() or not period.isdigit() or int(period) == 0:
+        return None
+    return max(1, math.ceil(int(quota) / int(period)))
+
+
 def default_jobs() -> int:
     """Workers to use: ``$PRLP_JOBS`` if set, else the usable cores (at least 1).
+
+    The usable cores are the process's CPU affinity, capped by a container's CPU quota
+    (:func:`cgroup_cpus`).
 
     Raises:
         ValueError: ``$PRLP_JOBS`` is not a positive integer.
@@ -51,9 +78,11 @@ def default_jobs() -> int:
             raise ValueError(f"{JOBS_ENV} must be a positive integer, got {raw!r}")
         return int(raw)
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not on Linux
-        return max(1, os.cpu_count() or 1)
+        cores = os.cpu_count() or 1
+    quota = cgroup_cpus()
+    return max(1, min(cores, quota) if quota is not None else cores)
 
 
 @contextmanager

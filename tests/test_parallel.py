@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import pytest
 from trajectory_fixtures import synthetic_features
 
 from prlp.config import ClassifierParams, ClusteringParams, Params, TrajectoryParams
 from prlp.errors import InputError
-from prlp.parallel import default_jobs, map_folds
+from prlp.parallel import cgroup_cpus, default_jobs, map_folds
 from prlp.risk.evaluation import evaluate_risk
 from prlp.risk.levels import discover_levels
 from prlp.risk.synthetic import crossing_features
@@ -51,6 +52,21 @@ def test_default_jobs_reads_the_environment(monkeypatch: pytest.MonkeyPatch) -> 
         default_jobs()
     monkeypatch.delenv("PRLP_JOBS")
     assert default_jobs() >= 1
+
+
+def test_a_container_cpu_quota_caps_the_workers(tmp_path: Path) -> None:
+    assert cgroup_cpus(tmp_path) is None  # no cgroup files: no quota
+    (tmp_path / "cpu.max").write_text("max 100000\n")
+    assert cgroup_cpus(tmp_path) is None  # unlimited
+    (tmp_path / "cpu.max").write_text("150000 100000\n")
+    assert cgroup_cpus(tmp_path) == 2  # 1.5 CPUs round up
+    (tmp_path / "cpu.max").unlink()
+    (tmp_path / "cpu").mkdir()
+    (tmp_path / "cpu" / "cpu.cfs_quota_us").write_text("400000\n")
+    (tmp_path / "cpu" / "cpu.cfs_period_us").write_text("100000\n")
+    assert cgroup_cpus(tmp_path) == 4  # cgroup v1
+    (tmp_path / "cpu" / "cpu.cfs_quota_us").write_text("-1\n")
+    assert cgroup_cpus(tmp_path) is None
 
 
 def test_the_ade_study_is_identical_in_workers() -> None:
