@@ -245,9 +245,11 @@ stages:
       cmd: >-
         prlp risk evaluate data/processed/${item}/features.parquet --dataset ${item}
         --clusters models/${item}/clusters.json --classifiers models/${item}/classifier
+        --study data/metrics/${item}/trajectory.json
         --metrics data/metrics/${item}/risk.json --plots-dir plots/risk --params params.yaml
       deps:
         - data/processed/${item}/features.parquet
+        - data/metrics/${item}/trajectory.json
         - models/${item}/clusters.json
         - models/${item}/clusters.labels.parquet
         - models/${item}/classifier/classifier_study.json

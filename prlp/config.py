@@ -234,7 +234,7 @@ class RiskParams(Section):
     folds: int = Field(5, ge=2)
     repeats: int = Field(3, ge=1)
     group_by: Literal["scene", "track"] = "scene"
-    trajectory: Literal["lstm", "cv"] = "lstm"
+    trajectory: Literal["served", "lstm", "cv"] = "served"
     bootstrap: int = Field(200, ge=10)
     min_states_per_cluster: int = Field(5, ge=1)
     reference: str | None = None

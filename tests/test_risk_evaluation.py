@@ -139,3 +139,42 @@ def test_evaluation_figures_include_change_accuracy(
     table = pd.read_csv(tmp_path / "change_accuracy.csv")
     assert set(table["view"]) == {"runtime", "paper"}
     assert set(table["predictor"]) == {"model", "cv", "persistence"}
+
+
+def test_cli_evaluates_the_served_trajectory_model(tmp_path) -> None:
+    import json
+
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    feats = tmp_path / "features.parquet"
+    crossing_features(40, frames=16, seed=5).to_parquet(feats)
+    params = tmp_path / "params.yaml"
+    params.write_text(
+        "risk:\n  folds: 3\n  repeats: 1\n  bootstrap: 20\n"
+        "  clustering: {k_min: 4, k_max: 4, method: kpca_kmc, stability_resamples: 0}\n"
+        "  classifier: {folds: 3, kernels: [linear]}\n"
+        "trajectory: {hidden_size: 8, epochs: 1, min_steps: 0, folds: 3, repeats: 1}\n"
+    )
+    runner = CliRunner()
+    common = ["--params", str(params)]
+    clusters, classifiers = tmp_path / "clusters.json", tmp_path / "classifier"
+    done = runner.invoke(app, ["risk", "cluster", str(feats), "-o", str(clusters), *common])
+    assert done.exit_code == 0, done.output
+    train = ["risk", "train", str(feats), "--clusters", str(clusters), "-o", str(classifiers)]
+    done = runner.invoke(app, [*train, *common])
+    assert done.exit_code == 0, done.output
+    evaluate = ["risk", "evaluate", str(feats), "--clusters", str(clusters),
+                "--classifiers", str(classifiers), *common]  # fmt: skip
+    # the default (risk.trajectory: served) needs the study that chose the served model
+    done = runner.invoke(app, evaluate)
+    assert isinstance(done.exception, InputError) and "pass --study" in str(done.exception)
+    study = tmp_path / "trajectory.json"
+    study.write_text(json.dumps({"synthetic": {"t_pred": 5, "served": "cv"}}))
+    metrics = tmp_path / "risk.json"
+    done = runner.invoke(app, [*evaluate, "--study", str(study), "--metrics", str(metrics)])
+    assert done.exit_code == 0, done.output
+    entry = json.loads(metrics.read_text())["synthetic"]
+    assert entry["trajectory"] == "cv"  # what is served is what the gate's numbers describe
+    assert entry["accuracy"] == entry["baselines"]["cv"]["accuracy"]

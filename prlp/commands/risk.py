@@ -275,7 +275,19 @@ def evaluate(
     dataset: DatasetOpt = None,
     trajectory: Annotated[
         str | None,
-        typer.Option("--trajectory", help="lstm (fit per fold) or cv; default risk.trajectory."),
+        typer.Option(
+            "--trajectory",
+            help="served (the --study's choice), lstm (fit per fold) or cv; default "
+            "risk.trajectory.",
+        ),
+    ] = None,
+    study: Annotated[
+        Path | None,
+        typer.Option(
+            "--study",
+            help="trajectory.json of `prlp trajectory evaluate`: its served model is evaluated.",
+            dir_okay=False,
+        ),
     ] = None,
     metrics: Annotated[
         Path | None, typer.Option("--metrics", help="metrics/risk.json to update.")
@@ -293,7 +305,11 @@ def evaluate(
     sample. Reports accuracy, balanced accuracy, macro-F1, confusion, per-level miss rates,
     level-change accuracy per horizon with bootstrap intervals over scenes, transition recall,
     warning lead time, per-fold spread, and the constant-velocity and persistence baselines.
+
+    The trajectory model scored is the one the platform serves (``risk.trajectory: served``):
+    the ``--study``'s choice, LSTM or constant velocity, so the gate judges what is served.
     """
+    from prlp.commands.trajectory import served_audit
     from prlp.config import load_params
     from prlp.io import read_json, update_json
     from prlp.risk.definition import read_definition
@@ -302,13 +318,20 @@ def evaluate(
     cfg = load_params(params)
     df, dataset = _features(features, dataset)
     definition = read_definition(read_json(clusters), clusters)
-    study = read_json(Path(classifiers) / "classifier_study.json")
+    kernels = read_json(Path(classifiers) / "classifier_study.json")
     kind = trajectory or cfg.risk.trajectory
-    if kind not in ("lstm", "cv"):
-        raise InputError(f"--trajectory must be lstm or cv, got {kind!r}")
+    if kind not in ("served", "lstm", "cv"):
+        raise InputError(f"--trajectory must be served, lstm or cv, got {kind!r}")
+    if kind == "served":
+        if study is None:
+            raise InputError(
+                "risk.trajectory is 'served': pass --study (the trajectory study's metrics) "
+                "or --trajectory lstm|cv"
+            )
+        kind = served_audit(study, dataset, cfg.trajectory.t_pred)["served"]
     with _one_blas_thread():
         result, timeline = evaluate_risk(
-            df, definition, cfg, study["best"]["all"], study["best"].get("ttc"), kind,
+            df, definition, cfg, kernels["best"]["all"], kernels["best"].get("ttc"), kind,
             progress=lambda m: _say(f"{dataset} {m}"), source=features, jobs=resolve_jobs(jobs),
         )  # fmt: skip
     if metrics is not None:

@@ -199,7 +199,7 @@ def train(
     params, table = _load(features, params_path, dataset)
     tp = params.trajectory
     horizon = t_pred or tp.t_pred
-    audit = _audit(study, dataset, horizon) if study is not None else None
+    audit = served_audit(study, dataset, horizon) if study is not None else None
     model: Any
     if audit is not None and audit["served"] == "cv":
         from prlp.history import infer_fps
@@ -220,8 +220,8 @@ def train(
     console.print(f"→ {output}")
 
 
-def _audit(study: Path, dataset: str | None, t_pred: int) -> dict[str, Any]:
-    """The served choice and its figures from a study metrics file (see :func:`train`)."""
+def served_audit(study: Path, dataset: str | None, t_pred: int) -> dict[str, Any]:
+    """The served choice and its figures from a study metrics file (``train``, risk evaluate)."""
     from prlp.errors import InputError, located
     from prlp.io import read_json
 
