@@ -19,7 +19,7 @@ from conftest import shared_subdir
 
 from prlp.config import LidarParams
 from prlp.errors import InputError
-from prlp.perception import classifier, lidar, sim_scenes
+from prlp.perception import classifier, kitti_raw, lidar, sim_scenes
 from prlp.perception import train_classifier as tc
 from prlp.perception.kitti_object import read_frame
 
@@ -90,11 +90,11 @@ def test_simulated_sensors_give_labelled_clusters_of_both_classes() -> None:
 @pytest.mark.shared_data
 def test_the_pedestrian_free_drive_is_read_as_one_held_out_group(shared_data: Path) -> None:
     folder = shared_subdir(shared_data, SENSORS)
-    frames = tc.negative_frames(folder)
+    frames = kitti_raw.negative_frames(folder)
     assert len(frames) == 10 and all(not f.objects for f in frames)
-    assert {tc.holdout_group(f.name) for f in frames} == set(tc.NEGATIVE_DRIVES)
+    assert {kitti_raw.holdout_group(f.name) for f in frames} == set(kitti_raw.NEGATIVE_DRIVES)
     labelled = tc.real_frames(folder)
-    assert all(tc.holdout_group(f.name) == f.name for f in labelled)
+    assert all(kitti_raw.holdout_group(f.name) == f.name for f in labelled)
     assert len(frames[0].points) > 100_000 and frames[0].camera.width == 1242
     # Its clusters in the camera's view are all negatives.
     samples = tc.Samples.concat([tc.frame_samples(f, LidarParams()) for f in frames])

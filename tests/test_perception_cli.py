@@ -60,7 +60,7 @@ def test_evaluate_without_a_source_or_with_a_missing_folder_is_one_line(tmp_path
 def test_evaluate_a_folder_of_pedestrian_free_frames_only_is_refused(
     shared_data: Path, tmp_path: Path
 ) -> None:
-    from prlp.perception.train_classifier import NEGATIVE_DRIVES
+    from prlp.perception.kitti_raw import NEGATIVE_DRIVES
 
     drive = NEGATIVE_DRIVES[0]
     (tmp_path / drive).symlink_to(shared_subdir(shared_data, "sensors") / drive)

@@ -88,9 +88,12 @@ def evaluate(
     result: dict[str, Any]
     if kitti is not None:
         from prlp.perception.kitti_eval import evaluate_kitti
+        from prlp.perception.kitti_object import find_scans
 
         if not kitti.is_dir():
             raise InputError(located(kitti, "not a folder"))
+        if not find_scans(kitti):  # pedestrian-free drives alone score no recall
+            raise InputError(located(kitti, "no labelled KITTI object frame found"))
         modes = ("lidar",) if lidar_only else ("lidar", "fusion")
         _say(f"KITTI frames under {kitti} ({'held-out' if held_out else 'shipped'} classifier)")
         result = evaluate_kitti(
@@ -103,9 +106,6 @@ def evaluate(
             max_distance=max_distance,
             ignore_cyclists=ignore_cyclists,
         )
-        labelled = len(result[modes[0]]["frames"]) - int(result.get("negative_frames", 0))
-        if labelled <= 0:  # pedestrian-free drives alone score no recall
-            raise InputError(located(kitti, "no labelled KITTI object frame found"))
         for mode in modes:
             typer.echo(_line(f"kitti {mode}", result[mode]["pooled"]))
     else:

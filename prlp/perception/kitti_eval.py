@@ -1,7 +1,7 @@
 """Held-out detection figures on labelled KITTI object frames: LiDAR alone and fused.
 
 Besides the labelled frames, the frames of the pedestrian-free KITTI raw drives
-(:func:`prlp.perception.train_classifier.negative_frames`) are scored: every detection on them in
+(:func:`prlp.perception.kitti_raw.negative_frames`) are scored: every detection on them in
 the camera's view is a FP. ``pooled`` counts the labelled frames only (comparable across
 versions), ``with_negatives`` all of them.
 
@@ -52,17 +52,20 @@ def evaluate_kitti(
 
     Returns:
         ``{mode: {"pooled": {...}, "with_negatives": {...}, "frames": [...]}}`` plus
-        ``"held_out"``, ``"max_range_m"`` and ``"negative_frames"`` (how many were scored).
+        ``"held_out"``, ``"max_range_m"``, ``"labelled_frames"`` and ``"negative_frames"`` (how
+        many of each were scored).
     """
+    from prlp.perception import kitti_raw
     from prlp.perception import train_classifier as tc
 
     scans = find_scans(folder)
     frames = [read_frame(s, image="fusion" in modes, root=folder) for s in scans]
-    negatives = tc.negative_frames(folder, image="fusion" in modes)
+    negatives = kitti_raw.negative_frames(folder, image="fusion" in modes)
     lp = params.lidar
     out: dict[str, Any] = {
         "held_out": held_out,
         "max_range_m": max_range,
+        "labelled_frames": len(frames),
         "negative_frames": len(negatives),
     }
     rows: dict[str, list[dict[str, Any]]] = {m: [] for m in modes}
@@ -75,7 +78,7 @@ def evaluate_kitti(
         for k, frame in enumerate(frames + negatives):
             p_lidar = lp
             if held_out:
-                group = tc.holdout_group(frame.name)
+                group = kitti_raw.holdout_group(frame.name)
                 if group not in models:
                     model = tc.held_out_fit(sim, reals, lp, exclude=group, validation=validation)
                     models[group] = model.save(Path(tmp) / f"heldout{len(models)}.json")

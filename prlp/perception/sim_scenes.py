@@ -12,6 +12,7 @@ import numpy as np
 
 from prlp.perception.cluster_labels import TruthBoxes
 from prlp.sim import lidar as lidar_sim
+from prlp.sim.sweep import SHOULDER_RATIO
 
 #: Share of simulated people with a companion 0.5–0.8 m away (groups the LiDAR must split).
 COMPANION_RATE = 0.35
@@ -157,10 +158,9 @@ def _porous(rng: np.random.Generator, boxes: list) -> None:
         )  # fmt: skip
 
 
-#: A simulated person: a body up to ``SHOULDER_RATIO`` × its height, and a head (radius
-#: ``HEAD_RADIUS_M``) above it, so that a cluster narrows at the top as a real one does
-#: (shoulder height ≈ 0.82 × stature; head breadth ≈ 0.15–0.2 m with hair).
-SHOULDER_RATIO = 0.82
+#: A simulated person: a body up to the drive simulator's ``SHOULDER_RATIO`` × its height
+#: (:mod:`prlp.sim.sweep`), and a head of radius ``HEAD_RADIUS_M`` above it, so that a cluster
+#: narrows at the top as a real one does (head breadth ≈ 0.15–0.2 m with hair).
 HEAD_RADIUS_M = (0.08, 0.11)
 #: Share of simulated people with a head; the rest are plain cylinders: a real person's head
 #: and shoulders do not always show in a scan (hoods, bags, arms, carried things, coarse

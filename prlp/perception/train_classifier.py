@@ -7,7 +7,8 @@ Samples are the plausible clusters (:class:`prlp.perception.features.Clusters`) 
   the labelled 3-D boxes
   (:func:`prlp.perception.cluster_labels.label_clusters`); negatives only in the camera's view
   (labels exist only there) and outside ``DontCare`` boxes;
-* every frame of the pedestrian-free KITTI raw drives (:func:`negative_frames`): their
+* every frame of the pedestrian-free KITTI raw drives
+  (:func:`prlp.perception.kitti_raw.negative_frames`): their
   clusters in the camera's view are real negatives;
 * simulated static scenes (:func:`prlp.perception.sim_scenes.sim_scans`) of four sensors —
   16, 32, 64 and 128 beams, at different heights and resolutions — with people (half of them a
@@ -33,14 +34,13 @@ from typing import Any
 
 import numpy as np
 
-from prlp.bags.frames import CameraModel
 from prlp.config import LidarParams
-from prlp.errors import InputError, located
 from prlp.perception import lidar
 from prlp.perception.classifier import SHIPPED, PedestrianModel, feature_matrix
 from prlp.perception.cluster_labels import TruthBoxes, label_clusters
 from prlp.perception.features import Clusters
 from prlp.perception.kitti_object import KittiFrame, find_scans, in_camera_view, read_frame
+from prlp.perception.kitti_raw import holdout_group, negative_frames
 from prlp.perception.sim_scenes import SENSORS, sim_scans
 
 #: Model inputs: sensor-independent shape features (no raw point count, no raw intensity, whose
@@ -153,54 +153,6 @@ def sim_samples(seed: int, params: LidarParams, scenes_per_sensor: int = 3) -> S
 def real_frames(folder: Path) -> list[KittiFrame]:
     """Every labelled KITTI object frame under ``folder`` (without images)."""
     return [read_frame(s, image=False, root=folder) for s in find_scans(folder)]
-
-
-#: Real KITTI raw drives (folders under the data folder) known to hold no pedestrian (see
-#: their ``SOURCE.md``): every cluster they show in the camera's view is a real negative.
-NEGATIVE_DRIVES = ("kitti-raw-2011_09_26-sfnd-10frames",)
-
-
-def negative_frames(folder: Path, *, image: bool = False) -> list[KittiFrame]:
-    """The frames of every :data:`NEGATIVE_DRIVES` drive under ``folder`` (no labels).
-
-    A drive is the KITTI raw layout ``velodyne_points/data/*.bin`` (with
-    ``image_02/data/*.png``) plus one KITTI object-format calibration ``calib*.txt`` at its
-    root. Frame names are ``drive/stem``: :func:`holdout_group` holds a whole drive out at
-    once (its consecutive frames are near copies of each other).
-    """
-    from prlp.perception.kitti_object import read_calibration
-
-    out: list[KittiFrame] = []
-    for drive in NEGATIVE_DRIVES:
-        root = Path(folder) / drive
-        calibs = sorted(root.glob("calib*.txt"))
-        scans = sorted((root / "velodyne_points" / "data").glob("*.bin"))
-        if not calibs or not scans:
-            continue
-        cal = read_calibration(calibs[0])
-        for scan in scans:
-            img = None
-            width, height = 1242, 375
-            png = root / "image_02" / "data" / f"{scan.stem}.png"
-            if image and png.is_file():
-                import cv2
-
-                img = cv2.imread(str(png))
-                if img is None:
-                    raise InputError(located(png, "cannot read the image (not a PNG?)"))
-                height, width = img.shape[:2]
-            camera = CameraModel(cal["k"], int(width), int(height), cal["camera_to_base"])
-            pts = np.fromfile(scan, dtype=np.float32).reshape(-1, 4)
-            out.append(
-                KittiFrame(f"{drive}/{scan.stem}", pts, cal["lidar_to_base"], camera, img, ())
-            )
-    return out
-
-
-def holdout_group(name: str) -> str:
-    """What is held out with frame ``name``: its whole drive for a negative drive, else itself."""
-    head = name.split("/", 1)[0]
-    return head if head in NEGATIVE_DRIVES else name
 
 
 def fit(

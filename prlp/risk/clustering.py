@@ -92,9 +92,11 @@ class RiskClusterer(ClusterMixin, BaseEstimator):
         nystrom_components: Nyström landmarks of the approximate KPCA.
         n_init: KMeans restarts (exact mode; MiniBatchKMeans uses 3).
         random_state: Seed.
+        standardize: Standardise the input first (False: it is already in the clustering's
+            units, e.g. a TTC tier of :class:`prlp.risk.tiered.TieredClusterer`).
 
     Attributes:
-        scaler_: The fitted standardisation.
+        scaler_: The fitted standardisation (the identity when not ``standardize``).
         embedding_: The clustering-space coordinates of the training states.
         labels_: Cluster of every training state, 0..K-1.
         cluster_centers_: KMeans centres in the embedding space.
@@ -113,6 +115,7 @@ class RiskClusterer(ClusterMixin, BaseEstimator):
         nystrom_components: int = 300,
         n_init: int = 10,
         random_state: int = 0,
+        standardize: bool = True,
     ) -> None:
         self.n_clusters = n_clusters
         self.method = method
@@ -123,6 +126,7 @@ class RiskClusterer(ClusterMixin, BaseEstimator):
         self.nystrom_components = nystrom_components
         self.n_init = n_init
         self.random_state = random_state
+        self.standardize = standardize
 
     def _make_embedding(
         self, n_features: int, n_components: int
@@ -149,13 +153,13 @@ class RiskClusterer(ClusterMixin, BaseEstimator):
         x = np.asarray(X, dtype=float)
         if x.ndim != 2 or len(x) <= self.n_clusters:
             raise ValueError(f"need a 2-D array with more than {self.n_clusters} rows")
-        self.scaler_ = StandardScaler().fit(x)
+        self.scaler_ = StandardScaler(with_mean=self.standardize, with_std=self.standardize).fit(x)
         z = self.scaler_.transform(x)
         self._embedder = self._make_embedding(x.shape[1], self.n_clusters)
         self.embedding_ = self._embedder.fit_transform(z)
         self.approximate_ = bool(self._embedder.approximate)
         self._fit_kmeans(self.embedding_)
-        self.centroids_ = _member_means(x, self.labels_, self.n_clusters)
+        self.centroids_ = cluster_means(x, self.labels_, self.n_clusters)
         return self
 
     def _fit_kmeans(self, embedding: np.ndarray) -> None:
@@ -173,7 +177,8 @@ class RiskClusterer(ClusterMixin, BaseEstimator):
         return self._kmeans.predict(self.transform(X))
 
 
-def _member_means(x: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+def cluster_means(x: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
+    """Member mean of every cluster (k, n_columns); zeros for an empty cluster."""
     counts = np.bincount(labels, minlength=k).astype(float)
     sums = np.zeros((k, x.shape[1]))
     np.add.at(sums, labels, x)
@@ -183,7 +188,7 @@ def _member_means(x: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
 def sse(points: np.ndarray, labels: np.ndarray) -> float:
     """Within-cluster sum of squared distances to the cluster means (eq. 12)."""
     k = int(labels.max()) + 1
-    means = _member_means(points, labels, k)
+    means = cluster_means(points, labels, k)
     return float(((points - means[labels]) ** 2).sum())
 
 

@@ -11,8 +11,8 @@ cluster only, so one of the risky levels has no cluster. :class:`TieredClusterer
   the split of the sorted TTC values with the least within-tier sum of squares, deterministic,
   no seed). The split point is the midpoint of the two tier means, learned from the data; it is
   not the naming threshold ``risk.naming.ttc_low_s``.
-* **Tier 2** runs the paper's KPCA-KMC (the RBF kernel PCA of :mod:`prlp.risk.embedding`, then
-  KMeans, with the options and seed of :class:`prlp.risk.clustering.RiskClusterer`) with
+* **Tier 2** runs the paper's KPCA-KMC (:class:`prlp.risk.clustering.RiskClusterer` with
+  ``standardize=False``, the same options and seed) with
   ``K // 2`` clusters on the low-TTC tier and ``K - K // 2`` on the high-TTC tier, on the full
   state standardised **once, on all the states** (``scaler_``, the level definition's scale).
 
@@ -35,15 +35,11 @@ the result names the four levels is decided by :mod:`prlp.risk.naming`, as for e
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from sklearn.base import BaseEstimator, ClusterMixin
-from sklearn.cluster import KMeans, MiniBatchKMeans
 from sklearn.preprocessing import StandardScaler
 
-from prlp.risk.clustering import _kmeans, _member_means
-from prlp.risk.embedding import KpcaEmbedding, default_gamma
+from prlp.risk.clustering import RiskClusterer, cluster_means
 
 
 def two_means_split(values: np.ndarray) -> float:
@@ -76,28 +72,6 @@ def two_means_split(values: np.ndarray) -> float:
     return float((left_s[best] / left_n[best] + right_s[best] / right_n[best]) / 2)
 
 
-@dataclass
-class TierModel:
-    """KPCA-KMC of one TTC tier, on states already in the common standardised units.
-
-    Attributes:
-        embedding: Fitted RBF kernel PCA (exact or Nyström) of the tier.
-        kmeans: KMeans fitted in that embedding.
-    """
-
-    embedding: KpcaEmbedding
-    kmeans: KMeans | MiniBatchKMeans
-
-    @property
-    def approximate(self) -> bool:
-        """Whether the embedding is the Nyström approximation."""
-        return self.embedding.approximate
-
-    def predict(self, z: np.ndarray) -> np.ndarray:
-        """Nearest KMeans centre of standardised states ``z`` (out-of-sample embedding)."""
-        return self.kmeans.predict(self.embedding.transform(z))
-
-
 class TieredClusterer(ClusterMixin, BaseEstimator):
     """Split states on TTC (1-D 2-means), then KPCA-KMC inside each tier.
 
@@ -114,7 +88,8 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
     Attributes:
         threshold_: Learned TTC split point (s): ``ttc <= threshold_`` is the low tier.
         tier_clusters_: Clusters of the (low, high) tier.
-        tier_models_: Fitted :class:`TierModel` of the (low, high) tier.
+        tier_models_: Fitted :class:`RiskClusterer` (KPCA-KMC, no own standardisation) of the
+            (low, high) tier.
         scaler_: Standardisation of the whole input, used inside both tiers.
         labels_: Cluster of every training state, 0..K-1.
         centroids_: Cluster means in the input units, shape (K, n_features).
@@ -146,18 +121,19 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
         """States in the whole input's standardised units (the space of both tiers)."""
         return self.scaler_.transform(x)
 
-    def _fit_tier(self, z: np.ndarray, k: int) -> tuple[TierModel, np.ndarray]:
-        """KPCA-KMC with ``k`` clusters of one tier's standardised states; model and labels."""
-        embedding = KpcaEmbedding(
-            gamma=default_gamma(z.shape[1], self.gamma),
+    def _fit_tier(self, z: np.ndarray, k: int) -> RiskClusterer:
+        """KPCA-KMC with ``k`` clusters of one tier's states, already standardised."""
+        return RiskClusterer(
+            n_clusters=k,
+            method="kpca_kmc",
+            gamma=self.gamma,
             n_components=self.n_components,
             exact_max_states=self.exact_max_states,
             nystrom_components=self.nystrom_components,
+            n_init=self.n_init,
             random_state=self.random_state,
-        )
-        coords = embedding.fit_transform(z)
-        km = _kmeans(coords, k, embedding.approximate, self.n_init, self.random_state)
-        return TierModel(embedding, km), km.predict(coords)
+            standardize=False,
+        ).fit(z)
 
     def fit(self, X: np.ndarray, y: object = None) -> TieredClusterer:  # noqa: N803
         """Cluster the states ``X`` (n, n_features) in input units.
@@ -186,14 +162,14 @@ class TieredClusterer(ClusterMixin, BaseEstimator):
                 raise ValueError(
                     f"a TTC tier has {int(mask.sum())} states, need more than its {k} clusters"
                 )
-            model, tier_labels = self._fit_tier(z[mask], k)
-            labels[mask] = tier_labels + offset
+            model = self._fit_tier(z[mask], k)
+            labels[mask] = model.labels_ + offset
             models.append(model)
             offset += k
         self.tier_models_ = tuple(models)
         self.labels_ = labels
-        self.approximate_ = any(m.approximate for m in models)
-        self.centroids_ = _member_means(x, labels, self.n_clusters)
+        self.approximate_ = any(m.approximate_ for m in models)
+        self.centroids_ = cluster_means(x, labels, self.n_clusters)
         return self
 
     def predict(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
