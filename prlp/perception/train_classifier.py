@@ -28,7 +28,7 @@ once) is scored by a model — threshold included — fitted without it.
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,7 @@ from prlp.config import LidarParams
 from prlp.perception import lidar
 from prlp.perception.classifier import SHIPPED, PedestrianModel, feature_matrix
 from prlp.perception.cluster_labels import TruthBoxes, label_clusters
+from prlp.perception.decision import decide_with
 from prlp.perception.features import Clusters
 from prlp.perception.kitti_object import KittiFrame, find_scans, in_camera_view, read_frame
 from prlp.perception.kitti_raw import holdout_group, negative_frames
@@ -217,10 +218,6 @@ def frame_detections(
     real: RealFrame, model: PedestrianModel, params: LidarParams, max_range: float = 25.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Positions and probabilities of the candidates of ``real`` at any threshold of ``model``."""
-    from dataclasses import replace
-
-    from prlp.perception.decision import decide_with
-
     cand, _ = decide_with(real.clusters, params, max_range + 5.0, replace(model, threshold=0.0))
     return cand.xy, cand.score
 
@@ -251,14 +248,15 @@ def sim_validation(
     return out
 
 
+def _f1(tp: float, fp: float, fn: float) -> float:
+    """F1 score from counts (0 when there is nothing to find and nothing found)."""
+    return 2 * tp / max(2 * tp + fp + fn, 1.0)
+
+
 def _sim_f1(
     scenes: list[SimScene], model: PedestrianModel, params: LidarParams, max_range: float
 ) -> dict[float, float]:
     """Cluster-level F1 of ``model`` on validation scenes at each of :data:`THRESHOLDS`."""
-    from dataclasses import replace
-
-    from prlp.perception.decision import decide_with
-
     counts = {t: np.zeros(3) for t in THRESHOLDS}  # tp, fp, fn
     loose = replace(model, threshold=0.0)
     for sc in scenes:
@@ -273,7 +271,7 @@ def _sim_f1(
             on = ok & (cand.score >= t)
             tp = int((on & (lab == 1)).sum())
             counts[t] += (tp, int((on & (lab == 0)).sum()), positives - tp)
-    return {t: 2 * c[0] / max(2 * c[0] + c[1] + c[2], 1.0) for t, c in counts.items()}
+    return {t: _f1(*c) for t, c in counts.items()}
 
 
 def choose_threshold(
@@ -302,7 +300,7 @@ def choose_threshold(
             ]
             s = summarise(rows)
             if s["gt"]:
-                parts.append(2 * s["tp"] / max(2 * s["tp"] + s["fp"] + s["fn"], 1.0))
+                parts.append(_f1(s["tp"], s["fp"], s["fn"]))
         if sim_f1:
             parts.append(sim_f1[t])
         if not parts:
@@ -330,8 +328,6 @@ def held_out_fit(
     ``validation`` scenes (scored by the fitted model, which never saw them), so the frame
     being evaluated never shapes its own decision.
     """
-    from dataclasses import replace
-
     train = [r for r in reals if r.group != exclude]
     groups = sorted({r.group for r in train})
     scored = []
