@@ -165,6 +165,7 @@ ingest:
     measurement_noise_m: 0.1  # position measurement noise std (m)
     initial_speed_sigma: 2.0  # velocity std of a new track (m/s)
     fill_gaps: true           # fill gaps of <= max_misses frames a track survives with predictions (source "coasted")
+    weak_gate_m: 1.0          # a partial LiDAR cluster this close to an unmatched confirmed track's prediction continues it (source "partial"; never starts a track; 0 = off) (m)
 
 orchestration:
   task_runner: threads        # threads | dask | ray | sequential (env PRLP_TASK_RUNNER overrides)

@@ -312,6 +312,7 @@ class TrackerParams(Section):
     measurement_noise_m: float = Field(0.1, gt=0)
     initial_speed_sigma: float = Field(2.0, gt=0)
     fill_gaps: bool = True
+    weak_gate_m: float = Field(1.0, ge=0)
 
 
 class IngestParams(Section):

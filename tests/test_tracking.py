@@ -60,6 +60,32 @@ def test_birth_needs_min_hits_and_death_after_max_misses() -> None:
     assert no_fill.groupby("track")["frame"].apply(list).tolist()[0] == [0, 1, 2, 3, 6, 7]
 
 
+def test_weak_detections_continue_confirmed_tracks_but_never_start_one() -> None:
+    params = TrackerParams(min_hits=3, max_misses=1, weak_gate_m=1.0)
+    walk = [np.array([[5.0 + 0.2 * k, 1.0]]) for k in range(12)]
+    none = np.zeros((0, 2))
+
+    def run(tracker: PedestrianTracker, weak_from: int, far: bool = False) -> pd.DataFrame:
+        rows = []
+        for k, xy in enumerate(walk):
+            strong, weak = (xy, None) if k < weak_from else (none, xy + (3.0 if far else 0.05))
+            rows += tracker.step(k, k * DT, strong, ["lidar"] * len(strong), weak)
+        return pd.DataFrame(rows)
+
+    # Confirmed after 3 frames, then only weak: the track goes on through all 12 frames.
+    out = run(PedestrianTracker(params), weak_from=4)
+    assert out["track"].nunique() == 1
+    assert out["frame"].tolist() == list(range(12))
+    assert out.loc[out["frame"] >= 4, "source"].eq("partial").all()
+    # A weak detection beyond the gate does not continue it: the track ends after max_misses.
+    assert run(PedestrianTracker(params), weak_from=4, far=True)["frame"].max() == 3
+    # Weak detections alone never start a track.
+    assert run(PedestrianTracker(params), weak_from=0).empty
+    # weak_gate_m = 0 turns the second association off.
+    off = PedestrianTracker(params.model_copy(update={"weak_gate_m": 0.0}))
+    assert run(off, weak_from=4)["frame"].max() == 3
+
+
 def test_static_pedestrian_stays_static_in_the_world_while_ego_turns() -> None:
     ped_world = np.array([20.0, 5.0])
     poses = []

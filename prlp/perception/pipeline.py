@@ -15,7 +15,9 @@ Detector choice (``ingest.detector``):
 
 Each row's ``source`` says how that position was measured: ``"fusion"`` (box + LiDAR depth),
 ``"lidar"`` (LiDAR cluster alone), ``"camera"`` (box on the ground plane) or ``"coasted"``
-(a short gap of the track filled with its prediction).
+(a short gap of the track filled with its prediction) or ``"partial"`` (a LiDAR cluster below
+the pedestrian threshold that continues a confirmed track: :meth:`FramePerception.detect`
+reports these *weak* detections beside the detections, and only the tracker uses them).
 """
 
 from __future__ import annotations
@@ -50,12 +52,34 @@ class FramePerception:
         self._hog: detect2d.HogDetector | None = None
         self._onnx: detect2d.OnnxDetector | None = None
         self._spacing: dict[bytes | None, float] = {}
+        self._scan: lidar.LidarScan | None = None  # the last frame's segmented scan
         if params.detector == "onnx" and not params.onnx_model:
             raise ConfigError("ingest.detector is 'onnx' but ingest.onnx_model is not set")
 
     def __call__(self, frame: SensorFrame) -> Detections:
         """Detect the pedestrians of one frame (base frame positions)."""
+        return self.detect(frame)[0]
+
+    def detect(self, frame: SensorFrame) -> tuple[Detections, np.ndarray]:
+        """The detections of one frame and its weak detections (base frame positions).
+
+        Weak detections are the scan's *partial* candidates (below the pedestrian threshold)
+        that neither a camera box took nor lie within ``tracker.weak_gate_m`` of a detection:
+        ``(W, 2)`` positions that may continue a confirmed track, never start one.
+        """
+        dets = self._detections(frame)
+        scan = self._scan
+        if scan is None or len(scan.partial) == 0:
+            return dets, np.zeros((0, 2))
+        weak = scan.partial.xy
+        if len(dets):
+            gap = np.linalg.norm(weak[:, None, :] - dets.xy[None, :, :], axis=2).min(axis=1)
+            weak = weak[gap > self.params.tracker.weak_gate_m]
+        return dets, weak
+
+    def _detections(self, frame: SensorFrame) -> Detections:
         p = self.params
+        self._scan = None
         has_lidar = frame.points is not None
         has_image = frame.image is not None and frame.camera is not None
         has_topic = frame.detections is not None and frame.camera is not None
@@ -76,6 +100,7 @@ class FramePerception:
             )
             if np.isfinite(scan.spacing):  # a sensor property: measured once per mounting
                 self._spacing[key] = scan.spacing
+            self._scan = scan
         boxes = self._boxes(frame, has_lidar, has_image, has_topic)
         if scan is None:
             if boxes is None or frame.camera is None:
@@ -188,8 +213,12 @@ def perceive(
             None if frame.ego is None else frame.ego.speed,
             None if frame.ego is None else frame.ego.yaw_rate,
         )
-        dets = detect(frame)
-        rows.extend(tracker.step(frame.index, frame.t, to_world(dets.xy, pose), dets.source))
+        dets, weak = detect.detect(frame)
+        rows.extend(
+            tracker.step(
+                frame.index, frame.t, to_world(dets.xy, pose), dets.source, to_world(weak, pose)
+            )
+        )
     _check_inputs(detect.seen_, params.detector, n_frames, scene)
     if not rows:
         return empty("tracks")

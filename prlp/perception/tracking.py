@@ -13,6 +13,12 @@ position of every frame where the track was matched; a gap of at most ``max_miss
 that the track survives (a brief occlusion, two people merging into one cluster) is filled
 with the predicted positions, source ``"coasted"`` (when ``fill_gaps``), so tracks come at
 the sensor rate. A track's trailing misses are never emitted.
+
+*Weak* detections (LiDAR clusters below the pedestrian threshold: sparse, far or half hidden
+people) are associated in a second round, ByteTrack-style (Zhang et al., ECCV 2022): after the
+detections, the confirmed tracks still unmatched take the weak detections within
+``weak_gate_m`` of their prediction (Hungarian), source ``"partial"``. A weak detection never
+starts a track, so it can only continue a pedestrian the detector already confirmed.
 """
 
 from __future__ import annotations
@@ -24,6 +30,9 @@ from scipy.optimize import linear_sum_assignment
 
 from prlp.config import TrackerParams
 
+WEAK_NOISE_SCALE = 3.0
+"""A weak detection's position noise relative to a detection's (a partial cluster's centre is
+biased towards its visible side)."""
 _H = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
 
 
@@ -94,7 +103,12 @@ class PedestrianTracker:
         self.n_tracks_ = 0
 
     def step(
-        self, frame: int, t: float, xy: np.ndarray, sources: np.ndarray | list[str]
+        self,
+        frame: int,
+        t: float,
+        xy: np.ndarray,
+        sources: np.ndarray | list[str],
+        weak: np.ndarray | None = None,
     ) -> list[TrackRow]:
         """Advance to time ``t`` and absorb one frame's detections.
 
@@ -103,6 +117,8 @@ class PedestrianTracker:
             t: Frame time (s), non-decreasing.
             xy: ``(K, 2)`` detections in the world frame (m).
             sources: ``(K,)`` source label of each detection.
+            weak: ``(W, 2)`` weak detections in the world frame (m): they only continue
+                confirmed tracks the detections left unmatched (source ``"partial"``).
 
         Returns:
             Rows emitted at this step: the matched confirmed tracks, plus the back-filled rows
@@ -114,16 +130,25 @@ class PedestrianTracker:
         for track in self._tracks:
             self._predict(track, dt)
         pairs, unmatched = self._assign(xy)
+        labels = [str(s) for s in sources]
+        if weak is not None and len(weak) and self.params.weak_gate_m > 0:
+            taken = {ti for ti, _ in pairs}
+            free = [ti for ti, tr in enumerate(self._tracks) if tr.confirmed and ti not in taken]
+            weak = np.asarray(weak, dtype=np.float64).reshape(-1, 2)
+            for ti, wi in self._assign_weak(free, weak):
+                pairs.append((ti, len(xy)))
+                xy = np.vstack([xy, weak[wi]])
+                labels.append("partial")
         out: list[TrackRow] = []
         matched = set()
         for ti, di in pairs:
             track = self._tracks[ti]
             matched.add(ti)
-            self._update(track, xy[di])
+            self._update(track, xy[di], WEAK_NOISE_SCALE if labels[di] == "partial" else 1.0)
             track.hits += 1
             track.misses = 0
             x, y = float(track.state[0]), float(track.state[1])
-            row = TrackRow(track.number, frame, t, x, y, str(sources[di]))
+            row = TrackRow(track.number, frame, t, x, y, labels[di])
             if track.confirmed:
                 if self.params.fill_gaps:
                     out.extend(track.gap)
@@ -146,7 +171,7 @@ class PedestrianTracker:
             survivors.append(track)
         self._tracks = survivors
         for di in unmatched:
-            self._tracks.append(self._birth(frame, t, xy[di], str(sources[di])))
+            self._tracks.append(self._birth(frame, t, xy[di], labels[di]))
             if self.params.min_hits <= 1:
                 track = self._tracks[-1]
                 track.confirmed = True
@@ -177,12 +202,24 @@ class PedestrianTracker:
         track.state = f @ track.state
         track.cov = f @ track.cov @ f.T + qm
 
-    def _update(self, track: _Track, z: np.ndarray) -> None:
-        r = np.eye(2) * self.params.measurement_noise_m**2
+    def _update(self, track: _Track, z: np.ndarray, noise_scale: float = 1.0) -> None:
+        r = np.eye(2) * (noise_scale * self.params.measurement_noise_m) ** 2
         s = _H @ track.cov @ _H.T + r
         gain = track.cov @ _H.T @ np.linalg.inv(s)
         track.state = track.state + gain @ (z - track.state[:2])
         track.cov = (np.eye(4) - gain @ _H) @ track.cov
+
+    def _assign_weak(self, free: list[int], weak: np.ndarray) -> list[tuple[int, int]]:
+        """Hungarian pairs ``(track index, weak index)`` of the ``free`` tracks, within the gate."""
+        if not free:
+            return []
+        pred = np.array([self._tracks[ti].state[:2] for ti in free])
+        cost = np.linalg.norm(pred[:, None, :] - weak[None, :, :], axis=2)
+        gate = self.params.weak_gate_m
+        rows, cols = linear_sum_assignment(np.where(cost <= gate, cost, 1e6))
+        return [
+            (free[int(r)], int(c)) for r, c in zip(rows, cols, strict=True) if cost[r, c] <= gate
+        ]
 
     def _assign(self, xy: np.ndarray) -> tuple[list[tuple[int, int]], list[int]]:
         if not self._tracks or len(xy) == 0:
