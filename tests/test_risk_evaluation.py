@@ -110,6 +110,19 @@ def test_evaluation_reports_views_baselines_and_protocol(evaluated: tuple[dict, 
                 assert entry["ci"][0] <= entry["value"] + 1e-12
                 assert entry["value"] <= entry["ci"][1] + 1e-12
     assert metrics["lead_time"]["model"]["n_onsets"] >= 0
+    # per-horizon miss rates pool back to the overall one (support-weighted)
+    confusion = np.asarray(metrics["confusion"])
+    for level in ("Dangerous", "Alert"):
+        i = metrics["labels"].index(level)
+        per_k = metrics["error_per_horizon"]["model"]
+        assert set(per_k) == {str(k) for k in range(1, 6)}
+        rates = [v[level] for v in per_k.values() if level in v]
+        if confusion[i].sum():
+            assert min(rates) - 1e-12 <= metrics["error"][level] <= max(rates) + 1e-12
+    # the current observed state classified with no prediction (horizon 0)
+    now = metrics["now"]
+    assert 0 <= now["accuracy"] <= 1 and now["n"] > 0
+    assert set(now["error"]) <= set(metrics["labels"])
     assert 0 <= metrics["balanced_accuracy"] <= 1 and 0 <= metrics["macro_f1"] <= 1
     # the TTC-only classifier is scored against its own TTC clustering
     assert metrics["ttc_only"]["truth"].startswith("its own")

@@ -49,6 +49,8 @@ class NightSummary:
             ``persistence``): ``accuracy``, ``change_accuracy``, ``dangerous_error``,
             ``alert_error``.
         lead_time: Warning lead time of the model (frames and s before a Dangerous onset).
+        dangerous_by_horizon: The model's Dangerous miss rate per horizon, after that of the
+            current observed state classified with no prediction (``("now", rate)`` first).
         levels: Level name → centroid (``x, y, vx, vy, ttc``).
         naming_ok: Whether every level satisfied its semantic guard.
         version: The new ``prlp-risk`` version.
@@ -78,6 +80,7 @@ class NightSummary:
     served: str = "?"
     risk: dict[str, dict[str, float]] = field(default_factory=dict)
     lead_time: dict[str, float] = field(default_factory=dict)
+    dangerous_by_horizon: list[tuple[str, float]] = field(default_factory=list)
     levels: dict[str, dict[str, float]] = field(default_factory=dict)
     naming_ok: bool | None = None
     version: str | None = None
@@ -191,6 +194,12 @@ def collect_night(night: NightSummary, root: Path, dataset: str, result: Any) ->
             night.risk[str(name)] = _risk_numbers(entry)
         lead = (raw.get("lead_time") or {}).get("model") or {}
         night.lead_time = {k: _num(v) for k, v in lead.items() if not isinstance(v, dict)}
+        now = ((raw.get("now") or {}).get("error") or {}).get("Dangerous")
+        per_k = (raw.get("error_per_horizon") or {}).get("model") or {}
+        night.dangerous_by_horizon = [("now", _num(now))] + [
+            (f"k={k}", _num((rates or {}).get("Dangerous")))
+            for k, rates in sorted(per_k.items(), key=lambda kv: int(kv[0]))
+        ]
     clus = read_clustering(metrics / "clustering.json").get(dataset)
     if clus is not None:
         night.levels = {
@@ -284,6 +293,14 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
                 f"model {_f(model.get(key, float('nan')))} (gate {target}) · constant velocity "
                 f"{_f(cv_r.get(key, float('nan')))} · persistence "
                 f"{_f(pers.get(key, float('nan')))}",
+            )
+        )
+    if n.dangerous_by_horizon:
+        rows.append(
+            (
+                "Dangerous miss by horizon",
+                " · ".join(f"{k} {_f(v)}" for k, v in n.dangerous_by_horizon)
+                + " (now = the observed state classified, no prediction)",
             )
         )
     if n.lead_time:

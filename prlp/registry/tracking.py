@@ -255,6 +255,11 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
     put("risk.accuracy", risk.get("accuracy"))
     for level, value in (risk.get("error") or {}).items():
         put(f"risk.error.{_key(level)}", value)
+    for k, rates in ((risk.get("error_per_horizon") or {}).get("model") or {}).items():
+        for level, value in (rates or {}).items():
+            put(f"risk.error_per_horizon.{_key(level)}", value, int(k))
+    for level, value in ((risk.get("now") or {}).get("error") or {}).items():
+        put(f"risk.now.error.{_key(level)}", value)
     labels = risk.get("labels") or []
     for i, row in enumerate(risk.get("confusion") or []):
         for j, value in enumerate(row or []):

@@ -176,6 +176,7 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
             "<h4>Level-change accuracy per horizon (95 % bootstrap interval over scenes)</h4>"
             + _table(["predictor", *[f"k={k}" for k in ks]], krows)
         )
+    out.append(_misses_by_horizon(entry))
     lead = entry.get("lead_time") or {}
     if lead:
         lrows = [
@@ -196,6 +197,25 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
             )
         )
     return "".join(out)
+
+
+def _misses_by_horizon(entry: dict[str, Any]) -> str:
+    """Dangerous/Alert miss rates per horizon, after the current state's own (horizon 0)."""
+    per_k = entry.get("error_per_horizon") or {}
+    if not per_k:
+        return ""
+    now = (entry.get("now") or {}).get("error") or {}
+    ks = sorted({k for v in per_k.values() if isinstance(v, dict) for k in v}, key=int)
+    rows = []
+    for level in ("Dangerous", "Alert"):
+        rows.append(["current state, no prediction", level, _f(now.get(level)), *[""] * len(ks)])
+        for name, block in per_k.items():
+            cells = [_f(((block or {}).get(k) or {}).get(level)) for k in ks]
+            rows.append([name, level, "", *cells])
+    return (
+        "<h4>Miss rate of the risky levels per horizon (k = 0: the observed state classified "
+        "as it is now)</h4>" + _table(["predictor", "level", "k=0", *[f"k={k}" for k in ks]], rows)
+    )
 
 
 def _levels(entry: dict[str, Any]) -> str:

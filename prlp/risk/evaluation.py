@@ -27,7 +27,10 @@ accuracy, balanced accuracy, macro-F1, confusion matrix (rows = true, columns = 
 another, the paper's target-class error), level-change accuracy (true level at ``t + k`` differs
 from the level at ``t``) pooled and per horizon with bootstrap confidence intervals over scenes
 (and the paired model − cv difference), recall of transitions into Dangerous and Alert, the
-warning lead time of Dangerous onsets, and per-fold values with mean and spread.
+warning lead time of Dangerous onsets, the Dangerous and Alert miss rates per horizon
+(``error_per_horizon``) beside those of the current observed state classified with no
+prediction at all (``now``, horizon 0: what the state estimate alone costs), and per-fold values
+with mean and spread.
 The scores themselves, and the definition of the warning lead time, are in
 :mod:`prlp.risk.scores`.
 """
@@ -69,6 +72,8 @@ class ViewPairs:
     k: list[np.ndarray] = field(default_factory=list)
     group: list[np.ndarray] = field(default_factory=list)
     fold: list[np.ndarray] = field(default_factory=list)
+    now_true: list[np.ndarray] = field(default_factory=list)
+    now_pred: list[np.ndarray] = field(default_factory=list)
     preds: dict[str, list[np.ndarray]] = field(default_factory=dict)
     ttc: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = field(default_factory=list)
     leads: dict[str, list[np.ndarray]] = field(default_factory=dict)
@@ -81,7 +86,7 @@ class ViewPairs:
 
     def merge(self, other: ViewPairs) -> None:
         """Append the pairs of a later fold (``other``), keeping the first best timeline."""
-        for name in ("true", "current", "k", "group", "fold", "ttc"):
+        for name in ("true", "current", "k", "group", "fold", "now_true", "now_pred", "ttc"):
             getattr(self, name).extend(getattr(other, name))
         for mine, theirs in ((self.preds, other.preds), (self.leads, other.leads)):
             for name, values in theirs.items():
@@ -344,7 +349,10 @@ def _collect(store: ViewPairs, sp: Any, sp_cv: Any, phi: Any, view: str, fold_no
     groups = sp.table["_group"].to_numpy().astype(str)
     store.group.append(np.broadcast_to(groups[sp.origin][:, None], shape)[valid])
     store.fold.append(np.full(int(valid.sum()), fold_no))
-    persist = np.repeat(phi.predict(_current_states(sp, view))[:, None], t_pred, axis=1)
+    now = phi.predict(_current_states(sp, view)).astype(str)
+    store.now_true.append(row_levels[sp.origin])
+    store.now_pred.append(now)
+    persist = np.repeat(now[:, None], t_pred, axis=1)
     full = {"model": sp.levels, "cv": sp_cv.levels, "persistence": persist}
     for name, levels in full.items():
         store.add(name, store.preds, levels[valid].astype(str))
@@ -377,6 +385,28 @@ def _metrics(store: ViewPairs, n_boot: int, seed: int, fps: float) -> dict[str, 
     }
     metrics["per_horizon"] = {
         str(k): float(np.mean(true[ks == k] == pred["model"][ks == k])) for k in np.unique(ks)
+    }
+    metrics["error_per_horizon"] = {
+        name: {
+            str(k): {
+                level: rate
+                for level, rate in score(true[ks == k], pred[name][ks == k], current[ks == k])[
+                    "error"
+                ].items()
+                if level in RISKY
+            }
+            for k in np.unique(ks)
+        }
+        for name in PREDICTORS
+    }
+    now_true, now_pred = np.concatenate(store.now_true), np.concatenate(store.now_pred)
+    now = score(now_true, now_pred, now_true)
+    metrics["now"] = {
+        "accuracy": now["accuracy"],
+        "error": now["error"],
+        "n": now["n"],
+        "meaning": "the current observed state classified, no prediction (horizon 0): how much "
+        "of the miss rate the state estimate alone costs",
     }
     # per-scene counts → bootstrap intervals over scenes
     unique, g_idx = np.unique(groups, return_inverse=True)
