@@ -165,6 +165,24 @@ def test_truth_points_are_where_the_lidar_sees_them(tmp_path: Path) -> None:
     assert abs(int(near.sum()) - row["n_points"]) <= 0.2 * row["n_points"]
 
 
+@pytest.mark.parametrize("height", [1.1, 2.2])
+def test_the_mount_follows_the_lidar_models_height(tmp_path: Path, height: float) -> None:
+    from dataclasses import replace
+
+    model = replace(lidar.LidarModel(), height_m=height)
+    opts = DriveOptions(lidar=model)
+    bag = write_drive(tmp_path / "m.bag", "crossing", "ros1", seed=4, duration_s=0.5, options=opts)
+    frame = next(iter_frames(bag))
+    assert frame.lidar_to_base[2, 3] == pytest.approx(height)  # /tf_static
+    base = frame.points[:, :3] @ frame.lidar_to_base[:3, :3].T + frame.lidar_to_base[:3, 3]
+    # the ground returns lie on base_link's ground plane (z = 0), whatever the mounting height
+    assert abs(float(np.median(base[base[:, 2] < 0.3, 2]))) < 0.05
+    truth = pd.read_parquet(truth_path(bag))
+    row = truth[(truth["frame"] == 0)].sort_values("n_points").iloc[-1]
+    near = np.hypot(base[:, 0] - row["x"], base[:, 1] - row["y"]) < 0.4
+    assert base[near, 2].max() > 1.0  # a standing pedestrian, not sunk into the ground
+
+
 def test_a_drive_pedestrian_narrows_at_the_head(tmp_path: Path) -> None:
     from prlp.sim.sweep import SHOULDER_RATIO
 

@@ -45,7 +45,7 @@ from prlp.bags.write import FORMATS, BagWriter, Format
 from prlp.errors import InputError, located
 from prlp.sim import lidar as lidar_sim
 from prlp.sim.camera import CameraSpec, pedestrian_box, render
-from prlp.sim.sweep import LIDAR_XYZ, objects_in_base, sweep
+from prlp.sim.sweep import lidar_xyz, objects_in_base, sweep
 from prlp.sim.world import World, scenario_world, tracks_world
 
 START_NS = 1_700_000_000 * 1_000_000_000  # stamp of the first sweep
@@ -103,7 +103,7 @@ def synthetic_sensors(options: DriveOptions | None = None) -> Sensors:
         detections=TOPICS["detections"] if has_camera and options.detections else None,
         base_frame="base_link",
         extrinsics={
-            "velodyne": Extrinsic(xyz=LIDAR_XYZ, rpy=(0.0, 0.0, 0.0)),
+            "velodyne": Extrinsic(xyz=lidar_xyz(options.lidar), rpy=(0.0, 0.0, 0.0)),
             "camera_optical": Extrinsic(xyz=options.camera.position, rpy=OPTICAL_RPY),
         },
     )
@@ -232,7 +232,7 @@ def _record(
                 bag.tf_message(
                     START_NS,
                     [
-                        ("base_link", "velodyne", LIDAR_XYZ, (0.0, 0.0, 0.0)),
+                        ("base_link", "velodyne", lidar_xyz(opt.lidar), (0.0, 0.0, 0.0)),
                         ("base_link", "camera_link", opt.camera.position, (0.0, 0.0, 0.0)),
                         ("camera_link", "camera_optical", (0.0, 0.0, 0.0), OPTICAL_RPY),
                     ],

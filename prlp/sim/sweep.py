@@ -2,8 +2,8 @@
 
 Objects are moved into ``base_link`` (origin rear-axle midpoint, x forward, y left) at one
 instant (:func:`objects_in_base`); :func:`sweep` ray-casts them with the drive's LiDAR at
-:data:`LIDAR_XYZ` and counts the returns on every pedestrian. A pedestrian is a body cylinder and
-a narrower head above it (:func:`body_and_head`).
+:func:`lidar_xyz` (its model's mounting height) and counts the returns on every pedestrian. A
+pedestrian is a body cylinder and a narrower head above it (:func:`body_and_head`).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import numpy as np
 from prlp.sim import lidar as lidar_sim
 from prlp.sim.world import World
 
-LIDAR_XYZ = (1.5, 0.0, 1.8)
+LIDAR_X = 1.5
+"""The LiDAR's position ahead of the rear axle (m); its height is the model's ``height_m``."""
 #: Mean LiDAR intensity of each kind of object.
 INTENSITY = {"ped": 0.35, "pole": 0.5, "car": 0.7, "building": 0.25}
 #: A simulated pedestrian is a body up to ``SHOULDER_RATIO`` x its height and a head above it
@@ -21,6 +22,15 @@ INTENSITY = {"ped": 0.35, "pole": 0.5, "car": 0.7, "building": 0.25}
 #: 0.15-0.2 m): a real scan of a person narrows at the top, a single cylinder does not.
 SHOULDER_RATIO = 0.82
 HEAD_RADIUS_RATIO = 0.45
+
+
+def lidar_xyz(lidar: lidar_sim.LidarModel) -> tuple[float, float, float]:
+    """The LiDAR's mounting position in ``base_link``: ``LIDAR_X`` ahead, at its model's height.
+
+    One source for the ray-casting, the sensors file and ``/tf_static``: the simulated ground
+    is ``height_m`` below the sensor, so the mount must be ``height_m`` above ``base_link``.
+    """
+    return (LIDAR_X, 0.0, float(lidar.height_m))
 
 
 def to_base(ego: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -84,7 +94,7 @@ def sweep(
     ring: np.ndarray,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """One sweep of ``lidar`` (at :data:`LIDAR_XYZ`) over the world at the ego pose ``ego``.
+    """One sweep of ``lidar`` (at :func:`lidar_xyz`) over the world at the ego pose ``ego``.
 
     Args:
         world: The simulated world.
@@ -100,7 +110,7 @@ def sweep(
         ``ped_points`` (returns on every pedestrian of the world, head included).
     """
     obj = objects_in_base(world, ego, peds_xy)
-    lx, ly, lz = LIDAR_XYZ
+    lx, ly, lz = lidar_xyz(lidar)
     bodies, heads = body_and_head(obj["peds"])
     cyl = np.vstack([bodies, obj["poles"], heads])
     cyl_l = cyl.copy()
