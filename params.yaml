@@ -125,6 +125,7 @@ ingest:
     cluster_ref_range_m: 20.0 #   clipped to cluster_cell_m..2*cluster_cell_m (follows the sensor's resolution)
     ped_min_height_m: 1.0     # a pedestrian cluster's top is at least this high (m)
     ped_max_height_m: 2.1     # ... and at most this high above the ground (m)
+    ped_max_cut_top_m: 1.95   # a cluster reaching the highest beam (cut by the field of view) is at least this tall: not a pedestrian (m)
     ped_max_bottom_m: 0.8     # ... its lowest point at most this high (m)
     ped_min_vertical_extent_m: 0.5 # ... and its points span at least this height (m)
     ped_max_depth_std_m: 0.2  # max std of the points along the viewing ray (a body's visible surface is shallow) (m)

@@ -264,6 +264,7 @@ class LidarParams(Section):
     cluster_ref_range_m: float = Field(20.0, gt=0)
     ped_min_height_m: float = Field(1.0, gt=0)
     ped_max_height_m: float = Field(2.1, gt=0)
+    ped_max_cut_top_m: float = Field(1.95, gt=0)
     ped_max_bottom_m: float = Field(0.8, gt=0)
     ped_min_vertical_extent_m: float = Field(0.5, ge=0)
     ped_min_width_m: float = Field(0.25, ge=0)

@@ -14,6 +14,10 @@ if TYPE_CHECKING:
     from prlp.perception.classifier import PedestrianModel
 
 
+CUT_HEADROOM_M = 0.1
+"""A cluster whose top is within this of the highest beam's height is cut by the field of view."""
+
+
 @dataclass(frozen=True)
 class Candidates:
     """Pedestrian candidates of one scan (base frame).
@@ -45,9 +49,9 @@ def decide(
     ``params.decision == "model"``: the JSON logistic model (:mod:`prlp.perception.classifier`,
     ``params.classifier`` or the shipped file) gives each cluster a probability; a cluster
     with at least ``params.min_cluster_points`` points is a candidate at or above the model's
-    threshold, its top ``ped_min_height_m``–``ped_max_height_m`` above the ground and its width
-    across the ray at least ``ped_min_width_m`` (unless a nearer obstacle hides one of its
-    flanks: ``occluded``), a
+    threshold, its top ``ped_min_height_m``–``ped_max_height_m`` above the ground (below
+    ``ped_max_cut_top_m`` when the highest beam cuts it) and its width across the ray at least
+    ``ped_min_width_m`` (unless a nearer obstacle hides one of its flanks: ``occluded``), a
     *partial* candidate (kept for the camera to confirm) at or above
     ``params.partial_threshold``. ``"rules"``: the hand-set size/shape limits of
     :func:`rule_decision`.
@@ -84,6 +88,11 @@ def decide_with(
         body = (col["top"] >= params.ped_min_height_m) & (col["top"] <= params.ped_max_height_m)
         # A partly hidden body (a nearer obstacle beside it) may show less than a whole width.
         body &= (col["width"] >= params.ped_min_width_m) | (col["occluded"] > 0)
+        # A cluster up to the highest beam is cut by the field of view: it is at least as tall
+        # as it looks. At or above ped_max_cut_top_m that is taller than nearly any person (a
+        # pole near a 64-beam sensor, cut at +2 deg, otherwise looks 2.0 m tall).
+        cut = col["headroom"] <= CUT_HEADROOM_M
+        body &= ~(cut & (col["top"] >= params.ped_max_cut_top_m))
         is_strong = enough & body & (score >= model.threshold)
         is_partial = ~is_strong & (score >= params.partial_threshold)
     is_strong &= in_range
