@@ -111,3 +111,20 @@ def test_degenerate_partition_loses_the_method_choice() -> None:
     assert chosen.method == "kpca_kmc"
     assert "degenerate" in chosen.method_reason
     assert select(result, k=4, min_share=0.0).method == "sc"
+
+
+def test_per_point_silhouettes_of_a_collapsed_partition_are_nan(tmp_path) -> None:
+    from prlp.report.risk_plots import plot_silhouettes
+    from prlp.risk.clustering import cluster_silhouettes
+
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(50, 3))
+    collapsed = np.zeros(50, dtype=int)  # a method that found one cluster at this K
+    values, labels = cluster_silhouettes(points, collapsed, sample=30, seed=1)
+    assert len(values) == 30 and np.isnan(values).all() and (labels == 0).all()
+    split = (points[:, 0] > 0).astype(int)
+    values, _ = cluster_silhouettes(points, split, sample=30, seed=1)
+    assert np.isfinite(values).all()
+    out = plot_silhouettes({"sc": (np.full(30, np.nan), labels), "kpca_kmc": (values, _)},
+                           tmp_path / "s.png")  # fmt: skip
+    assert out.exists()

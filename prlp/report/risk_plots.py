@@ -90,8 +90,11 @@ def plot_silhouettes(per_point: dict[str, tuple[np.ndarray, np.ndarray]], out: P
             v = np.sort(values[labels == c])
             ax.fill_betweenx(np.arange(y0, y0 + len(v)), 0, v, alpha=0.7, label=f"cluster {c}")
             y0 += len(v) + 20
-        ax.axvline(values.mean(), color="k", ls="--", lw=1)
-        ax.set_title(f"{method}: mean silhouette {values.mean():.2f}")
+        if np.isnan(values).all():  # a collapsed partition (prlp.risk.clustering)
+            ax.set_title(f"{method}: one cluster, no silhouette")
+        else:
+            ax.axvline(np.nanmean(values), color="k", ls="--", lw=1)
+            ax.set_title(f"{method}: mean silhouette {np.nanmean(values):.2f}")
         ax.set_xlabel("silhouette")
         ax.set_yticks([])
         ax.legend(fontsize=7)

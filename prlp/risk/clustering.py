@@ -222,13 +222,19 @@ def silhouette(points: np.ndarray, labels: np.ndarray, sample: int, seed: int) -
 def cluster_silhouettes(
     points: np.ndarray, labels: np.ndarray, sample: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per-point silhouettes on a sample (for Fig. 9). Returns (values, their labels)."""
+    """Per-point silhouettes on a sample (for Fig. 9). Returns (values, their labels).
+
+    A degenerate partition (one cluster in the sample: a method that collapsed at this K) has
+    no silhouette: its values are NaN, as :func:`silhouette` reports its mean.
+    """
     rng = np.random.default_rng(seed)
     take = (
         rng.choice(len(points), size=sample, replace=False)
         if len(points) > sample
         else np.arange(len(points))
     )
+    if not 2 <= len(np.unique(labels[take])) < len(take):
+        return np.full(len(take), np.nan), labels[take]
     return silhouette_samples(points[take], labels[take]), labels[take]
 
 
