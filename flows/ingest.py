@@ -208,8 +208,8 @@ def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int
             continue
         if landing in source.resolve().parents:
             bagstore.move(source, target)
-        elif target.parent == layout.raw.resolve():  # a bag given by path is copied, never moved
-            bagstore.copy(source, target)
+        elif target.parent.resolve() in (layout.raw.resolve(), layout.quarantine.resolve()):
+            bagstore.copy(source, target)  # a bag given by path is copied, never moved
     good = manifest[manifest["status"] == INGESTED]
     return int(good["rows"].sum())
 

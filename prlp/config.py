@@ -52,7 +52,7 @@ class Section(BaseModel):
     YAML's ``true``/``false`` are not numbers here (pydantic would read ``epochs: true`` as 1).
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
     @model_validator(mode="before")
     @classmethod
@@ -414,7 +414,11 @@ def load_params(
     raw: dict[str, Any] = {}
     if path.exists():
         try:
-            raw = yaml.load(path.read_text(), Loader=UniqueKeyLoader) or {}
+            raw = yaml.load(path.read_text(encoding="utf-8"), Loader=UniqueKeyLoader) or {}
+        except UnicodeDecodeError as exc:
+            raise ConfigError(located(path, "not a text (UTF-8) params file")) from exc
+        except IsADirectoryError as exc:
+            raise ConfigError(located(path, "is a directory, not a params file")) from exc
         except yaml.YAMLError as exc:
             mark = getattr(exc, "problem_mark", None)
             where = f" at line {mark.line + 1}" if mark is not None else ""

@@ -45,8 +45,17 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
 
     Yields:
         The temporary path to write to. It is removed if the block raises.
+
+    Raises:
+        InputError: ``target`` is a directory, or a file stands where one of its parent
+            folders would go.
     """
     target = Path(target)
+    if target.is_dir():
+        raise InputError(located(target, "is a directory, not an output file"))
+    blocker = next((p for p in target.parents if p.exists() and not p.is_dir()), None)
+    if blocker is not None:
+        raise InputError(located(target, f"cannot be written: {blocker} is a file, not a folder"))
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(
         prefix=f".{target.name}.",

@@ -302,9 +302,7 @@ class RiskPredictor:
             InputError: Missing files, an unknown format or an untrusted classifier type.
         """
         directory = Path(directory)
-        config = read_json(directory / "predictor.json")
-        if config.get("format") != FORMAT:
-            raise InputError(located(directory / "predictor.json", "not a PRLP risk predictor"))
+        config = _checked_config(read_json(directory / "predictor.json"), directory)
         if config["trajectory"] == "lstm":
             from prlp.trajectory import load_model
 
@@ -327,3 +325,41 @@ class RiskPredictor:
             ttc_cap_s=config["ttc_cap_s"],
             view=config.get("view", "paper"),  # predictors saved before the views read LOWESS
         )
+
+
+def _checked_config(config: Any, directory: Path) -> dict[str, Any]:
+    """``predictor.json`` with every key :meth:`RiskPredictor.load` reads checked (InputError)."""
+    path = directory / "predictor.json"
+    if not isinstance(config, dict) or config.get("format") != FORMAT:
+        raise InputError(located(path, "not a PRLP risk predictor"))
+
+    def integer(v: Any, low: int) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and v >= low
+
+    def positive(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and v > 0
+
+    min_obs = config.get("min_obs")
+    checks = {
+        "trajectory": (config.get("trajectory") in ("lstm", "cv"), "'lstm' or 'cv'"),
+        "t_pred": (integer(config.get("t_pred"), 1), "an integer >= 1"),
+        "fps": (positive(config.get("fps")), "a positive number"),
+        "input_columns": (
+            isinstance(config.get("input_columns"), list)
+            and all(isinstance(c, str) for c in config["input_columns"]),
+            "a list of column names",
+        ),
+        "min_obs": (integer(min_obs, 1), "an integer >= 1"),
+        "max_obs": (
+            integer(min_obs, 1) and integer(config.get("max_obs"), min_obs),
+            "an integer >= min_obs",
+        ),
+        "ttc_cap_s": (positive(config.get("ttc_cap_s")), "a positive number"),
+        "phi_ttc": (isinstance(config.get("phi_ttc"), bool), "true or false"),
+        "view": (config.get("view", "paper") in ("runtime", "paper"), "runtime or paper"),
+        "levels": (config.get("levels", list(LEVELS)) == list(LEVELS), f"{list(LEVELS)}"),
+    }
+    for key, (ok, what) in checks.items():
+        if not ok:
+            raise InputError(located(path, f"'{key}' must be {what} (got {config.get(key)!r})"))
+    return config

@@ -443,3 +443,18 @@ def test_flow_ingest_exit_code_tells_quarantined_bags(harness, bag_dir, tmp_path
     result = CliRunner().invoke(app, ["flow", "ingest", "-C", str(root)])
     assert result.exit_code == 4, result.output
     assert "1 ingested, 1 quarantined" in result.output
+
+
+def test_bags_given_by_path_are_copied_to_where_the_manifest_says(harness, bag_dir, tmp_path):
+    """A good and a corrupt bag outside the landing zone: both are copied (never moved) to the
+    path their manifest row names, raw/ or quarantine/, and the originals stay."""
+    from flows.ingest import ingest
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ())
+    given = [bag_dir / "crossing.bag", bag_dir / "broken.bag"]
+    summary = ingest(str(root), paths=[str(p) for p in given])
+    assert summary.ingested == ["crossing.bag"] and list(summary.quarantined) == ["broken.bag"]
+    manifest = pd.read_parquet(root / "data" / "interim" / "manifest.parquet")
+    for row in manifest.itertuples():
+        assert (root / row.path).is_file(), row.path
+    assert all(p.is_file() for p in given)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -131,6 +132,36 @@ def test_save_load_round_trip_cv(tmp_path: Path, setup: tuple[pd.DataFrame, Risk
     predictor.save(tmp_path / "p")
     loaded = RiskPredictor.load(tmp_path / "p")
     pd.testing.assert_frame_equal(loaded.predict(features), predictor.predict(features))
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (lambda c: c.pop("trajectory"), "'trajectory' must be 'lstm' or 'cv'"),
+        (lambda c: c.update(min_obs="x"), "'min_obs' must be an integer >= 1"),
+        (lambda c: c.update(ttc_cap_s=None), "'ttc_cap_s' must be a positive number"),
+        (lambda c: c.update(t_pred="x"), "'t_pred' must be an integer >= 1"),
+        (lambda c: c.update(levels=["Safe", "Risky"]), "'levels' must be"),
+        (lambda c: c.update(max_obs=1, min_obs=4), "'max_obs' must be an integer >= min_obs"),
+    ],
+)
+def test_a_malformed_predictor_config_is_named(
+    tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor], edit: Any, needle: str
+) -> None:
+    import json
+
+    _features, predictor = setup
+    folder = predictor.save(tmp_path / "p")
+    config_path = Path(folder) / "predictor.json"
+    config = json.loads(config_path.read_text())
+    edit(config)
+    config_path.write_text(json.dumps(config))
+    with pytest.raises(InputError, match=r"predictor\.json") as err:
+        RiskPredictor.load(folder)
+    assert needle in str(err.value)
+    config_path.write_text("[1, 2]")
+    with pytest.raises(InputError, match="not a PRLP risk predictor"):
+        RiskPredictor.load(folder)
 
 
 def test_save_load_round_trip_lstm(

@@ -133,6 +133,9 @@ def test_bad_arguments_exit_non_zero(project):
     assert injected.returncode == EXIT_ERROR and "not an MLflow run id" in injected.stderr
     usage = prlp(project, "promote", "--no-such-option")
     assert usage.returncode == 2
+    missing = prlp(project, "promote", "--version", "999")
+    assert missing.returncode == EXIT_ERROR, missing.stderr
+    assert missing.stderr.strip() == "prlp: error: --version 999: prlp-risk has no such version"
 
 
 PROBE = """

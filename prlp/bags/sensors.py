@@ -93,7 +93,11 @@ def load_sensors(path: str | Path) -> Sensors:
     if not path.exists():
         raise ConfigError(located(path, "no such sensors file"))
     try:
-        raw = yaml.safe_load(path.read_text()) or {}
+        raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except UnicodeDecodeError as exc:
+        raise ConfigError(located(path, "not a text (UTF-8) sensors file")) from exc
+    except IsADirectoryError as exc:
+        raise ConfigError(located(path, "is a directory, not a sensors file")) from exc
     except yaml.YAMLError as exc:
         raise ConfigError(located(path, f"not valid YAML ({exc})")) from exc
     if not isinstance(raw, dict):

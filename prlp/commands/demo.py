@@ -12,7 +12,7 @@ from typing import Annotated
 
 import typer
 
-PARAMS_HELP = "Params file (default: ./params.yaml, else built-in defaults)."
+from prlp.commands.options import ParamsOpt
 
 
 def register(app: typer.Typer) -> None:
@@ -32,19 +32,22 @@ def predict(
     figures: Annotated[
         Path | None, typer.Option(help="Folder for one risk-timeline PNG per pedestrian.")
     ] = None,
-    max_figures: Annotated[int, typer.Option(help="Most timeline figures to draw.")] = 20,
+    max_figures: Annotated[int, typer.Option(min=1, help="Most timeline figures to draw.")] = 20,
     sensors: Annotated[Path | None, typer.Option(help="Sensors file for a bag.")] = None,
-    params_file: Annotated[Path | None, typer.Option("--params", help=PARAMS_HELP)] = None,
+    params_file: ParamsOpt = None,
 ) -> None:
     """Predict the future risk-level sequence of every pedestrian and frame of SOURCE."""
     from rich.console import Console
 
     from prlp.config import load_params
+    from prlp.errors import InputError, located
     from prlp.io import write_parquet
     from prlp.predict import input_features, predict_risk
     from prlp.registry.serving import load_risk_model
 
     console = Console(stderr=True)
+    if figures is not None and figures.exists() and not figures.is_dir():
+        raise InputError(located(figures, "is a file, not a folder for the figures (--figures)"))
     params = load_params(params_file)
     with console.status(f"loading {model}"):
         risk_model = load_risk_model(model, params.mlflow)

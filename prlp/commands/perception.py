@@ -109,8 +109,6 @@ def evaluate(
         for mode in modes:
             typer.echo(_line(f"kitti {mode}", result[mode]["pooled"]))
     else:
-        import pandas as pd
-
         from prlp.perception.evaluate import evaluate_tracks
 
         if bag is not None:
@@ -128,10 +126,11 @@ def evaluate(
             if truth is None or tracks is None:
                 raise InputError("--tracks needs --truth")
             pred = read_parquet(tracks)
-        for path in (truth,):
-            if not Path(path).is_file():
-                raise InputError(located(path, "not found"))
-        truth_df = pd.read_parquet(truth)
+            _require_columns(pred, ("frame", "track_id", "x", "y"), tracks)
+        from prlp.io import read_parquet
+
+        truth_df = read_parquet(truth)
+        _require_columns(truth_df, ("frame", "track_id", "x", "y"), truth)
         result = {
             "tracks": evaluate_tracks(
                 pred, truth_df, max_distance=max_distance, max_range=max_range
@@ -154,10 +153,13 @@ def train_classifier(
     """Refit the LiDAR pedestrian classifier on the frames plus the simulator (JSON model)."""
     from prlp.config import load_params
     from prlp.perception.classifier import SHIPPED
+    from prlp.perception.kitti_object import find_scans
     from prlp.perception.train_classifier import train
 
     if not folder.is_dir():
         raise InputError(located(folder, "not a folder"))
+    if not find_scans(folder):  # a model of simulated scans alone must not replace the shipped one
+        raise InputError(located(folder, "no labelled KITTI object frame found"))
     cfg = load_params(params)
     model = train(folder, cfg.ingest.lidar, cfg.seed)
     path = model.save(output or SHIPPED)
@@ -165,3 +167,10 @@ def train_classifier(
     if pooled:
         typer.echo(_line("held-out (LiDAR only)", pooled))
     _say(f"wrote {path}")
+
+
+def _require_columns(table: Any, columns: tuple[str, ...], path: Path) -> None:
+    """Refuse a tracks/truth table that lacks a column the scoring reads."""
+    missing = [c for c in columns if c not in table.columns]
+    if missing:
+        raise InputError(located(path, f"missing column(s) {', '.join(missing)}"))

@@ -105,7 +105,7 @@ def _gate(
     from prlp.errors import InputError
     from prlp.registry.client import check_reachable, make_client, with_retries
     from prlp.registry.models import RISK
-    from prlp.registry.promotion import gate_version
+    from prlp.registry.promotion import gate_version, require_version
 
     if (version is None) == (run_id is None):
         raise InputError("give exactly one of --version or --run-id")
@@ -126,6 +126,8 @@ def _gate(
         if not found:
             raise InputError(f"run {run_id} has no registered {RISK} version")
         version = str(max(found, key=lambda mv: int(mv.version)).version)
+    else:
+        require_version(client, RISK, str(version))
     decision = gate_version(
         client,
         str(version),

@@ -170,7 +170,8 @@ def train(
         "models/trajectory.pt"
     ),
     t_pred: Annotated[
-        int | None, typer.Option("--t-pred", help="Horizon in frames (default: params t_pred).")
+        int | None,
+        typer.Option("--t-pred", min=1, help="Horizon in frames (default: params t_pred)."),
     ] = None,
     study: Annotated[
         Path | None,
@@ -198,7 +199,7 @@ def train(
     console = Console(stderr=True)
     params, table = _load(features, params_path, dataset)
     tp = params.trajectory
-    horizon = t_pred or tp.t_pred
+    horizon = tp.t_pred if t_pred is None else t_pred
     audit = served_audit(study, dataset, horizon) if study is not None else None
     model: Any
     if audit is not None and audit["served"] == "cv":

@@ -57,6 +57,22 @@ METRICS_TAG = "prlp.gate.metrics"
 SEQUENCE_TAG = "prlp.gate.sequence"
 
 
+def require_version(client: MlflowClient, name: str, version: str) -> None:
+    """Refuse a version number the registry does not hold.
+
+    Raises:
+        InputError: ``name`` has no version ``version``.
+    """
+    from mlflow.exceptions import MlflowException
+
+    try:
+        client.get_model_version(name, version)
+    except MlflowException as exc:
+        if getattr(exc, "error_code", "") == "RESOURCE_DOES_NOT_EXIST":
+            raise InputError(f"--version {version}: {name} has no such version") from exc
+        raise
+
+
 def version_by_alias(client: MlflowClient, name: str, alias: str) -> ModelVersion | None:
     """The version of ``name`` behind ``alias``, or None (no such alias or model)."""
     from mlflow.exceptions import MlflowException
