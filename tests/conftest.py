@@ -48,7 +48,23 @@ def prefect_harness(tmp_path_factory: pytest.TempPathFactory):
         temporary_settings(updates={PREFECT_HOME: str(home)}),
         prefect_test_harness(server_startup_timeout=60),
     ):
+        _first_flow_run()
         yield
+
+
+def _first_flow_run() -> None:
+    """Run one trivial flow, so that Prefect's console log handler binds to the real stderr.
+
+    Otherwise a first flow run inside ``typer.testing.CliRunner`` binds it to the runner's
+    stream, which is closed afterwards: every later flow's log line then fails (RecursionError).
+    """
+    from prefect import flow, get_run_logger
+
+    @flow(name="harness-warm-up")
+    def warm_up() -> None:
+        get_run_logger().info("harness ready")
+
+    warm_up()
 
 
 def shared_subdir(shared: Path, name: str) -> Path:
