@@ -102,6 +102,8 @@ KEYS: dict[str, tuple[str, ...]] = {
     "risk": ("track_id", "frame", "k"),
     "manifest": ("bag_id",),
 }
+ORDERED_IN_TIME = ("tracks", "features")
+"""Tables whose ``t`` must not decrease along a track's frames."""
 FINITE_COLUMNS: dict[str, tuple[str, ...]] = {
     "tracks": ("t", "x", "y"),
     "features": ("t", "x", "y", "vx", "vy", "ttc", "x_c", "y_c", "vx_c", "vy_c", "ttc_c"),
@@ -130,7 +132,8 @@ def validate(df: pd.DataFrame, kind: str, source: str | Path | None = None) -> p
 
     Raises:
         SchemaError: Empty table, missing column, wrong type, null in a non-nullable column,
-            NaN/inf positions, or duplicate keys. The message names the source and the column.
+            NaN/inf positions, duplicate keys, or (tracks, features) a time ``t`` that
+            decreases along a track's frames. The message names the source and the column.
     """
     if kind not in SCHEMAS:
         raise ValueError(f"unknown table kind {kind!r}; expected one of {sorted(SCHEMAS)}")
@@ -160,10 +163,28 @@ def validate(df: pd.DataFrame, kind: str, source: str | Path | None = None) -> p
     if dup.any():
         first = out.loc[dup, keys].iloc[0].to_dict()
         raise SchemaError(located(where, f"duplicate key {keys} = {first} in {kind} table"))
+    if kind in ORDERED_IN_TIME:
+        _time_runs_forward(out, where, kind)
     extra = [c for c in df.columns if c not in schema.names]
     for name in extra:
         out[name] = df[name].reset_index(drop=True)
     return out
+
+
+def _time_runs_forward(out: pd.DataFrame, where: str | Path, kind: str) -> None:
+    """Refuse a track whose time ``t`` decreases while its ``frame`` increases."""
+    order = out.sort_values(["track_id", "frame"], kind="stable")
+    ids, t = order["track_id"].to_numpy(), order["t"].to_numpy(dtype=float)
+    back = (ids[1:] == ids[:-1]) & (np.diff(t) < 0)
+    if back.any():
+        i = int(np.flatnonzero(back)[0])
+        raise SchemaError(
+            located(
+                where,
+                f"time runs backwards in track {ids[i]} of the {kind} table: frame "
+                f"{int(order['frame'].iloc[i + 1])} has t {t[i + 1]:g} < {t[i]:g}",
+            )
+        )
 
 
 def _coerce(col: pd.Series, field: pa.Field, where: str | Path) -> pd.Series:

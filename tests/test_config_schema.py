@@ -74,6 +74,7 @@ def test_validate_accepts_and_types() -> None:
         (lambda df: df.assign(frame=[0, 0, 1]), "duplicate key"),
         (lambda df: df.iloc[:0], "empty"),
         (lambda df: df.assign(t=["a", "b", "c"]), "column t cannot be read"),
+        (lambda df: df.assign(t=[0.0, 0.2, 0.1]), r"time runs backwards in track a .*frame 2"),
     ],
 )
 def test_validate_rejects(mutate, message: str) -> None:
