@@ -286,6 +286,17 @@ def test_bag_id_is_a_stable_content_hash(tmp_path: Path) -> None:
     c = _bag(tmp_path / "c", "mcap", sweeps=6)
     assert bag_id(a) == bag_id(b) != bag_id(c)
     assert bag_id(a).startswith("sha256:") and len(bag_id(a)) == 7 + 64
+    # a file's id is its sha256; folders are framed: no folder shares an id with a file or
+    # with another folder whose bytes concatenate the same
+    import hashlib
+
+    one = tmp_path / "one.bag"
+    one.write_bytes(b"abc")
+    assert bag_id(one) == "sha256:" + hashlib.sha256(b"abc").hexdigest()
+    empty_dir, empty_file = tmp_path / "empty_dir", tmp_path / "empty.bag"
+    empty_dir.mkdir()
+    empty_file.write_bytes(b"")
+    assert bag_id(empty_dir) != bag_id(empty_file)
 
 
 # ------------------------------------------------------------------------------------ ingest

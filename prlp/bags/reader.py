@@ -123,7 +123,12 @@ def bag_files(path: str | Path) -> list[Path]:
 
 
 def bag_id(path: str | Path, chunk: int = 1 << 20) -> str:
-    """Content hash of a bag: sha256 over its files' relative names and bytes, streamed.
+    """Content hash of a bag: sha256 over its bytes (a file) or framed files (a folder), streamed.
+
+    A ``.bag`` file's id is the sha256 of its bytes (what ``sha256sum`` prints). A folder
+    (ROS 2) hashes a marker, then per file its relative name and size before its bytes, so that
+    no two different folders, nor a folder and a file, can share an id (an empty folder is not
+    an empty file; ``a`` + ``bc`` is not ``ab`` + ``c``).
 
     Args:
         path: The bag file or folder.
@@ -134,9 +139,13 @@ def bag_id(path: str | Path, chunk: int = 1 << 20) -> str:
     """
     path = Path(path)
     digest = hashlib.sha256()
+    folder = path.is_dir()
+    if folder:
+        digest.update(b"prlp-bag-folder\0")
     for file in bag_files(path):
-        if path.is_dir():
-            digest.update(file.relative_to(path).as_posix().encode() + b"\0")
+        if folder:
+            name = file.relative_to(path).as_posix().encode()
+            digest.update(name + b"\0" + str(file.stat().st_size).encode() + b"\0")
         with file.open("rb") as fh:
             while block := fh.read(chunk):
                 digest.update(block)
