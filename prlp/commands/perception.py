@@ -58,9 +58,12 @@ def evaluate(
     truth: Annotated[
         Path | None, typer.Option("--truth", help="Truth tracks table (frame, track_id, x, y).")
     ] = None,
-    max_range: Annotated[float, typer.Option("--max-range", help="Counted range (m).")] = 25.0,
+    max_range: Annotated[
+        float, typer.Option("--max-range", min=0.1, help="Counted range (m).")
+    ] = 25.0,
     max_distance: Annotated[
-        float, typer.Option("--max-distance", help="Largest distance of a match (m).")
+        float,
+        typer.Option("--max-distance", min=0.01, help="Largest distance of a match (m)."),
     ] = 1.0,
     held_out: Annotated[
         bool,
