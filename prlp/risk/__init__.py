@@ -5,5 +5,6 @@ Modules: :mod:`~prlp.risk.embedding` (KPCA / spectral embeddings, exact and appr
 (level names, alignment), :mod:`~prlp.risk.levels` (the ``prlp risk cluster`` step),
 :mod:`~prlp.risk.classifier` (SVMs, Platt, skops I/O), :mod:`~prlp.risk.fast_svm` (exact numpy
 SVM evaluators, voting, coupling), :mod:`~prlp.risk.training` (Tables II/III study),
-:mod:`~prlp.risk.kernel_study` (its speed measurement), :mod:`~prlp.risk.evaluation` (end-to-end).
+:mod:`~prlp.risk.kernel_study` (its speed measurement), :mod:`~prlp.risk.evaluation` (end-to-end
+folds), :mod:`~prlp.risk.pairs` (their pooled pairs → metrics), :mod:`~prlp.risk.scores` (scores).
 """
