@@ -7,6 +7,7 @@ mistyped value is an error naming the key and the file. Stages read only their o
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -62,7 +63,7 @@ class Section(BaseModel):
                 key = field.alias or name
                 value = data.get(key, data.get(name))
                 if isinstance(value, bool) and _is_numeric(field.annotation):
-                    raise ValueError(f"'{key}' expects a number, got a boolean ({value})")
+                    raise ValueError(f"'{key}' expects a number, not a boolean")
         return data
 
 
@@ -454,10 +455,15 @@ def _describe(exc: ValidationError) -> str:
     lines = []
     for err in exc.errors():
         key = ".".join(str(p) for p in err["loc"]).replace("import_", "import")
+        msg, got = err["msg"], err.get("input")
+        field = re.match(r"Value error, '([^']+)' (.*)$", msg)
+        if field and isinstance(got, dict):  # a section's own check names its field
+            name, msg = field.groups()
+            key, got = f"{key}.{name}" if key else name, got.get(name)
         if err["type"] == "extra_forbidden":
             lines.append(f"unknown key '{key}'")
         else:
-            lines.append(f"key '{key}': {err['msg']} (got {err.get('input')!r})")
+            lines.append(f"key '{key}': {msg} (got {got!r})")
     return "; ".join(lines)
 
 

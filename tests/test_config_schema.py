@@ -54,6 +54,16 @@ def test_wrong_type_and_range(tmp_path: Path) -> None:
     assert "trajectory.epochs" in str(info.value)
 
 
+def test_a_boolean_number_names_its_dotted_key(tmp_path: Path) -> None:
+    cases = (("trajectory:\n  epochs: true\n", "trajectory.epochs"), ("seed: no\n", "seed"))
+    for text, key in cases:
+        bad = tmp_path / "b.yaml"
+        bad.write_text(text)
+        with pytest.raises(ConfigError) as info:
+            load_params(bad)
+        assert f"key '{key}': expects a number, not a boolean" in str(info.value), info.value
+
+
 def test_missing_explicit_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="no such params file"):
         load_params(tmp_path / "absent.yaml")
