@@ -161,6 +161,10 @@ def test_served_model_is_never_worse_than_constant_velocity() -> None:
     served, selection = choose_served(_result([1.1, 0.9], [1.0, 1.0]))
     assert served == "cv" and selection["fold_wins"] == 0.5  # a tie on average is not a win
     assert choose_served(_result([1.2, 0.9], [1.0, 1.0]))[0] == "cv"
+    # lower pooled and mean ADE, won on the fold with large errors only: not served
+    served, selection = choose_served(_result([1.6, 0.46, 0.46], [2.0, 0.4, 0.4]))
+    assert selection["fold_mean_ade"]["lstm"] < selection["fold_mean_ade"]["cv"]
+    assert selection["fold_ratio_mean"] > 1 and served == "cv"
     out = choose_served(_result([0.5], [1.0]) | {"t_pred": 3})
     assert out[0] == "cv" and "reason" in out[1]
 

@@ -41,8 +41,8 @@ from prlp.trajectory.windows import Windows
 MODELS = ("lstm", "cv")
 VIEWS = ("runtime", "paper")
 SERVED_RULE = (
-    "lstm when, in the runtime view at t_pred, both its pooled ADE and its mean per-fold ADE "
-    "are below constant velocity's on the same windows; otherwise cv"
+    "lstm when, in the runtime view at t_pred, its pooled ADE, its mean per-fold ADE and its "
+    "mean per-fold ADE ratio are all below constant velocity's on the same windows; otherwise cv"
 )
 
 
@@ -207,14 +207,16 @@ def study_view(
 def choose_served(result: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The trajectory model to serve, from one view's study (the runtime view's audit folds).
 
-    Rule (:data:`SERVED_RULE`): the LSTM only if, at ``t_pred``, both its pooled ADE and its
-    mean per-fold ADE are strictly below constant velocity's on the same test windows;
-    otherwise constant velocity (also when ``t_pred`` is not among the studied horizons).
+    Rule (:data:`SERVED_RULE`): the LSTM only if, at ``t_pred``, its pooled ADE, its mean
+    per-fold ADE and the mean over folds of its ADE ratio to constant velocity are all strictly
+    below constant velocity's on the same test windows; otherwise constant velocity (also when
+    ``t_pred`` is not among the studied horizons). The ratio weighs every fold alike, so a
+    model that wins on the folds with large errors and loses on the typical one is not served.
 
     Returns:
         ``("lstm" | "cv", {"rule", "view", "t_pred", "ade": {model: pooled},
-        "fold_mean_ade": {model: mean}, "ratio": pooled lstm/cv, "fold_wins": share of folds
-        where the LSTM's ADE is lower})``.
+        "fold_mean_ade": {model: mean}, "ratio": pooled lstm/cv, "fold_ratio_mean": mean of the
+        per-fold lstm/cv, "fold_wins": share of folds where the LSTM's ADE is lower})``.
     """
     t_pred, horizons = result["t_pred"], result["t_pred_study"]
     selection: dict[str, Any] = {"rule": SERVED_RULE, "view": result.get("view"), "t_pred": t_pred}
@@ -230,10 +232,12 @@ def choose_served(result: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         for a, b in zip(summaries["lstm"]["values"], summaries["cv"]["values"], strict=True)
         if a is not None and b is not None
     ]
+    ratios = [a / b for a, b in pairs if b > 0]
     selection |= {
         "ade": pooled,
         "fold_mean_ade": means,
         "ratio": pooled["lstm"] / pooled["cv"] if pooled["cv"] > 0 else None,
+        "fold_ratio_mean": float(np.mean(ratios)) if ratios else None,
         "fold_wins": float(np.mean([a < b for a, b in pairs])) if pairs else None,
     }
     better = (
@@ -241,6 +245,8 @@ def choose_served(result: dict[str, Any]) -> tuple[str, dict[str, Any]]:
         and means["lstm"] is not None
         and means["cv"] is not None
         and means["lstm"] < means["cv"]
+        and bool(ratios)
+        and selection["fold_ratio_mean"] < 1.0
     )
     return ("lstm" if better else "cv"), selection
 
