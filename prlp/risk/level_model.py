@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +77,15 @@ def require_states(
 class LevelModel:
     """A fitted level definition that labels states out of sample.
 
+    A new state takes the cluster of the **nearest training state** (in the clusterer's
+    standardised input space): a training state keeps its own cluster, and a state unlike any
+    seen in training takes the level of the most similar one. The clusterer's own out-of-sample
+    rule (nearest centre in the RBF-KPCA embedding) is not used: far from every training state
+    the RBF features vanish, so such states all fall on the centre nearest the embedding's
+    origin. Measured on KITTI scene folds: test states so labelled Dangerous lay 1.67
+    standardised units from any training state (training neighbours: 0.05) and their nearest
+    training state was Dangerous for 43 % of them.
+
     Attributes:
         clusterer: Fitted clusterer of the S_all (or S_TTC) columns.
         columns: Indices into ``STATE_COLUMNS`` the clusterer reads.
@@ -84,6 +93,8 @@ class LevelModel:
         centroids: (K, 5) member means (mirror-canonical when ``mirror``).
         missing: Levels whose guard no named cluster satisfies.
         mirror: States are embedded mirror-canonically before clustering.
+        reference: The training states (standardised ``columns``) and their clusters, or None
+            to use the clusterer's own rule.
     """
 
     clusterer: Clusterer
@@ -92,11 +103,21 @@ class LevelModel:
     centroids: np.ndarray
     missing: list[str]
     mirror: bool = False
+    reference: tuple[np.ndarray, np.ndarray] | None = None
+    _tree: Any = field(default=None, init=False, repr=False, compare=False)
 
     def clusters(self, states: np.ndarray) -> np.ndarray:
         """Cluster of raw states (n, 5) in ``STATE_COLUMNS`` order (out of sample)."""
-        embedded = embed_states(states, STATE_COLUMNS, self.mirror)
-        return self.clusterer.predict(embedded[:, self.columns])
+        embedded = embed_states(states, STATE_COLUMNS, self.mirror)[:, self.columns]
+        if self.reference is None:
+            return self.clusterer.predict(embedded)
+        points, labels = self.reference
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(points)
+        _, nearest = self._tree.query(self.clusterer.scaler_.transform(embedded), k=1)
+        return labels[np.asarray(nearest, dtype=int)]
 
     def predict(self, states: np.ndarray) -> np.ndarray:
         """Level names of raw states (n, 5) in ``STATE_COLUMNS`` order."""
@@ -140,7 +161,9 @@ def fit_level_model(
         names = align_to(means, reference, mirror, naming).names
     else:
         names = name_levels(means, naming)
-    return LevelModel(clusterer, cols, names, means, check_names(means, names, naming), mirror)
+    reference = (clusterer.scaler_.transform(embedded[:, cols]), np.asarray(clusterer.labels_))
+    missing = check_names(means, names, naming)
+    return LevelModel(clusterer, cols, names, means, missing, mirror, reference)
 
 
 def member_means(states: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
