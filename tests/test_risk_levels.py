@@ -84,6 +84,24 @@ def test_reclustering_is_aligned_to_the_reference(features: pd.DataFrame, found)
     assert np.mean(predicted == found.labels["level"].to_numpy()) > 0.6
 
 
+@pytest.mark.parametrize("method", ["kpca_kmc", "tiered"])
+def test_new_states_take_the_level_of_the_nearest_training_state(
+    features: pd.DataFrame, method: str
+) -> None:
+    states = features[list(STATE_COLUMNS)].to_numpy()
+    model = fit_level_model(states, FAST, 4, method, 3, NamingParams())
+    # a training state keeps its own cluster
+    np.testing.assert_array_equal(model.clusters(states), model.clusterer.labels_)
+    # a state unlike any seen (far beyond the training range) takes its nearest one's cluster,
+    # not whatever centre lies nearest the RBF embedding's origin
+    far = states[:5] + np.array([40.0, 0, 0, 0, 0])
+    z = model.clusterer.scaler_.transform(states)
+    nearest = np.argmin(
+        ((model.clusterer.scaler_.transform(far)[:, None] - z[None]) ** 2).sum(axis=2), axis=1
+    )
+    np.testing.assert_array_equal(model.clusters(far), model.clusterer.labels_[nearest])
+
+
 def test_too_few_states_is_a_one_line_error_naming_the_file(features: pd.DataFrame) -> None:
     tiny = features.iloc[:12]
     with pytest.raises(InputError, match=r"tiny\.parquet: only 12 states; need at least 20"):
