@@ -8,8 +8,8 @@ training folds only:
 1. the level definition is refitted (the clustering of ``clusters.json``: same K, method and
    state embedding, raw or mirror-canonical (:mod:`prlp.risk.symmetry`),
    aligned by Hungarian matching to its reference definition, so level names mean the same in
-   every fold); the test states are labelled *out of sample* (nearest centre in the fitted
-   embedding), never clustered with the training states;
+   every fold); the test states are labelled *out of sample* (the level of the nearest training
+   state, :class:`prlp.risk.level_model.LevelModel`), never clustered with the training states;
 2. Φ_all is fitted on the training states and their levels; Φ_ttc on TTC alone against its own
    TTC-only clustering (also refitted per fold), and it is scored against those TTC-only labels;
 3. the trajectory model (LSTM via :func:`prlp.trajectory.fit_lstm`, or constant velocity) is
@@ -155,7 +155,7 @@ def evaluate_risk(
             "groups": int(n_groups),
             "bootstrap": rp.bootstrap,
             "levels": "refitted on the training folds, aligned to the reference definition, "
-            "test states labelled out of sample",
+            "test states labelled out of sample (level of the nearest training state)",
             "definition_version": definition.get("version"),
             "folds_with_missing_levels": sum(bool(m) for m in fold_missing),
             "missing_levels_per_fold": fold_missing,
