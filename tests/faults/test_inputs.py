@@ -32,7 +32,7 @@ def test_boolean_is_not_a_number_in_params(tmp_path: Path, key: str) -> None:
     doc = {section: {leaf: True}} if section else {leaf: True}
     path = tmp_path / "params.yaml"
     path.write_text(yaml.safe_dump(doc))
-    with pytest.raises(ConfigError, match=rf"{path}.*'{leaf}'.*boolean"):
+    with pytest.raises(ConfigError, match=rf"{path}: key '{key}': expects a number, not a boolean"):
         load_params(path)
 
 
