@@ -351,7 +351,8 @@ def _checked_config(config: Any, directory: Path) -> dict[str, Any]:
         ),
         "min_obs": (integer(min_obs, 1), "an integer >= 1"),
         "max_obs": (
-            integer(min_obs, 1) and integer(config.get("max_obs"), min_obs),
+            integer(min_obs, 1)
+            and integer(config.get("max_obs"), min_obs if isinstance(min_obs, int) else 1),
             "an integer >= min_obs",
         ),
         "ttc_cap_s": (positive(config.get("ttc_cap_s")), "a positive number"),

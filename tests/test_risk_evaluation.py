@@ -119,6 +119,8 @@ def test_evaluation_reports_views_baselines_and_protocol(evaluated: tuple[dict, 
         rates = [v[level] for v in per_k.values() if level in v]
         if confusion[i].sum():
             assert min(rates) - 1e-12 <= metrics["error"][level] <= max(rates) + 1e-12
+    # how much of the test data the fold's level definition had to extrapolate to
+    assert 0 <= metrics["protocol"]["far_test_share"] <= 1
     # the current observed state classified with no prediction (horizon 0)
     now = metrics["now"]
     assert 0 <= now["accuracy"] <= 1 and now["n"] > 0

@@ -100,6 +100,8 @@ def test_new_states_take_the_level_of_the_nearest_training_state(
         ((model.clusterer.scaler_.transform(far)[:, None] - z[None]) ** 2).sum(axis=2), axis=1
     )
     np.testing.assert_array_equal(model.clusters(far), model.clusterer.labels_[nearest])
+    assert np.all(model.nearest_distance(states[:50]) == 0)
+    assert np.all(model.nearest_distance(far) > 1.0)
 
 
 def test_too_few_states_is_a_one_line_error_naming_the_file(features: pd.DataFrame) -> None:

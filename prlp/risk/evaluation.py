@@ -53,6 +53,8 @@ from prlp.risk.pairs import ViewPairs, collect_pairs, pooled_metrics
 from prlp.risk.training import fit_classifier
 
 VIEWS = ("runtime", "paper")
+FAR_SD = 1.0
+"""A test state farther than this (standardised units) from every training state is *far*."""
 
 
 def _predictor(model: Any, phi: Any, phi_ttc: Any, params: Params, view: str) -> Any:
@@ -137,9 +139,11 @@ def evaluate_risk(
 
     pairs = {view: ViewPairs() for view in views}
     fold_missing: list[list[str]] = []
+    far = (0, 0)
     fps = None
     for result in map_folds(_evaluate_fold, tasks, jobs, done):
         fold_missing.append(result.missing)  # combined in fold order: same metrics for any jobs
+        far = (far[0] + result.far[0], far[1] + result.far[1])
         fps = result.fps if result.fps is not None else fps
         for view, fold_pairs in result.pairs.items():
             pairs[view].merge(fold_pairs)
@@ -159,6 +163,9 @@ def evaluate_risk(
             "definition_version": definition.get("version"),
             "folds_with_missing_levels": sum(bool(m) for m in fold_missing),
             "missing_levels_per_fold": fold_missing,
+            "far_test_share": far[0] / far[1] if far[1] else None,
+            "far_test_meaning": f"share of test states more than {FAR_SD:g} standardised units "
+            "from every training state of their fold: where the level definition extrapolates",
         }
         if i == 0:
             out.update(block)
@@ -187,6 +194,7 @@ class _FoldResult:
     missing: list[str]
     fps: float | None
     pairs: dict[str, ViewPairs]
+    far: tuple[int, int] = (0, 0)  # test states beyond FAR_SD of every training state, of all
 
 
 def _evaluate_fold(
@@ -233,7 +241,8 @@ def _evaluate_fold(
     test = data.iloc[test_rows].copy()
     test["_level"] = truth[test_rows].astype(str)
     test["_level_ttc"] = truth_ttc[test_rows].astype(str)
-    out = _FoldResult(levels.missing, None, {})
+    distance = levels.nearest_distance(states[test_rows])
+    out = _FoldResult(levels.missing, None, {}, (int(np.sum(distance > FAR_SD)), len(test_rows)))
     for view in setting.views:
         if setting.trajectory == "lstm":
             from prlp.trajectory import fit_lstm

@@ -111,13 +111,29 @@ class LevelModel:
         embedded = embed_states(states, STATE_COLUMNS, self.mirror)[:, self.columns]
         if self.reference is None:
             return self.clusterer.predict(embedded)
-        points, labels = self.reference
+        _, nearest = self._query(embedded)
+        return np.asarray(self.reference[1])[nearest]
+
+    def nearest_distance(self, states: np.ndarray) -> np.ndarray:
+        """Distance of raw states (n, 5) to the nearest training state (standardised units).
+
+        NaN without training states (``reference`` None). Far states (beyond about 1) are ones
+        the definition has to extrapolate to.
+        """
+        if self.reference is None:
+            return np.full(len(states), np.nan)
+        embedded = embed_states(states, STATE_COLUMNS, self.mirror)[:, self.columns]
+        distance, _ = self._query(embedded)
+        return np.asarray(distance, dtype=float)
+
+    def _query(self, embedded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if self._tree is None:
             from scipy.spatial import cKDTree
 
-            self._tree = cKDTree(points)
-        _, nearest = self._tree.query(self.clusterer.scaler_.transform(embedded), k=1)
-        return labels[np.asarray(nearest, dtype=int)]
+            assert self.reference is not None
+            self._tree = cKDTree(self.reference[0])
+        distance, nearest = self._tree.query(self.clusterer.scaler_.transform(embedded), k=1)
+        return np.asarray(distance), np.asarray(nearest, dtype=int)
 
     def predict(self, states: np.ndarray) -> np.ndarray:
         """Level names of raw states (n, 5) in ``STATE_COLUMNS`` order."""
@@ -161,9 +177,9 @@ def fit_level_model(
         names = align_to(means, reference, mirror, naming).names
     else:
         names = name_levels(means, naming)
-    reference = (clusterer.scaler_.transform(embedded[:, cols]), np.asarray(clusterer.labels_))
+    training = (clusterer.scaler_.transform(embedded[:, cols]), np.asarray(clusterer.labels_))
     missing = check_names(means, names, naming)
-    return LevelModel(clusterer, cols, names, means, missing, mirror, reference)
+    return LevelModel(clusterer, cols, names, means, missing, mirror, training)
 
 
 def member_means(states: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
