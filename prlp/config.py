@@ -7,12 +7,19 @@ mistyped value is an error naming the key and the file. Stages read only their o
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any, Literal, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from prlp.errors import ConfigError, located
 
@@ -55,16 +62,13 @@ class Section(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
-    @model_validator(mode="before")
+    @field_validator("*", mode="before")
     @classmethod
-    def _no_boolean_numbers(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            for name, field in cls.model_fields.items():
-                key = field.alias or name
-                value = data.get(key, data.get(name))
-                if isinstance(value, bool) and _is_numeric(field.annotation):
-                    raise ValueError(f"'{key}' expects a number, not a boolean")
-        return data
+    def _no_boolean_numbers(cls, value: Any, info: ValidationInfo) -> Any:
+        field = cls.model_fields.get(info.field_name or "")
+        if isinstance(value, bool) and field is not None and _is_numeric(field.annotation):
+            raise ValueError("expects a number, not a boolean")
+        return value
 
 
 class VciImport(Section):
@@ -455,15 +459,11 @@ def _describe(exc: ValidationError) -> str:
     lines = []
     for err in exc.errors():
         key = ".".join(str(p) for p in err["loc"]).replace("import_", "import")
-        msg, got = err["msg"], err.get("input")
-        field = re.match(r"Value error, '([^']+)' (.*)$", msg)
-        if field and isinstance(got, dict):  # a section's own check names its field
-            name, msg = field.groups()
-            key, got = f"{key}.{name}" if key else name, got.get(name)
+        msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             lines.append(f"unknown key '{key}'")
         else:
-            lines.append(f"key '{key}': {msg} (got {got!r})")
+            lines.append(f"key '{key}': {msg} (got {err.get('input')!r})")
     return "; ".join(lines)
 
 

@@ -52,7 +52,6 @@ class FramePerception:
         self._hog: detect2d.HogDetector | None = None
         self._onnx: detect2d.OnnxDetector | None = None
         self._spacing: dict[bytes | None, float] = {}
-        self._scan: lidar.LidarScan | None = None  # the last frame's segmented scan
         if params.detector == "onnx" and not params.onnx_model:
             raise ConfigError("ingest.detector is 'onnx' but ingest.onnx_model is not set")
 
@@ -67,8 +66,8 @@ class FramePerception:
         that neither a camera box took nor lie within ``tracker.weak_gate_m`` of a detection:
         ``(W, 2)`` positions that may continue a confirmed track, never start one.
         """
-        dets = self._detections(frame)
-        scan = self._scan
+        scan = self._segment(frame)
+        dets = self._detections(frame, scan)
         if scan is None or len(scan.partial) == 0:
             return dets, np.zeros((0, 2))
         weak = scan.partial.xy
@@ -77,9 +76,24 @@ class FramePerception:
             weak = weak[gap > self.params.tracker.weak_gate_m]
         return dets, weak
 
-    def _detections(self, frame: SensorFrame) -> Detections:
+    def _segment(self, frame: SensorFrame) -> lidar.LidarScan | None:
+        """The frame's segmented scan (None without LiDAR)."""
+        if frame.points is None:
+            return None
+        key = None if frame.lidar_to_base is None else frame.lidar_to_base.tobytes()
+        scan = lidar.segment(
+            frame.points,
+            frame.lidar_to_base,
+            self.params.lidar,
+            self.params.max_range_m,
+            spacing=self._spacing.get(key),
+        )
+        if np.isfinite(scan.spacing):  # a sensor property: measured once per mounting
+            self._spacing[key] = scan.spacing
+        return scan
+
+    def _detections(self, frame: SensorFrame, scan: lidar.LidarScan | None) -> Detections:
         p = self.params
-        self._scan = None
         has_lidar = frame.points is not None
         has_image = frame.image is not None and frame.camera is not None
         has_topic = frame.detections is not None and frame.camera is not None
@@ -88,19 +102,6 @@ class FramePerception:
             for name, ok in (("lidar", has_lidar), ("image", has_image), ("topic", has_topic))
             if ok
         )
-        scan = None
-        if frame.points is not None:
-            key = None if frame.lidar_to_base is None else frame.lidar_to_base.tobytes()
-            scan = lidar.segment(
-                frame.points,
-                frame.lidar_to_base,
-                p.lidar,
-                p.max_range_m,
-                spacing=self._spacing.get(key),
-            )
-            if np.isfinite(scan.spacing):  # a sensor property: measured once per mounting
-                self._spacing[key] = scan.spacing
-            self._scan = scan
         boxes = self._boxes(frame, has_lidar, has_image, has_topic)
         if scan is None:
             if boxes is None or frame.camera is None:

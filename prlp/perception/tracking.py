@@ -135,10 +135,10 @@ class PedestrianTracker:
             taken = {ti for ti, _ in pairs}
             free = [ti for ti, tr in enumerate(self._tracks) if tr.confirmed and ti not in taken]
             weak = np.asarray(weak, dtype=np.float64).reshape(-1, 2)
-            for ti, wi in self._assign_weak(free, weak):
-                pairs.append((ti, len(xy)))
-                xy = np.vstack([xy, weak[wi]])
-                labels.append("partial")
+            taken_weak = self._assign_weak(free, weak)
+            pairs += [(ti, len(xy) + j) for j, (ti, _) in enumerate(taken_weak)]
+            xy = np.vstack([xy, weak[[wi for _, wi in taken_weak]].reshape(-1, 2)])
+            labels += ["partial"] * len(taken_weak)
         out: list[TrackRow] = []
         matched = set()
         for ti, di in pairs:
