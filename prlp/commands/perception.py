@@ -112,6 +112,7 @@ def evaluate(
         for mode in modes:
             typer.echo(_line(f"kitti {mode}", result[mode]["pooled"]))
     else:
+        from prlp.io import read_parquet
         from prlp.perception.evaluate import evaluate_tracks
 
         if bag is not None:
@@ -124,14 +125,10 @@ def evaluate(
                 raise InputError(located(truth, "truth table not found (pass --truth)"))
             pred = perceive(iter_frames(bag), cfg.ingest, scene=bag.stem)
         else:
-            from prlp.io import read_parquet
-
             if truth is None or tracks is None:
                 raise InputError("--tracks needs --truth")
             pred = read_parquet(tracks)
             _require_columns(pred, ("frame", "track_id", "x", "y"), tracks)
-        from prlp.io import read_parquet
-
         truth_df = read_parquet(truth)
         _require_columns(truth_df, ("frame", "track_id", "x", "y"), truth)
         result = {

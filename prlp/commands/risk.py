@@ -309,11 +309,11 @@ def evaluate(
     The trajectory model scored is the one the platform serves (``risk.trajectory: served``):
     the ``--study``'s choice, LSTM or constant velocity, so the gate judges what is served.
     """
-    from prlp.commands.trajectory import served_audit
     from prlp.config import load_params
     from prlp.io import read_json, update_json
     from prlp.risk.definition import read_definition
     from prlp.risk.evaluation import evaluate_risk
+    from prlp.trajectory.audit import served_audit
 
     cfg = load_params(params)
     df, dataset = _features(features, dataset)

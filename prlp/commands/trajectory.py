@@ -200,6 +200,8 @@ def train(
     params, table = _load(features, params_path, dataset)
     tp = params.trajectory
     horizon = tp.t_pred if t_pred is None else t_pred
+    from prlp.trajectory.audit import served_audit
+
     audit = served_audit(study, dataset, horizon) if study is not None else None
     model: Any
     if audit is not None and audit["served"] == "cv":
@@ -219,25 +221,3 @@ def train(
     save_model(model, output, audit)
     console.print(f"served {'cv' if audit and audit['served'] == 'cv' else 'lstm'}: {model!r}")
     console.print(f"→ {output}")
-
-
-def served_audit(study: Path, dataset: str | None, t_pred: int) -> dict[str, Any]:
-    """The served choice and its figures from a study metrics file (``train``, risk evaluate)."""
-    from prlp.errors import InputError, located
-    from prlp.io import read_json
-
-    data = read_json(study)
-    if not isinstance(data, dict) or not data:
-        raise InputError(located(study, "not a trajectory study metrics file"))
-    if dataset is None:
-        if len(data) != 1:
-            raise InputError(located(study, f"holds {sorted(data)}: pass --dataset"))
-        dataset = next(iter(data))
-    entry = data.get(dataset)
-    if not isinstance(entry, dict) or entry.get("served") not in ("lstm", "cv"):
-        raise InputError(located(study, f"no served choice for dataset {dataset!r}"))
-    if entry.get("t_pred") != t_pred:
-        raise InputError(
-            located(study, f"audited at t_pred={entry.get('t_pred')}, training t_pred={t_pred}")
-        )
-    return {"served": entry["served"], "dataset": dataset, **entry.get("selection", {})}
