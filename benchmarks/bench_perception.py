@@ -266,6 +266,9 @@ def replay_accuracy(scenes: list[str], seconds: float) -> dict[str, float]:
     keys = ("gt", "tp", "fp", "fn", "idsw")
     total = dict.fromkeys(keys, 0.0)
     sq = 0.0
+    # Recall of the pedestrians the scan shows with at least this many points (the truth counts
+    # a pedestrian with a single return as visible); fewer-point ones are neither hit nor miss.
+    by_points = {k: dict.fromkeys(("gt", "tp", "fp"), 0.0) for k in (4, 10, 20)}
     with tempfile.TemporaryDirectory() as tmp:
         for scene in scenes:
             bag = write_drive(
@@ -279,11 +282,24 @@ def replay_accuracy(scenes: list[str], seconds: float) -> dict[str, float]:
             for k in keys:
                 total[k] += m[k]
             sq += m["rmse"] ** 2 * m["tp"] if m["tp"] else 0.0
+            for least, acc in by_points.items():
+                seen = truth.assign(_seen=truth["visible"] & (truth["n_points"] >= least))
+                mk = evaluate_tracks(
+                    pred, seen, max_distance=0.75, max_range=25.0, visibility_column="_seen"
+                )
+                for k in acc:
+                    acc[k] += mk[k]
     tp = total["tp"]
     total["recall"] = tp / total["gt"] if total["gt"] else float("nan")
     total["precision"] = tp / (tp + total["fp"]) if tp + total["fp"] else float("nan")
     total["rmse"] = float(np.sqrt(sq / tp)) if tp else float("nan")
     print("pooled", " ".join(f"{k} {v:.3f}" for k, v in total.items()))
+    for least, acc in by_points.items():
+        tp_k = acc["tp"]
+        recall = tp_k / acc["gt"] if acc["gt"] else float("nan")
+        precision = tp_k / (tp_k + acc["fp"]) if tp_k + acc["fp"] else float("nan")
+        print(f"pooled, pedestrians with >= {least} points: gt {acc['gt']:.0f} "
+              f"recall {recall:.3f} precision {precision:.3f}")  # fmt: skip
     return total
 
 

@@ -53,12 +53,15 @@ def ingest(
 
     cfg = load_params(params)
     run = ingest_bags(bags, outdir, sensors, cfg.ingest, progress=progress)
-    good = [r for r in run.rows if r.status == "ingested"]
+    new = [r for r in run.rows if r.status == "ingested" and r.bag_id not in run.reused]
     reused = sum(r.bag_id in run.reused for r in run.rows)
-    typer.echo(
-        f"wrote {outdir / 'tracks'}: {sum(r.tracks for r in good)} tracks from {len(good)} "
-        f"bag(s) ({reused} already ingested); manifest {outdir / 'manifest.parquet'}"
-    )
+    if new or run.quarantined:
+        typer.echo(
+            f"wrote {outdir / 'tracks'}: {sum(r.tracks for r in new)} tracks from {len(new)} "
+            f"new bag(s) ({reused} already ingested); manifest {outdir / 'manifest.parquet'}"
+        )
+    else:
+        typer.echo(f"{outdir}: up to date, {reused} bag(s) already ingested; nothing written")
     for path, first in run.duplicates.items():
         typer.echo(f"prlp: skipped {path}: same content as {first}", err=True)
     for row in run.quarantined:
@@ -159,7 +162,12 @@ def synth(
 
 @bag_app.command("info")
 def info(bag: BagArg) -> None:
-    """Topics, message types and counts, duration of a bag."""
+    """Topics, message types and counts, duration of a bag.
+
+    Reads the bag's index (metadata, summary, connection records), not its message data: a
+    bag whose chunks are damaged still lists here; `prlp ingest` reads every message and
+    quarantines it.
+    """
     from prlp.bags.reader import bag_id, bag_info
 
     summary = bag_info(bag)

@@ -145,6 +145,10 @@ def test_cli_ingest_exit_codes(tmp_path):
     out = tmp_path / "out"
     ok = _cli("ingest", str(good), "-o", str(out), "--no-progress", cwd=tmp_path)
     assert ok.returncode == 0, ok.stderr
+    assert "from 1 new bag(s) (0 already ingested)" in ok.stdout
+    again = _cli("ingest", str(good), "-o", str(out), "--no-progress", cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "up to date, 1 bag(s) already ingested; nothing written" in again.stdout
     some = _cli("ingest", str(good), str(bad), "-o", str(out), "--no-progress", cwd=tmp_path)
     assert some.returncode == EXIT_PARTIAL, some.stderr
     assert f"quarantined: {bad}: cannot open bag" in some.stderr
