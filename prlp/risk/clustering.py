@@ -177,12 +177,14 @@ class RiskClusterer(ClusterMixin, BaseEstimator):
         return self._kmeans.predict(self.transform(X))
 
 
-def cluster_means(x: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
-    """Member mean of every cluster (k, n_columns); zeros for an empty cluster."""
+def cluster_means(x: np.ndarray, labels: np.ndarray, k: int, *, empty: float = 0.0) -> np.ndarray:
+    """Member mean of every cluster (k, n_columns); ``empty`` fills the row of an empty one."""
     counts = np.bincount(labels, minlength=k).astype(float)
     sums = np.zeros((k, x.shape[1]))
     np.add.at(sums, labels, x)
-    return sums / np.maximum(counts, 1.0)[:, None]
+    means = sums / np.maximum(counts, 1.0)[:, None]
+    means[counts == 0] = empty
+    return means
 
 
 def sse(points: np.ndarray, labels: np.ndarray) -> float:

@@ -10,7 +10,7 @@ import numpy as np
 
 from prlp.config import ClusteringParams, NamingParams
 from prlp.errors import InputError, located
-from prlp.risk.clustering import RiskClusterer
+from prlp.risk.clustering import RiskClusterer, cluster_means
 from prlp.risk.definition import align_to
 from prlp.risk.naming import STATE_COLUMNS, check_names, name_levels
 from prlp.risk.symmetry import embed_states
@@ -172,7 +172,7 @@ def fit_level_model(
     embedded = embed_states(states, STATE_COLUMNS, mirror)
     cols = columns if columns is not None else [STATE_COLUMNS.index(c) for c in params.features]
     clusterer = make_clusterer(params, k, method, seed, cols).fit(embedded[:, cols])
-    means = member_means(embedded, clusterer.labels_, k)
+    means = cluster_means(embedded, clusterer.labels_, k, empty=np.nan)
     if reference is not None and len(cols) == len(STATE_COLUMNS):
         names = align_to(means, reference, mirror, naming).names
     else:
@@ -180,12 +180,3 @@ def fit_level_model(
     training = (clusterer.scaler_.transform(embedded[:, cols]), np.asarray(clusterer.labels_))
     missing = check_names(means, names, naming)
     return LevelModel(clusterer, cols, names, means, missing, mirror, training)
-
-
-def member_means(states: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
-    """Member mean of every cluster (k, n_columns); NaN rows for empty clusters."""
-    out = np.zeros((k, states.shape[1]))
-    for c in range(k):
-        members = states[labels == c]
-        out[c] = members.mean(axis=0) if len(members) else np.nan
-    return out

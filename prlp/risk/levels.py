@@ -30,6 +30,7 @@ from prlp.risk.clustering import (
     Method,
     Selection,
     SweepResult,
+    cluster_means,
     cluster_silhouettes,
     select,
     silhouette,
@@ -40,7 +41,6 @@ from prlp.risk.level_model import (
     Clusterer,
     embedding_options,
     make_clusterer,
-    member_means,
     require_states,
 )
 from prlp.risk.naming import (
@@ -182,7 +182,7 @@ def _fit_candidates(
         except ValueError as exc:
             report[method] = {"error": str(exc), "naming_ok": False}
             continue
-        verdict = name_clusters(member_means(states, model.labels_, k), naming)
+        verdict = name_clusters(cluster_means(states, model.labels_, k, empty=np.nan), naming)
         fitted[method] = model
         report[method] = {
             "naming_ok": verdict.ok,
@@ -272,7 +272,7 @@ def discover_levels(
         if clusterer is None:
             clusterer = make_clusterer(params, k, selection.method, seed, idx).fit(states[:, idx])
         clusterer.feature_names_ = [STATE_COLUMNS[i] for i in idx]
-        means = member_means(states, clusterer.labels_, k)
+        means = cluster_means(states, clusterer.labels_, k, empty=np.nan)
         clusterers[key], centroids[key] = clusterer, means
         names[key] = name_levels(means, naming)
         labels[f"cluster_{key}" if key != "all" else "cluster"] = clusterer.labels_

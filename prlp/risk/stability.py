@@ -8,7 +8,8 @@ import numpy as np
 from sklearn.metrics import adjusted_rand_score
 
 from prlp.config import ClusteringParams, NamingParams
-from prlp.risk.level_model import fit_level_model, member_means
+from prlp.risk.clustering import cluster_means
+from prlp.risk.level_model import fit_level_model
 
 
 def stability(
@@ -53,7 +54,7 @@ def stability(
         return {"resamples": 0, "groups": len(unique), "reason": "fewer than 2 scenes or off"}
     labels_str = np.asarray(groups).astype(str)
     rows_of = {g: np.flatnonzero(labels_str == g) for g in unique}
-    ref_means = member_means(states, reference_labels, k)
+    ref_means = cluster_means(states, reference_labels, k, empty=np.nan)
     scale = states.std(axis=0) + 1e-9
     ref_level = np.asarray(reference_names, dtype=object)[reference_labels]
     rng = np.random.default_rng(seed)
