@@ -3,9 +3,12 @@
 This is what a vehicle's warning system (or an analyst) runs against the champion model:
 ``prlp predict --model models:/prlp-risk@champion INPUT``. The model is loaded by
 :func:`prlp.registry.serving.load_risk_model` (promoted versions only, safe formats only).
-The input is turned into features the same way as in training (6.5 fps, LOWESS, relative
-velocity, TTC) but *without* the interaction filter, so every observed pedestrian gets a risk
-sequence.
+The input is turned into features the same way as in training, with the feature settings the
+model records (:attr:`prlp.predictor.RiskPredictor.features`: rate, causal window, gaps, TTC
+cap), not those of the current folder's params.yaml; but *without* the interaction filter and
+the ``min_track_frames`` length rule, so every observed pedestrian gets a risk sequence from
+its ``min_obs``-th frame on (both rules look at the whole track, i.e. at the future: a served
+prediction never depends on what the track does later).
 """
 
 from __future__ import annotations
@@ -15,21 +18,27 @@ from typing import Any
 
 import pandas as pd
 
-from prlp.config import Params
+from prlp.config import FeatureParams, Params
 from prlp.errors import InputError, located
 from prlp.paths import is_bag
 from prlp.schema import validate
 
+SERVED_MIN_TRACK_FRAMES = 2
+"""The smallest track the features accept: serving predicts once ``min_obs`` frames are seen."""
+
 
 def input_features(
-    source: Path, params: Params, sensors: Path | None = None
+    source: Path, params: Params, sensors: Path | None = None, features: FeatureParams | None = None
 ) -> tuple[pd.DataFrame, int]:
     """Features of every pedestrian in a bag or a tracks/features table.
 
     Args:
-        source: A bag, a tracks Parquet file, or a features Parquet file (used as is).
-        params: Parameters (``features`` and ``ingest`` sections are used).
+        source: A bag, a tracks Parquet file, or a features Parquet file (used as is; the
+            predictor refuses one at another frame rate).
+        params: Parameters (the ``ingest`` section perceives a bag; ``features`` when the
+            ``features`` argument is None).
         sensors: Sensors file for a bag (None: topics found by type).
+        features: The model's feature settings (:attr:`RiskPredictor.features`).
 
     Returns:
         The features table and the number of input tracks.
@@ -51,8 +60,12 @@ def input_features(
             features = validate(table, "features", source)
             return features, int(features["track_id"].nunique())
         tracks = validate(table, "tracks", source)
-    every_track = params.features.model_copy(
-        update={"interaction": params.features.interaction.model_copy(update={"enabled": False})}
+    settings = features or params.features
+    every_track = settings.model_copy(
+        update={
+            "interaction": settings.interaction.model_copy(update={"enabled": False}),
+            "min_track_frames": SERVED_MIN_TRACK_FRAMES,
+        }
     )
     features = compute_features(tracks, every_track, source)
     return features, int(tracks["track_id"].nunique())

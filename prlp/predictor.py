@@ -38,9 +38,10 @@ import numpy as np
 import pandas as pd
 
 from prlp import LEVELS
+from prlp.config import FeatureParams
 from prlp.errors import InputError, located
 from prlp.features.kinematics import relative_velocity, time_to_collision
-from prlp.history import Histories, build_histories, view_columns
+from prlp.history import Histories, build_histories, infer_fps, view_columns
 from prlp.io import read_json, write_json
 from prlp.risk.classifier import LevelClassifier
 from prlp.schema import probability_column, validate
@@ -86,7 +87,11 @@ def trajectory_histories(
         min_obs: Observed frames before the first prediction of a segment.
         max_obs: Most recent frames passed as history.
         view: ``runtime`` (causal inputs) or ``paper``.
+
+    Raises:
+        InputError: The features are at another frame rate than the model's.
     """
+    _check_frame_rate(features, float(trajectory.fps))
     return build_histories(
         features,
         tuple(trajectory.input_columns),
@@ -95,6 +100,19 @@ def trajectory_histories(
         view=view,
         fps=float(trajectory.fps),
     )
+
+
+def _check_frame_rate(features: pd.DataFrame, fps: float) -> None:
+    """Refuse features built at another rate: velocities and horizons assume the model's."""
+    try:
+        rate = infer_fps(features)
+    except InputError:  # no track has two frames: nothing will be predicted
+        return
+    if abs(rate - fps) > 0.01 * fps:
+        raise InputError(
+            f"the features are at {rate:g} fps but the model was trained at {fps:g} fps: "
+            "build them with the model's feature settings (prlp predict does)"
+        )
 
 
 def predict_positions(
@@ -156,6 +174,7 @@ class RiskPredictor:
         max_obs: int = 12,
         ttc_cap_s: float = 10.0,
         view: str = "runtime",
+        features: FeatureParams | None = None,
     ) -> None:
         view_columns((), view)  # validates the view
         self.trajectory = trajectory
@@ -165,6 +184,13 @@ class RiskPredictor:
         self.max_obs = int(max_obs)
         self.ttc_cap_s = float(ttc_cap_s)
         self.view = view
+        # The feature settings the model was trained with: serving builds its inputs with them.
+        self.features = features or FeatureParams(fps=self.fps, ttc_cap_s=self.ttc_cap_s)
+        if abs(self.features.fps - self.fps) > 1e-9 or self.features.ttc_cap_s != self.ttc_cap_s:
+            raise InputError(
+                f"feature settings (fps {self.features.fps}, TTC cap {self.features.ttc_cap_s}) "
+                f"differ from the model's (fps {self.fps}, TTC cap {self.ttc_cap_s})"
+            )
 
     @property
     def t_pred(self) -> int:
@@ -288,6 +314,7 @@ class RiskPredictor:
             "max_obs": self.max_obs,
             "ttc_cap_s": self.ttc_cap_s,
             "view": self.view,
+            "features": self.features.model_dump(mode="json"),
             "phi_ttc": self.phi_ttc is not None,
             "levels": list(LEVELS),
         }
@@ -296,13 +323,16 @@ class RiskPredictor:
 
     @classmethod
     def load(cls, directory: str | Path) -> RiskPredictor:
-        """Load a predictor written by :meth:`save`.
+        """Load a predictor written by :meth:`save` (a served predictor: runtime view only).
 
         Raises:
-            InputError: Missing files, an unknown format or an untrusted classifier type.
+            InputError: Missing files, an unknown format, a malformed config (a ``paper``-view
+                predictor reads whole-track smoothed inputs, which hold the future: never
+                served) or an untrusted classifier type.
         """
         directory = Path(directory)
         config = _checked_config(read_json(directory / "predictor.json"), directory)
+        features = _feature_settings(config["features"], directory / "predictor.json")
         if config["trajectory"] == "lstm":
             from prlp.trajectory import load_model
 
@@ -323,7 +353,8 @@ class RiskPredictor:
             min_obs=config["min_obs"],
             max_obs=config["max_obs"],
             ttc_cap_s=config["ttc_cap_s"],
-            view=config.get("view", "paper"),  # predictors saved before the views read LOWESS
+            view=config["view"],
+            features=features,
         )
 
 
@@ -357,10 +388,26 @@ def _checked_config(config: Any, directory: Path) -> dict[str, Any]:
         ),
         "ttc_cap_s": (positive(config.get("ttc_cap_s")), "a positive number"),
         "phi_ttc": (isinstance(config.get("phi_ttc"), bool), "true or false"),
-        "view": (config.get("view", "paper") in ("runtime", "paper"), "runtime or paper"),
+        "view": (
+            config.get("view") == "runtime",
+            "'runtime' (causal inputs; a predictor saved without it read whole-track smoothing)",
+        ),
+        "features": (isinstance(config.get("features"), dict), "the feature settings"),
         "levels": (config.get("levels", list(LEVELS)) == list(LEVELS), f"{list(LEVELS)}"),
     }
     for key, (ok, what) in checks.items():
         if not ok:
             raise InputError(located(path, f"'{key}' must be {what} (got {config.get(key)!r})"))
     return config
+
+
+def _feature_settings(section: dict[str, Any], path: Path) -> FeatureParams:
+    """The recorded ``features`` section as :class:`FeatureParams` (InputError naming the key)."""
+    from pydantic import ValidationError
+
+    try:
+        return FeatureParams.model_validate(section)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        key = ".".join(str(p) for p in first["loc"])
+        raise InputError(located(path, f"'features.{key}': {first['msg']}")) from None

@@ -79,11 +79,19 @@ def test_ttc_column_follows_eq_4_and_the_cap() -> None:
     assert (out["ttc"] <= 10.0).all()
 
 
-def test_ego_columns_are_interpolated_and_a_missing_yaw_rate_stays_null() -> None:
+def test_ego_columns_hold_the_newest_past_sample_and_a_missing_yaw_rate_stays_null() -> None:
     tracks = approaching()
     tracks["ego_speed"] = np.linspace(2.0, 4.0, len(tracks))
     out = compute_features(tracks, NO_RULE)
-    np.testing.assert_allclose(out["ego_speed"], 2.0 + 2.0 * out["t"] / 5.0, atol=1e-9)
+    raw_t, raw_v = tracks["t"].to_numpy(), tracks["ego_speed"].to_numpy()
+    newest = np.searchsorted(raw_t, out["t"].to_numpy() + 1e-9, side="right") - 1
+    np.testing.assert_allclose(out["ego_speed"], raw_v[newest])  # a model input: never ahead
+    # changing the samples after a time changes no grid value before it
+    later = tracks.assign(ego_speed=np.where(raw_t > 2.0, 50.0, raw_v))
+    again = compute_features(later, NO_RULE)
+    before = out["t"] <= 2.0
+    assert before.sum() > 5
+    np.testing.assert_array_equal(again["ego_speed"][before], out["ego_speed"][before])
     t = np.arange(0, 3, 0.1)
     no_yaw = track("b", t, 10 - t, 0 * t, yaw_rate=None)
     assert compute_features(no_yaw, NO_RULE)["ego_yaw_rate"].isna().all()
@@ -93,7 +101,7 @@ def test_tracks_split_at_gaps_and_short_segments_are_dropped() -> None:
     t = np.r_[np.arange(0, 3, 0.1), np.arange(5, 8, 0.1), np.arange(10, 10.5, 0.1)]
     tracks = track("g", t, 20 - t, 0 * t + 1)
     out, summary = build_features(tracks, NO_RULE)
-    assert sorted(out["track_id"].unique()) == ["g#0", "g#1"]  # the 0.5 s tail is too short
+    assert sorted(out["track_id"].unique()) == ["g", "g#1"]  # the 0.5 s tail is too short
     assert summary.segments == 3 and summary.short_segments == 1
     assert out.groupby("track_id")["frame"].min().tolist() == [0, 0]
     assert out.loc[out["track_id"] == "g#1", "t"].iloc[0] == pytest.approx(5.0)

@@ -106,6 +106,26 @@ def test_served_trajectory_pyfunc_equals_risk_predictor_positions(
     pd.testing.assert_frame_equal(served.reset_index(drop=True), direct, check_dtype=False)
 
 
+def test_the_trajectory_pyfunc_serves_from_the_risk_predictors_states(
+    tmp_path: Path, tracks: pd.DataFrame, predictor: RiskPredictor
+) -> None:
+    """A predictor with its own min_obs/max_obs: both served models predict from the same rows."""
+    from prlp.registry.models import save_trajectory_model
+    from prlp.trajectory import save_model
+
+    own = RiskPredictor(predictor.trajectory, predictor.phi_all, min_obs=6, max_obs=8)
+    model_file = save_model(own.trajectory, tmp_path / "trajectory.pt")
+    served_by = {"min_obs": own.min_obs, "max_obs": own.max_obs, "view": own.view}
+    save_trajectory_model(Path(model_file), tmp_path / "trajectory-model", served_by)
+    served = _served(tmp_path / "trajectory-model").predict(tracks)
+    risk = own.predict(tracks)
+    pd.testing.assert_frame_equal(
+        served.reset_index(drop=True),
+        risk[["track_id", "frame", "k", "x", "y"]].astype({"track_id": object}),
+        check_dtype=False,
+    )
+
+
 def test_evaluation_predicts_what_the_predictor_predicts(tracks: pd.DataFrame) -> None:
     """The end-to-end evaluation's predicted paths equal ``RiskPredictor``'s on its test track.
 

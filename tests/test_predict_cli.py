@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -255,3 +256,48 @@ def test_a_pyfunc_with_a_foreign_loader_or_layout_is_refused(saved, tmp_path, ed
     (model / "MLmodel").write_text(yaml.safe_dump(spec))
     with pytest.raises(UnsafeModelError, match=message):
         load_risk_model(model)
+
+
+def test_predict_builds_inputs_with_the_models_feature_settings(saved, tmp_path: Path) -> None:
+    """The folder's params.yaml (another rate, another causal window) changes nothing."""
+    directory, features = saved
+    tracks = tmp_path / "tracks.parquet"
+    features[TRACKS.names].to_parquet(tracks)
+    here, other = tmp_path / "here", tmp_path / "other"
+    here.mkdir()
+    other.mkdir()
+    (other / "params.yaml").write_text("features:\n  fps: 10.0\n  causal_window_s: 0.3\n")
+    outs = []
+    for cwd in (here, other):
+        out = cwd / "risk.parquet"
+        done = subprocess.run(
+            [*PRLP, "predict", str(tracks), "--model", str(directory), "-o", str(out)],
+            capture_output=True, text=True, timeout=300, cwd=cwd,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        outs.append(pd.read_parquet(out))
+    pd.testing.assert_frame_equal(outs[0], outs[1])
+
+
+def test_served_rows_never_depend_on_what_a_track_does_later(saved, tmp_path: Path) -> None:
+    """Cut every track at T (and add a gap after T to one): the rows up to T are unchanged."""
+    from prlp.config import Params
+    from prlp.predict import input_features
+    from prlp.predictor import RiskPredictor
+
+    directory, features = saved
+    predictor = RiskPredictor.load(directory)
+    tracks = features[TRACKS.names].copy()
+    cut = float(tracks["t"].quantile(0.3))
+    longest = tracks.groupby("track_id").size().idxmax()
+    later = tracks.assign(t=np.where((tracks["track_id"] == longest) & (tracks["t"] > cut + 0.5),
+                                     tracks["t"] + 5.0, tracks["t"]))  # fmt: skip
+    served = []
+    for i, table in enumerate((later, tracks[tracks["t"] <= cut])):
+        path = tmp_path / f"tracks{i}.parquet"
+        table.to_parquet(path)
+        built, _ = input_features(path, Params(), features=predictor.features)
+        risk = predictor.predict(built)
+        served.append(risk[risk["t"] <= cut].reset_index(drop=True))
+    assert len(served[1]) > 0
+    pd.testing.assert_frame_equal(served[0], served[1])

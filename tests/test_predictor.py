@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -12,7 +13,7 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from prlp import LEVELS
-from prlp.config import ClassifierParams, ClusteringParams, TrajectoryParams
+from prlp.config import ClassifierParams, ClusteringParams, FeatureParams, TrajectoryParams
 from prlp.errors import InputError, SchemaError
 from prlp.features.kinematics import time_to_collision
 from prlp.predictor import RiskPredictor
@@ -120,7 +121,10 @@ def test_view_is_saved_and_a_missing_causal_column_is_named(
 ) -> None:
     features, predictor = setup
     paper = RiskPredictor(predictor.trajectory, predictor.phi_all, view="paper")
-    assert RiskPredictor.load(paper.save(tmp_path / "p")).view == "paper"
+    saved = paper.save(tmp_path / "p")
+    assert json.loads((saved / "predictor.json").read_text())["view"] == "paper"
+    with pytest.raises(InputError, match="'view' must be 'runtime'"):
+        RiskPredictor.load(saved)  # whole-track smoothed inputs hold the future: never served
     with pytest.raises(SchemaError, match="x_c"):
         predictor.predict(features.drop(columns=["x_c"]))
     with pytest.raises(InputError, match="view"):
@@ -132,6 +136,18 @@ def test_save_load_round_trip_cv(tmp_path: Path, setup: tuple[pd.DataFrame, Risk
     predictor.save(tmp_path / "p")
     loaded = RiskPredictor.load(tmp_path / "p")
     pd.testing.assert_frame_equal(loaded.predict(features), predictor.predict(features))
+    assert loaded.features == predictor.features  # the settings serving builds its inputs with
+
+
+def test_features_at_another_rate_and_inconsistent_settings_are_refused(
+    setup: tuple[pd.DataFrame, RiskPredictor],
+) -> None:
+    features, predictor = setup
+    faster = features.assign(t=features["t"] * 6.5 / 10.0)  # the same rows at 10 fps
+    with pytest.raises(InputError, match=r"at 10 fps but the model was trained at 6\.5 fps"):
+        predictor.predict(faster)
+    with pytest.raises(InputError, match="differ from the model's"):
+        RiskPredictor(predictor.trajectory, predictor.phi_all, features=FeatureParams(fps=10.0))
 
 
 @pytest.mark.parametrize(
@@ -143,13 +159,15 @@ def test_save_load_round_trip_cv(tmp_path: Path, setup: tuple[pd.DataFrame, Risk
         (lambda c: c.update(t_pred="x"), "'t_pred' must be an integer >= 1"),
         (lambda c: c.update(levels=["Safe", "Risky"]), "'levels' must be"),
         (lambda c: c.update(max_obs=1, min_obs=4), "'max_obs' must be an integer >= min_obs"),
+        (lambda c: c.pop("view"), "'view' must be 'runtime'"),
+        (lambda c: c.pop("features"), "'features' must be the feature settings"),
+        (lambda c: c["features"].update(fps=-1), "'features.fps'"),
+        (lambda c: c["features"].update(window=3), "'features.window'"),
     ],
 )
 def test_a_malformed_predictor_config_is_named(
     tmp_path: Path, setup: tuple[pd.DataFrame, RiskPredictor], edit: Any, needle: str
 ) -> None:
-    import json
-
     _features, predictor = setup
     folder = predictor.save(tmp_path / "p")
     config_path = Path(folder) / "predictor.json"

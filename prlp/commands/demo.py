@@ -52,7 +52,7 @@ def predict(
     with console.status(f"loading {model}"):
         risk_model = load_risk_model(model, params.mlflow)
     with console.status(f"reading {source}"):
-        features, n_tracks = input_features(source, params, sensors)
+        features, n_tracks = input_features(source, params, sensors, risk_model.features)
     with console.status(f"predicting {len(features)} states of {n_tracks} pedestrians"):
         risk = predict_risk(risk_model, features)
     write_parquet(risk, out)

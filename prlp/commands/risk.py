@@ -386,6 +386,7 @@ def assemble(
         min_obs=cfg.trajectory.min_obs,
         max_obs=cfg.trajectory.max_obs,
         ttc_cap_s=cfg.features.ttc_cap_s,
+        features=cfg.features,
     )
     predictor.save(output)
     _say(f"wrote {output}")

@@ -2,13 +2,15 @@
 
 Per track, in this order:
 
-1. **Split** where consecutive observations are more than ``max_gap_s`` apart (track ids of
-   split tracks get a ``#k`` suffix, k = 0, 1, ... in time order).
+1. **Split** where consecutive observations are more than ``max_gap_s`` apart (the first
+   segment keeps the track id, the later ones get a ``#k`` suffix, k = 1, 2, ... in time order:
+   a gap never renames the rows before it).
 2. **Smooth** ``x(t)`` and ``y(t)`` with LOWESS (statsmodels) at the native rate, so that every
    observation contributes: the window ``lowess_window_s`` becomes the fraction
    ``window / duration`` of the segment (at least 3 points), ``delta`` = 1 % of the duration.
 3. **Resample** to ``fps`` by linear interpolation in time from the segment's first
-   observation (``t = t0 + k/fps``, ``frame = k``); ego speed and yaw rate are interpolated too.
+   observation (``t = t0 + k/fps``, ``frame = k``); ego speed and yaw rate take their newest
+   sample at or before each grid time (model inputs: never a later sample).
 4. **Drop** segments shorter than ``min_track_frames`` resampled frames.
 5. **Relative velocity** (eqs. 2–3, 0 on the first frame) and **TTC** (eq. 4, capped).
 6. **Runtime view**: ``x_c, y_c, vx_c, vy_c, ttc_c`` from the past-only filter of
@@ -35,7 +37,8 @@ from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.schema import validate
 
 CARRIED = ("dataset", "scene", "source")
-INTERPOLATED = ("ego_speed", "ego_yaw_rate")
+EGO_INPUTS = ("ego_speed", "ego_yaw_rate")
+"""Model inputs carried to the grid causally (:func:`hold_newest`), the same in both views."""
 
 
 @dataclass
@@ -100,11 +103,17 @@ def resample_times(t0: float, t1: float, fps: float) -> np.ndarray:
     return t0 + np.arange(count) / fps
 
 
-def _interp(grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+def hold_newest(grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The newest finite sample at or before each grid time (NaN before the first): causal.
+
+    Interpolating would read the next sample after ``g``, up to one raw interval ahead.
+    """
     ok = np.isfinite(values)
     if not ok.any():
         return np.full(len(grid), np.nan)
-    return np.interp(grid, t[ok], values[ok])
+    t_ok, v_ok = t[ok], values[ok]
+    newest = np.searchsorted(t_ok, grid + 1e-9, side="right") - 1
+    return np.where(newest >= 0, v_ok[np.maximum(newest, 0)], np.nan)
 
 
 def segment_features(seg: pd.DataFrame, track_id: str, params: FeatureParams) -> pd.DataFrame:
@@ -149,7 +158,7 @@ def segment_features(seg: pd.DataFrame, track_id: str, params: FeatureParams) ->
     columns: dict[str, object] = {c: np.full(n, seg[c].iloc[0], dtype=object) for c in CARRIED}
     columns |= {"track_id": np.full(n, track_id, dtype=object), "frame": np.arange(n), "t": grid}
     columns |= {"x": xy[:, 0], "y": xy[:, 1]}
-    columns |= {c: _interp(grid, t, seg[c].to_numpy(dtype=float)) for c in INTERPOLATED}
+    columns |= {c: hold_newest(grid, t, seg[c].to_numpy(dtype=float)) for c in EGO_INPUTS}
     columns |= {"vx": v[:, 0], "vy": v[:, 1], "ttc": ttc}
     columns |= {name: causal[:, j] for j, name in enumerate(CAUSAL_COLUMNS)}
     return pd.DataFrame(columns)  # one construction: column-by-column inserts are slow
@@ -181,7 +190,8 @@ def build_features(
         slices = split_at_gaps(group["t"].to_numpy(dtype=float), params.max_gap_s)
         summary.segments += len(slices)
         for k, part in enumerate(slices):
-            name = str(track_id) if len(slices) == 1 else f"{track_id}#{k}"
+            # the first segment keeps the track id, so a later gap renames no earlier row
+            name = str(track_id) if k == 0 else f"{track_id}#{k}"
             seg = segment_features(group.iloc[part], name, params)
             if seg.empty:
                 summary.short_segments += 1

@@ -35,6 +35,7 @@ import pandas as pd
 
 from prlp.config import MlflowParams
 from prlp.errors import InputError, PRLPError, located
+from prlp.io import read_json
 from prlp.registry.client import with_retries
 
 if TYPE_CHECKING:
@@ -236,9 +237,21 @@ def save_risk_model(parts: ModelParts, path: Path, example: pd.DataFrame | None 
 
 
 def save_trajectory_model(
-    model_file: Path, path: Path, max_obs: int | None = None, example: pd.DataFrame | None = None
+    model_file: Path,
+    path: Path,
+    served: Mapping[str, Any] | None = None,
+    example: pd.DataFrame | None = None,
 ) -> None:
-    """Write the ``prlp-trajectory`` pyfunc model (around the state-dict file) to ``path``."""
+    """Write the ``prlp-trajectory`` pyfunc model (around the state-dict file) to ``path``.
+
+    Args:
+        model_file: The trajectory model file.
+        path: Model folder to write.
+        served: ``min_obs``, ``max_obs`` and ``view`` of the served risk predictor, recorded
+            as the pyfunc's model config so that both served models predict from the same
+            states (None: the values the model file records).
+        example: Input example (default: a small synthetic features table).
+    """
     import mlflow.pyfunc
 
     files = {"model": str(model_file)}
@@ -264,7 +277,7 @@ def save_trajectory_model(
             artifacts=files,
             signature=ModelSignature(inputs=features_signature().inputs, outputs=outputs),
             input_example=(example_features() if example is None else example).head(20),
-            model_config={"max_obs": max_obs} if max_obs else None,
+            model_config=dict(served) if served else None,
             pip_requirements=pip_requirements(),
             code_paths=[str(code_bundle(Path(code)))],
         )
@@ -307,13 +320,18 @@ def log_models(
         ``{registered model name: LoggedModel}`` (all finalized ``READY``).
     """
     experiment_id = client.get_run(run_id).info.experiment_id
+    config = read_json(Path(parts.predictor) / "predictor.json")
+    served = {key: config[key] for key in ("min_obs", "max_obs", "view") if key in config}
     savers: list[tuple[str, Any]] = [(RISK, lambda p: save_risk_model(parts, p, example))]
     if parts.classifier is not None:
         savers.insert(0, (CLASSIFIER, lambda p: save_classifier_model(parts.classifier, p)))
     if parts.trajectory is not None:
         savers.insert(
             0,
-            (TRAJECTORY, lambda p: save_trajectory_model(Path(parts.trajectory), p, None, example)),
+            (
+                TRAJECTORY,
+                lambda p: save_trajectory_model(Path(parts.trajectory), p, served, example),
+            ),
         )
     logged: dict[str, LoggedModel] = {}
     with tempfile.TemporaryDirectory(prefix="prlp-models-") as tmp:

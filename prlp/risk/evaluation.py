@@ -65,6 +65,7 @@ def _predictor(model: Any, phi: Any, phi_ttc: Any, params: Params, view: str) ->
         "min_obs": tp.min_obs,
         "max_obs": tp.max_obs,
         "ttc_cap_s": params.features.ttc_cap_s,
+        "features": params.features,
     }
     try:
         return RiskPredictor(model, phi, phi_ttc, view=view, **common)
