@@ -91,7 +91,12 @@ def _number(value: Any, where: _Where) -> float | None:
         if where.lenient:
             return None
         raise where.fail(f"expected a number, got {type(value).__name__} {value!r}")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:
+        if where.lenient:
+            return None
+        raise where.fail("a number beyond the float range") from None
 
 
 def _mapping(value: Any, where: _Where, *, required: bool = True) -> Mapping[str, Any]:

@@ -37,7 +37,9 @@ def project(tmp_path_factory: pytest.TempPathFactory) -> dict:
     }
 
 
-def prlp(project: dict, *args: str, user: str = "tester") -> subprocess.CompletedProcess:
+def prlp(
+    project: dict, *args: str, user: str = "tester", params: object = None
+) -> subprocess.CompletedProcess:
     env = {
         **os.environ,
         "MLFLOW_TRACKING_URI": project["uri"],
@@ -45,7 +47,7 @@ def prlp(project: dict, *args: str, user: str = "tester") -> subprocess.Complete
         "PRLP_USER": user,
         "COLUMNS": "250",
     }
-    cmd = [*PRLP, "registry", *args, "--params", str(project["params"])]
+    cmd = [*PRLP, "registry", *args, "--params", str(params or project["params"])]
     return subprocess.run(
         cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300, check=False
     )
@@ -136,6 +138,42 @@ def test_bad_arguments_exit_non_zero(project):
     missing = prlp(project, "promote", "--version", "999")
     assert missing.returncode == EXIT_ERROR, missing.stderr
     assert missing.stderr.strip() == "prlp: error: --version 999: prlp-risk has no such version"
+
+
+def test_the_champion_is_rechecked_and_an_older_version_needs_a_regate(project, tmp_path):
+    """Runs after the regate above (champion: version 4)."""
+    mlflow = client(project)
+    champion = str(mlflow.get_model_version_by_alias("prlp-risk", "champion").version)
+    before = mlflow.get_model_version("prlp-risk", champion).tags
+    tight = tmp_path / "tight.yaml"
+    tight.write_text(project["params"].read_text() + "gate:\n  max_dangerous_error: 0.0001\n")
+    failed = prlp(project, "promote", "--version", champion, params=tight)
+    assert failed.returncode == EXIT_REJECTED, failed.stdout + failed.stderr
+    assert "is already champion and no longer meets the rules" in failed.stdout
+    ok = prlp(project, "promote", "--version", champion)
+    assert ok.returncode == 0 and "still meets every rule" in ok.stdout, ok.stdout + ok.stderr
+    after = mlflow.get_model_version("prlp-risk", champion).tags
+    for key in ("prlp.gate.reason", "prlp.gate.mode", "prlp.gate.champion_before"):
+        assert after.get(key) == before.get(key), key  # the original decision is kept
+    assert after["prlp.gate.recheck.decision"] == "promoted"
+    older = prlp(project, "promote", "--version", "1")
+    assert older.returncode == EXIT_REJECTED, older.stdout + older.stderr
+    assert f"older than champion {champion}: a rollback is an audited re-gate" in older.stdout
+    assert str(mlflow.get_model_version_by_alias("prlp-risk", "champion").version) == champion
+    for bad in ("01", "\u0663", "9" * 30):
+        done = prlp(project, "promote", "--version", bad)
+        assert done.returncode == EXIT_ERROR and "not a model version number" in done.stderr
+
+
+def test_a_version_whose_run_was_deleted_is_refused_before_anything_moves(project):
+    mlflow = client(project)
+    champion = str(mlflow.get_model_version_by_alias("prlp-risk", "champion").version)
+    assert log(project, "bad").returncode == EXIT_REJECTED
+    newest = max(mlflow.search_model_versions("name='prlp-risk'"), key=lambda v: int(v.version))
+    mlflow.delete_run(newest.run_id)
+    done = prlp(project, "promote", "--version", str(newest.version))
+    assert done.returncode == EXIT_ERROR and "restore it" in done.stderr, done.stderr
+    assert str(mlflow.get_model_version_by_alias("prlp-risk", "champion").version) == champion
 
 
 PROBE = """

@@ -205,12 +205,21 @@ def _contradicting(kind: str) -> dict:
         del entry["levels"]["Dangerous"]  # "ok" although no level is called Dangerous
     elif kind == "malformed":
         entry["k"] = "four"  # the entry does not parse
+    elif kind == "k":
+        entry["k"] = 2  # four names on a two-cluster partition
+    elif kind == "shared":
+        for level in entry["levels"].values():
+            level["cluster"] = 0  # every name on one cluster
+    elif kind == "null":
+        entry["levels"] = dict.fromkeys(entry["levels"])
     else:
         entry["naming"]["ok"] = "true"  # a string is not a verdict
     return clustering
 
 
-@pytest.mark.parametrize("kind", ["missing", "levels", "malformed", "string"])
+@pytest.mark.parametrize(
+    "kind", ["missing", "levels", "malformed", "string", "k", "shared", "null"]
+)
 def test_a_naming_verdict_that_contradicts_its_entry_is_not_confirmed(kind):
     cand = GateMetrics.from_risk_metrics(
         risk_metrics(0.01, 0.05, 0.95), clustering=_contradicting(kind)
@@ -341,3 +350,66 @@ def test_candidate_without_baseline_numbers_is_rejected(baselines):
     risk = _with_baselines(risk_metrics(0.01, 0.05, 0.93), **baselines)
     d = decide(_gate_risk(risk), None, GATE)
     assert not d.promote and "best baseline" in d.reason
+
+
+@pytest.mark.parametrize(
+    "baselines",
+    [
+        {"persistence": {"accuracy": 0.6, "error": {"Dangerous": 0.04, "Alert": 0.14}}},  # no cv
+        {"CV": {"accuracy": 0.95, "error": {"Dangerous": 0.005, "Alert": 0.01}},
+         "persistence": {"accuracy": 0.6, "error": {"Dangerous": 0.04, "Alert": 0.14}}},
+        {"cv": {"accuracy": -3, "error": {"Dangerous": 7, "Alert": 9}},
+         "persistence": {"accuracy": -3, "error": {"Dangerous": 7, "Alert": 9}}},
+    ],
+)  # fmt: skip
+def test_leaving_out_or_corrupting_a_baseline_does_not_lower_the_bar(baselines):
+    risk = _with_baselines(risk_metrics(0.04, 0.14, 0.80), **baselines)
+    d = decide(_gate_risk(risk), None, GATE)
+    assert not d.promote and "best baseline" in d.reason
+
+
+def test_a_champion_without_readable_numbers_blocks_until_a_regate():
+    d = decide(metrics(0.04, 0.14, 0.6), GateMetrics(datasets={}), GATE, champion_version="1")
+    assert not d.promote and "champion 1 has no readable recorded numbers" in d.reason
+    assert decide(
+        metrics(0.04, 0.14, 0.6), GateMetrics(datasets={}), GATE, regate=True
+    ).promote  # the audited way out
+
+
+def test_one_side_without_an_audit_id_is_not_compared():
+    cand, champ = metrics(0.01, 0.1, 0.9, audit_id="a1"), metrics(0.02, 0.1, 0.9)
+    for a, b in ((cand, champ), (champ, cand)):
+        d = decide(a, b, GATE, champion_version="3")
+        assert not d.promote and "re-evaluate the champion" in d.reason and "unknown" in d.reason
+
+
+def test_an_integer_beyond_float_range_is_not_a_share():
+    risk = risk_metrics(0.01, 0.05, 0.93)
+    risk["kitti"]["accuracy"] = 10**400
+    d = decide(_gate_risk(risk), None, GATE)
+    assert not d.promote and "incomplete metrics (kitti: accuracy)" in d.reason
+
+
+def test_a_failed_check_shows_the_digits_that_decided_it():
+    d = decide(metrics(0.050004, 0.1, 0.9), None, GATE)
+    assert "0.050004 vs 0.05: FAILED" in d.reason
+
+
+def test_the_audit_id_covers_foreach_evaluate_stages_and_only_their_data(tmp_path):
+    lock = {
+        "evaluate@kitti.dep.data/processed/kitti/features.parquet": "aaaa",
+        "evaluate@kitti.dep.data/metrics/kitti/trajectory.json": "1111",
+        "evaluate@kitti.dep.models/kitti/clusters.json": "2222",
+        "evaluate_lstm@kitti.dep.data/processed/kitti/features.parquet": "zzzz",
+    }
+    audit = audit_id_from_lock(lock)
+    assert audit is not None
+    new_data = {**lock, "evaluate@kitti.dep.data/processed/kitti/features.parquet": "bbbb"}
+    assert audit_id_from_lock(new_data) != audit
+    retrained = {
+        **lock,
+        "evaluate@kitti.dep.data/metrics/kitti/trajectory.json": "3333",
+        "evaluate@kitti.dep.models/kitti/clusters.json": "4444",
+        "evaluate_lstm@kitti.dep.data/processed/kitti/features.parquet": "yyyy",
+    }
+    assert audit_id_from_lock(retrained) == audit

@@ -106,7 +106,7 @@ def naming(datasets=DATASETS, ok: bool = True) -> dict:
     return {
         ds: {
             "k": 4,
-            "levels": {level: {"ttc": 10.0 - i} for i, level in enumerate(LEVELS)},
+            "levels": {level: {"cluster": i, "ttc": 10.0 - i} for i, level in enumerate(LEVELS)},
             "naming": {"ok": ok, "missing": [] if ok else ["Alert"], "rule": "test"},
         }
         for ds in datasets
@@ -175,7 +175,7 @@ def write_metrics_dir(path: Path, risk: dict, naming_ok: bool = True) -> Path:
                     "aic": {"2": 10.0, "3": 8.0},
                     "bic": {"2": 11.0, "3": 9.5},
                     "silhouette": {"kpca_kmc": 0.41, "sc": 0.38},
-                    "levels": {level: [1, 2] for level in LEVELS},
+                    "levels": {level: {"cluster": i, "x": 1.0} for i, level in enumerate(LEVELS)},
                     "naming": {
                         "ok": naming_ok,
                         "missing": [] if naming_ok else ["Alert"],

@@ -111,7 +111,7 @@ def _gate(
         raise InputError("give exactly one of --version or --run-id")
     if run_id is not None and not re.fullmatch(r"[0-9a-f]{32}", run_id):
         raise InputError(f"--run-id {run_id!r}: not an MLflow run id (32 hex digits)")
-    if version is not None and not version.isdigit():
+    if version is not None and not re.fullmatch(r"[1-9][0-9]{0,17}", version):
         raise InputError(f"--version {version!r}: not a model version number")
     params = load_params(params_path)
     client = make_client(params.mlflow)

@@ -36,9 +36,11 @@ Comparisons at the tolerance boundary are inclusive (a 1e-12 slack absorbs float
 absolute thresholds are strict (the accuracy floor is inclusive).
 
 **Audit set.** Champion numbers are comparable only when measured on the same audit set. When
-both sides carry an audit id and the ids differ, the champion's numbers are not used: the caller
-must re-evaluate the champion on the candidate's audit set (see
-:func:`prlp.registry.promotion.register_and_gate`), otherwise the candidate is rejected.
+the ids differ (one side without an id counts as different; both without one, e.g. metrics
+registered outside a DVC workspace, count as the same), the champion's numbers are not used:
+the caller must re-evaluate the champion on the candidate's audit set (see
+:func:`prlp.registry.promotion.register_and_gate`), otherwise the candidate is rejected. A
+champion with no readable recorded numbers at all is invalid too.
 
 **Re-gate** (``regate=True``): the comparison with the champion (step 6 and the audit-set rule)
 is skipped; steps 1-5 still apply. It is the documented way out when the champion's numbers were
@@ -190,8 +192,9 @@ def naming_ok(clustering: Mapping[str, Any] | None, dataset: str) -> bool | None
     """Whether ``clustering.json`` confirms the four level names of ``dataset``.
 
     The entry is read by :func:`prlp.metrics.parse_clustering` (leniently). True only when its
-    verdict ``naming.ok`` is true, ``naming.missing`` is empty and ``levels`` names all four
-    levels: a verdict that contradicts its own entry does not pass. None when the file, the
+    verdict ``naming.ok`` is true, ``naming.missing`` is empty, ``k`` is 4 and ``levels`` names
+    all four levels, each on its own cluster: a verdict that contradicts its own entry does not
+    pass. None when the file, the
     dataset's entry or its verdict is absent or unreadable (the gate refuses either way).
     """
     if not isinstance(clustering, Mapping) or dataset not in clustering:
@@ -202,7 +205,23 @@ def naming_ok(clustering: Mapping[str, Any] | None, dataset: str) -> bool | None
         return None
     if entry.naming is None:
         return None
-    return entry.naming.ok and not entry.naming.missing and set(LEVELS) <= set(entry.levels)
+    clusters = [
+        level.get("cluster") if isinstance(level, Mapping) else None
+        for name, level in entry.levels.items()
+        if name in LEVELS
+    ]
+    distinct = (
+        len(clusters) == len(LEVELS)
+        and all(isinstance(c, int) and not isinstance(c, bool) for c in clusters)
+        and len(set(clusters)) == len(LEVELS)
+    )
+    return (
+        entry.naming.ok
+        and not entry.naming.missing
+        and entry.k == len(LEVELS)
+        and set(LEVELS) <= set(entry.levels)
+        and distinct
+    )
 
 
 @dataclass(frozen=True)
@@ -218,7 +237,10 @@ class Check:
     def describe(self) -> str:
         """Human-readable line, e.g. ``kitti Dangerous miss rate 0.031 < 0.050: ok``."""
         verdict = "ok" if self.passed else "FAILED"
-        return f"{self.dataset} {self.name} {self.value:.4f} vs {self.limit:.4f}: {verdict}"
+        value, limit = f"{self.value:.4f}", f"{self.limit:.4f}"
+        if value == limit:  # the rounding would hide why the check went this way
+            value, limit = f"{self.value:.10g}", f"{self.limit:.10g}"
+        return f"{self.dataset} {self.name} {value} vs {limit}: {verdict}"
 
 
 @dataclass(frozen=True)
@@ -329,6 +351,14 @@ def decide(
             [],
         )
     if compare and champion is not None:
+        if not champion.datasets:
+            return result(
+                False,
+                f"champion {champion_version} has no readable recorded numbers "
+                "(its prlp.gate.metrics tag is missing or unreadable): re-gate against it "
+                "(prlp registry regate --reason)",
+                [],
+            )
         invalid = sorted(ds for ds, m in champion.datasets.items() if not m.valid())
         if invalid:
             return result(
@@ -337,11 +367,12 @@ def decide(
                 f"{', '.join(invalid)}: fix them or re-gate (prlp registry regate --reason)",
                 [],
             )
-        if candidate.audit_id and champion.audit_id and candidate.audit_id != champion.audit_id:
+        if candidate.audit_id != champion.audit_id:  # one unknown counts as different
             return result(
                 False,
-                f"champion {champion_version} was evaluated on audit set {champion.audit_id}, "
-                f"the candidate on {candidate.audit_id}: re-evaluate the champion on the same "
+                f"champion {champion_version} was evaluated on audit set "
+                f"{champion.audit_id or 'unknown'}, the candidate on "
+                f"{candidate.audit_id or 'unknown'}: re-evaluate the champion on the same "
                 "audit set",
                 [],
             )
@@ -426,17 +457,22 @@ def _baseline_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Che
 
 
 def _best_baselines(m: RiskMetrics) -> dict[str, float]:
-    """Best accuracy and lowest miss rates over the baselines of one dataset entry."""
-    found = [m.baselines[b] for b in _BASELINES if b in m.baselines]
+    """Best accuracy and lowest miss rates over the baselines of one dataset entry.
 
-    def pick(values: list[float | None], best: Any) -> float:
-        finite = [float(v) for v in values if _finite(v)]
-        return float(best(finite)) if finite else math.nan
-
+    Every baseline of :data:`_BASELINES` must be there with all three numbers finite shares:
+    otherwise all three are NaN and the baseline checks fail (leaving out the stronger
+    baseline, or writing it as a string, must not lower the bar).
+    """
+    if not all(b in m.baselines for b in _BASELINES):
+        return dict.fromkeys(_BASELINE_NUMBERS, math.nan)
+    found = [m.baselines[b] for b in _BASELINES]
+    numbers = [(b.accuracy, b.dangerous_error, b.alert_error) for b in found]
+    if not all(_finite(v) and 0.0 <= float(v) <= 1.0 for row in numbers for v in row):
+        return dict.fromkeys(_BASELINE_NUMBERS, math.nan)
     return {
-        "baseline_accuracy": pick([b.accuracy for b in found], max),
-        "baseline_dangerous_error": pick([b.dangerous_error for b in found], min),
-        "baseline_alert_error": pick([b.alert_error for b in found], min),
+        "baseline_accuracy": max(float(row[0]) for row in numbers),
+        "baseline_dangerous_error": min(float(row[1]) for row in numbers),
+        "baseline_alert_error": min(float(row[2]) for row in numbers),
     }
 
 
@@ -465,7 +501,10 @@ def _number(value: Any) -> float:
     """A JSON number as float; anything else (string, boolean, list, None) is NaN."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         return math.nan
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # an integer beyond float range is not a share either
+        return math.nan
 
 
 def _finite(value: Any) -> bool:

@@ -140,32 +140,44 @@ def gate_version(
             f"{RISK} version {version} is not fully registered "
             f"(prlp.status={candidate.tags.get('prlp.status')!r}); refusing to gate it"
         )
+    _require_active_run(client, candidate, retry)
     with RegistryLock(client, mlflow_params):
         if critical_hook is not None:
             critical_hook()
+        champ = version_by_alias(client, RISK, CHAMPION)
+        early = _recheck_or_rollback(candidate, champ, gate, required, regate_reason)
+        if early is not None:
+            for key, value in early.tags().items():  # the original decision tags stay
+                retry(
+                    lambda k=key, v=value: client.set_model_version_tag(
+                        RISK, candidate.version, k.replace("prlp.gate.", "prlp.gate.recheck.", 1), v
+                    ),
+                    "tag the version",
+                )
+            return early
         components = _components(candidate)
         for name, ver in components.items():
             retry(
                 lambda n=name, v=ver: client.set_registered_model_alias(n, CHALLENGER, v),
                 "set challenger",
             )
-        champ = version_by_alias(client, RISK, CHAMPION)
-        cand_metrics = stored_metrics(candidate) or GateMetrics(datasets={})
+        cand_metrics = stored_metrics(candidate)
         champ_metrics = None
-        if champ is not None and champ.version != candidate.version:
+        if champ is not None:
             override = (champion_metrics or {}).get(champ.version)
             champ_metrics = override if override is not None else stored_metrics(champ)
             if champ_metrics is None:
-                champ_metrics = GateMetrics(datasets={})
-        if champ is not None and str(champ.version) == str(candidate.version):
+                champ_metrics = GateMetrics(datasets={})  # invalid: decide() refuses
+        if cand_metrics is None:
             decision = GateDecision(
-                True,
-                f"version {version} is already champion",
-                cand_metrics,
-                None,
+                False,
+                f"version {version} has no readable {METRICS_TAG} tag (the numbers prlp "
+                "registry log records): nothing to gate",
+                GateMetrics(datasets={}),
+                champ_metrics,
                 [],
                 str(candidate.version),
-                str(champ.version),
+                str(champ.version) if champ else None,
             )
         else:
             decision = decide(
@@ -340,6 +352,66 @@ def _components(candidate: ModelVersion) -> dict[str, str]:
     out[RISK] = candidate.version
     assert list(out)[-1] == RISK and set(out) <= set(MODEL_NAMES)
     return out
+
+
+def _require_active_run(
+    client: MlflowClient, candidate: ModelVersion, retry: Callable[[Callable[[], Any], str], Any]
+) -> None:
+    """Refuse before anything moves when the candidate's run cannot record the decision."""
+    if not candidate.run_id:
+        return
+    run = retry(lambda: client.get_run(candidate.run_id), "read the candidate's run")
+    if run.info.lifecycle_stage != "active":
+        raise PRLPError(
+            f"{RISK} version {candidate.version}: its run {candidate.run_id} is "
+            f"{run.info.lifecycle_stage}; restore it (mlflow runs restore --run-id ...) "
+            "before gating, so the decision can be recorded on it"
+        )
+
+
+def _recheck_or_rollback(
+    candidate: ModelVersion,
+    champ: ModelVersion | None,
+    gate: GateParams,
+    required: Collection[str],
+    regate_reason: str | None,
+) -> GateDecision | None:
+    """The decision when the candidate is the champion itself or older than it (else None).
+
+    The champion itself is re-checked against every rule but the comparison with itself; the
+    aliases stay and its original decision tags are kept (the caller writes the re-check under
+    ``prlp.gate.recheck.*``). An older version does not take the champion back on a tie: a
+    rollback is an audited re-gate (``prlp registry regate``).
+    """
+    if champ is None:
+        return None
+    numbers = stored_metrics(candidate) or GateMetrics(datasets={})
+    version, champion = str(candidate.version), str(champ.version)
+    if version == champion:
+        recheck = decide(numbers, None, gate, required=required, version=version)
+        verdict = "still meets every rule" if recheck.promote else "no longer meets the rules"
+        return GateDecision(
+            recheck.promote,
+            f"version {version} is already champion and {verdict}"
+            + ("" if recheck.promote else f" ({recheck.reason})"),
+            numbers,
+            None,
+            recheck.checks,
+            version,
+            champion,
+        )
+    if regate_reason is None and int(version) < int(champion):
+        return GateDecision(
+            False,
+            f"version {version} is older than champion {champion}: a rollback is an audited "
+            "re-gate (prlp registry regate --version N --reason ...)",
+            numbers,
+            None,
+            [],
+            version,
+            champion,
+        )
+    return None
 
 
 def _record_on_run(

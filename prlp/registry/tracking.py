@@ -142,17 +142,21 @@ def dvc_lock_hashes(lock: Path) -> dict[str, str]:
 
 
 def audit_id_from_lock(hashes: Mapping[str, str], stage: str = "evaluate") -> str | None:
-    """Identifier of the audit set: a digest of the ``data/`` inputs of the evaluation stage.
+    """Identifier of the audit set: a digest of the data inputs of the evaluation stage(s).
 
-    Models change on every retrain; the data the evaluation reads is what makes two evaluations
-    comparable, so only dependencies under ``data/`` count.
+    ``stage`` and its ``foreach`` instances (``evaluate@kitti``, ... as ``dvc.lock`` names them)
+    count. Models change on every retrain; the data the evaluation reads is what makes two
+    evaluations comparable, so only dependencies under ``data/`` count, and not the metrics
+    under ``data/metrics/`` (the ADE study's output changes with the trajectory settings).
     """
-    prefix = f"{stage}.dep."
-    items = sorted(
-        (k[len(prefix) :], v)
-        for k, v in hashes.items()
-        if k.startswith(prefix) and k[len(prefix) :].startswith("data/")
-    )
+    items = []
+    for key, value in hashes.items():
+        name, sep, path = key.partition(".dep.")
+        if not sep or (name != stage and not name.startswith(f"{stage}@")):
+            continue
+        if path.startswith("data/") and not path.startswith("data/metrics/"):
+            items.append((f"{name}:{path}", value))
+    items.sort()
     if not items:
         return None
     return hashlib.sha256(json.dumps(items).encode()).hexdigest()[:16]
@@ -217,8 +221,12 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
     def put(key: str, value: Any, step: int = 0) -> None:
         if isinstance(value, bool) or not isinstance(value, int | float):
             return
-        if math.isfinite(float(value)):
-            out.setdefault(key, []).append((float(value), step))
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond float range: not a metric
+            return
+        if math.isfinite(number):
+            out.setdefault(key, []).append((number, step))
 
     traj = metrics.get("trajectory", {}).get(dataset, {})
     t_pred = traj.get("t_pred")
