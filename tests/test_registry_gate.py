@@ -17,6 +17,7 @@ from prlp.registry.tracking import (
     dataset_metrics,
     dvc_lock_hashes,
     headline_metrics,
+    recipe_id_from_lock,
 )
 
 GATE = GateParams(
@@ -413,3 +414,46 @@ def test_the_audit_id_covers_foreach_evaluate_stages_and_only_their_data(tmp_pat
         "evaluate_lstm@kitti.dep.data/processed/kitti/features.parquet": "yyyy",
     }
     assert audit_id_from_lock(retrained) == audit
+
+
+def test_same_recipe_on_another_audit_set_is_a_tie_decided_on_the_thresholds():
+    cand = metrics(0.03, 0.1, 0.9, audit_id="night2", recipe_id="r1")
+    champ = metrics(0.01, 0.05, 0.95, audit_id="night1", recipe_id="r1")
+    d = decide(cand, champ, GATE, champion_version="7")
+    assert d.promote and "same recipe" in d.reason and "a tie" in d.reason
+    assert not any("champion" in c.name for c in d.checks)  # no comparison with other data
+    failing = metrics(0.07, 0.1, 0.9, audit_id="night2", recipe_id="r1")
+    assert not decide(failing, champ, GATE, champion_version="7").promote  # thresholds stay
+    other = metrics(0.03, 0.1, 0.9, audit_id="night2", recipe_id="r2")
+    d = decide(other, champ, GATE, champion_version="7")
+    assert not d.promote and "re-evaluate the champion" in d.reason
+    same_audit = metrics(0.03, 0.1, 0.9, audit_id="night1", recipe_id="r2")
+    d = decide(same_audit, champ, GATE, champion_version="7")
+    assert not d.promote and "<= champion + tolerance" in d.reason  # compared: worse than 7
+    assert GateMetrics.from_json(cand.to_json()) == cand
+
+
+def test_the_recipe_id_follows_code_and_params_not_data(tmp_path):
+    def lock(features: str, code: str, causal: float) -> str:
+        return (
+            "schema: '2.0'\nstages:\n  evaluate@kitti:\n    cmd: prlp risk evaluate x\n"
+            f"    deps:\n    - path: data/processed/kitti/features.parquet\n      md5: {features}\n"
+            f"    - path: models/kitti/clusters.json\n      md5: {features}m\n"
+            f"    - path: prlp/risk\n      md5: {code}\n"
+            "    params:\n      params.yaml:\n        features:\n"
+            f"          causal_window_s: {causal}\n"
+        )
+
+    ids = {}
+    for name, args in {
+        "base": ("aaa", "c1", 1.0),
+        "new data": ("bbb", "c1", 1.0),
+        "new code": ("aaa", "c2", 1.0),
+        "new params": ("aaa", "c1", 0.5),
+    }.items():
+        path = tmp_path / f"{name}.lock"
+        path.write_text(lock(*args))
+        ids[name] = recipe_id_from_lock(path)
+    assert ids["base"] is not None and ids["new data"] == ids["base"]
+    assert len({ids["base"], ids["new code"], ids["new params"]}) == 3
+    assert recipe_id_from_lock(tmp_path / "absent.lock") is None

@@ -39,8 +39,12 @@ absolute thresholds are strict (the accuracy floor is inclusive).
 the ids differ (one side without an id counts as different; both without one, e.g. metrics
 registered outside a DVC workspace, count as the same), the champion's numbers are not used:
 the caller must re-evaluate the champion on the candidate's audit set (see
-:func:`prlp.registry.promotion.register_and_gate`), otherwise the candidate is rejected. A
-champion with no readable recorded numbers at all is invalid too.
+:func:`prlp.registry.promotion.register_and_gate`), otherwise the candidate is rejected —
+unless both carry the same *recipe id* (the code and params of the evaluation,
+:func:`prlp.registry.tracking.recipe_id_from_lock`): the evaluation is a deterministic function
+of recipe and audit set, so the champion's recipe evaluated on the candidate's audit set gives
+the candidate's own numbers, a tie, and the decision rests on steps 1-5b (the nightly retrain:
+same recipe, more data). A champion with no readable recorded numbers at all is invalid too.
 
 **Re-gate** (``regate=True``): the comparison with the champion (step 6 and the audit-set rule)
 is skipped; steps 1-5 still apply. It is the documented way out when the champion's numbers were
@@ -115,6 +119,7 @@ class GateMetrics:
 
     datasets: dict[str, DatasetMetrics]
     audit_id: str | None = None
+    recipe_id: str | None = None
 
     @classmethod
     def from_risk_metrics(
@@ -122,6 +127,7 @@ class GateMetrics:
         risk: Mapping[str, Any],
         audit_id: str | None = None,
         clustering: Mapping[str, Any] | None = None,
+        recipe_id: str | None = None,
     ) -> GateMetrics:
         """Read the gate's numbers from the content of ``metrics/risk.json``.
 
@@ -129,7 +135,7 @@ class GateMetrics:
         :func:`prlp.metrics.parse_risk` in its lenient mode (a value that is not a JSON number
         reads as absent, and becomes NaN: the candidate is rejected); then :meth:`from_risk`.
         """
-        return cls.from_risk(parse_risk(risk, lenient=True), audit_id, clustering)
+        return cls.from_risk(parse_risk(risk, lenient=True), audit_id, clustering, recipe_id)
 
     @classmethod
     def from_risk(
@@ -137,6 +143,7 @@ class GateMetrics:
         risk: Mapping[str, RiskMetrics],
         audit_id: str | None = None,
         clustering: Mapping[str, Any] | None = None,
+        recipe_id: str | None = None,
     ) -> GateMetrics:
         """The gate's numbers from typed risk metrics (:func:`prlp.metrics.read_risk`).
 
@@ -145,6 +152,8 @@ class GateMetrics:
             audit_id: Identifier of the audit data the metrics were computed on.
             clustering: Content of ``metrics/clustering.json`` (for ``naming.ok``); None = no
                 naming information (the gate then refuses the candidate).
+            recipe_id: Identifier of the code and params that computed them
+                (:func:`prlp.registry.tracking.recipe_id_from_lock`).
 
         Returns:
             The gate metrics; absent numbers become NaN (and reject the candidate).
@@ -159,7 +168,7 @@ class GateMetrics:
             )
             for ds, m in risk.items()
         }
-        return cls(datasets=out, audit_id=audit_id)
+        return cls(datasets=out, audit_id=audit_id, recipe_id=recipe_id)
 
     def to_json(self) -> str:
         """Compact JSON (used as a model-version tag); NaN is written as null."""
@@ -170,7 +179,10 @@ class GateMetrics:
             }
             for ds, m in sorted(self.datasets.items())
         }
-        return json.dumps({"audit_id": self.audit_id, "datasets": body}, sort_keys=True)
+        return json.dumps(
+            {"audit_id": self.audit_id, "recipe_id": self.recipe_id, "datasets": body},
+            sort_keys=True,
+        )
 
     @classmethod
     def from_json(cls, text: str) -> GateMetrics:
@@ -184,8 +196,12 @@ class GateMetrics:
             for ds, m in raw.get("datasets", {}).items()
             if isinstance(m, Mapping)
         }
-        audit = raw.get("audit_id")
-        return cls(datasets=datasets, audit_id=audit if isinstance(audit, str) else None)
+        audit, recipe = raw.get("audit_id"), raw.get("recipe_id")
+        return cls(
+            datasets=datasets,
+            audit_id=audit if isinstance(audit, str) else None,
+            recipe_id=recipe if isinstance(recipe, str) else None,
+        )
 
 
 def naming_ok(clustering: Mapping[str, Any] | None, dataset: str) -> bool | None:
@@ -325,6 +341,8 @@ def decide(
     def result(promote: bool, reason: str, checks: list[Check]) -> GateDecision:
         return GateDecision(promote, reason, candidate, champion, checks, version, champion_version)
 
+    tie = ""
+
     if not candidate.datasets:
         return result(False, "incomplete metrics: the candidate reports no dataset", [])
     cand = sorted(candidate.datasets.items())
@@ -368,14 +386,22 @@ def decide(
                 [],
             )
         if candidate.audit_id != champion.audit_id:  # one unknown counts as different
-            return result(
-                False,
-                f"champion {champion_version} was evaluated on audit set "
-                f"{champion.audit_id or 'unknown'}, the candidate on "
-                f"{candidate.audit_id or 'unknown'}: re-evaluate the champion on the same "
-                "audit set",
-                [],
+            if candidate.recipe_id is None or candidate.recipe_id != champion.recipe_id:
+                return result(
+                    False,
+                    f"champion {champion_version} was evaluated on audit set "
+                    f"{champion.audit_id or 'unknown'}, the candidate on "
+                    f"{candidate.audit_id or 'unknown'}, with another or an unknown recipe: "
+                    "re-evaluate the champion on the same audit set",
+                    [],
+                )
+            tie = (
+                f"champion {champion_version} was evaluated on audit set {champion.audit_id} "
+                f"with the same recipe (code and params {candidate.recipe_id}): on the "
+                f"candidate's audit set {candidate.audit_id} its numbers are the candidate's, "
+                "a tie"
             )
+            compare = False
     checks: list[Check] = []
     for ds, m in cand:
         checks += _absolute_checks(ds, m, params) + _baseline_checks(ds, m, params)
@@ -394,6 +420,8 @@ def decide(
         )
     if champion is None:
         return result(True, "no champion yet and every threshold is met", checks)
+    if tie:
+        return result(True, f"every threshold is met; {tie} (ties go to the candidate)", checks)
     return result(
         True,
         f"every threshold is met and not worse than champion {champion_version} beyond the "

@@ -289,7 +289,10 @@ def register_and_gate(
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
-    cand = GateMetrics.from_risk(risk, audit_id=audit_id, clustering=clustering)
+    recipe_id = run.data.tags.get("prlp.recipe_id")
+    cand = GateMetrics.from_risk(
+        risk, audit_id=audit_id, clustering=clustering, recipe_id=recipe_id
+    )
     logged = log_models(client, run_id, parts, mp, example)
     tags = {METRICS_TAG: cand.to_json(), "prlp.datasets": ",".join(sorted(cand.datasets))}
     for ds, m in sorted(cand.datasets.items()):

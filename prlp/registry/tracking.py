@@ -52,6 +52,7 @@ class Lineage:
     bag_ids: tuple[str, ...] = ()
     datasets: tuple[str, ...] = ()
     audit_id: str | None = None
+    recipe_id: str | None = None
 
     def tags(self) -> dict[str, str]:
         """MLflow tags (``mlflow.source.git.commit`` is the key the UI shows)."""
@@ -66,6 +67,8 @@ class Lineage:
             tags["prlp.git.dirty"] = str(bool(self.git_dirty)).lower()
         if self.audit_id:
             tags["prlp.audit_id"] = self.audit_id
+        if self.recipe_id:
+            tags["prlp.recipe_id"] = self.recipe_id
         for key, digest in sorted(self.dvc_hashes.items()):
             tags[_tag_key(f"prlp.dvc.{key}")] = digest
         return tags
@@ -79,6 +82,7 @@ class Lineage:
             "bag_ids": list(self.bag_ids),
             "datasets": list(self.datasets),
             "audit_id": self.audit_id,
+            "recipe_id": self.recipe_id,
         }
 
 
@@ -162,6 +166,46 @@ def audit_id_from_lock(hashes: Mapping[str, str], stage: str = "evaluate") -> st
     return hashlib.sha256(json.dumps(items).encode()).hexdigest()[:16]
 
 
+def recipe_id_from_lock(lock: Path, stage: str = "evaluate") -> str | None:
+    """Identifier of the recipe behind an evaluation: its command, code and params.
+
+    A digest of what ``dvc.lock`` records for ``stage`` and its ``foreach`` instances besides
+    their data: the command, the hashes of the dependencies outside ``data/`` and ``models/``
+    (the code; models and their choices are derived from the data by this recipe) and the
+    params values. Two retrains with the same recipe on the same audit set give the same
+    metrics (the pipeline is deterministic); on different audit sets, the champion's recipe
+    evaluated on the candidate's audit set *is* the candidate's evaluation.
+
+    Returns:
+        16 hex digits; None without a lock file or an evaluation stage in it.
+    """
+    if not lock.exists():
+        return None
+    try:
+        raw = yaml.safe_load(lock.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise InputError(located(lock, f"not valid YAML ({exc})")) from exc
+    stages = raw.get("stages") if isinstance(raw, dict) else None
+    if not isinstance(stages, dict):
+        raise InputError(located(lock, "no 'stages' mapping: not a dvc.lock file"))
+    recipe = []
+    for name, body in sorted(stages.items()):
+        if not isinstance(body, dict) or (name != stage and not name.startswith(f"{stage}@")):
+            continue
+        code = sorted(
+            (str(dep["path"]), str(dep.get("md5") or dep.get("hash")))
+            for dep in body.get("deps") or []
+            if isinstance(dep, dict)
+            and "path" in dep
+            and not str(dep["path"]).startswith(("data/", "models/"))
+        )
+        recipe.append([name, body.get("cmd"), code, body.get("params")])
+    if not recipe:
+        return None
+    text = json.dumps(recipe, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def collect_lineage(
     repo: Path,
     bag_ids: Iterable[str] = (),
@@ -170,7 +214,8 @@ def collect_lineage(
 ) -> Lineage:
     """Lineage of a retrain from the repository at ``repo`` (git and ``dvc.lock``)."""
     commit, dirty = git_state(repo)
-    hashes = dvc_lock_hashes(dvc_lock if dvc_lock is not None else repo / "dvc.lock")
+    lock = dvc_lock if dvc_lock is not None else repo / "dvc.lock"
+    hashes = dvc_lock_hashes(lock)
     return Lineage(
         git_commit=commit,
         git_dirty=dirty,
@@ -178,6 +223,7 @@ def collect_lineage(
         bag_ids=tuple(sorted(set(bag_ids))),
         datasets=tuple(datasets),
         audit_id=audit_id_from_lock(hashes),
+        recipe_id=recipe_id_from_lock(lock),
     )
 
 
