@@ -146,7 +146,7 @@ def gate_version(
             critical_hook()
         champ = version_by_alias(client, RISK, CHAMPION)
         early = _recheck_or_rollback(candidate, champ, gate, required, regate_reason)
-        if early is not None:
+        if early is not None and "prlp.gate.decision" in (candidate.tags or {}):
             for key, value in early.tags().items():  # the original decision tags stay
                 retry(
                     lambda k=key, v=value: client.set_model_version_tag(
@@ -168,7 +168,9 @@ def gate_version(
             champ_metrics = override if override is not None else stored_metrics(champ)
             if champ_metrics is None:
                 champ_metrics = GateMetrics(datasets={})  # invalid: decide() refuses
-        if cand_metrics is None:
+        if early is not None:  # gated for the first time (e.g. a race lost to a newer one)
+            decision = early
+        elif cand_metrics is None:
             decision = GateDecision(
                 False,
                 f"version {version} has no readable {METRICS_TAG} tag (the numbers prlp "
@@ -382,9 +384,10 @@ def _recheck_or_rollback(
     """The decision when the candidate is the champion itself or older than it (else None).
 
     The champion itself is re-checked against every rule but the comparison with itself; the
-    aliases stay and its original decision tags are kept (the caller writes the re-check under
-    ``prlp.gate.recheck.*``). An older version does not take the champion back on a tie: a
-    rollback is an audited re-gate (``prlp registry regate``).
+    aliases stay. An older version does not take the champion back: a rollback is an audited
+    re-gate (``prlp registry regate``); one gated for the first time after a newer version won
+    (two retrains racing) is rejected the same way. A version that already carries a decision
+    keeps its tags (the caller writes the re-check under ``prlp.gate.recheck.*``).
     """
     if champ is None:
         return None
