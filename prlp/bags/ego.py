@@ -41,22 +41,51 @@ def check_increasing(stamps: np.ndarray, bag: str | Path, topic: str) -> None:
             )
 
 
+MIN_POSE_PATH_M = 0.5
+"""A pose track longer than this whose twists are all zero is a pose-only odometry."""
+
+
 def _odometry_table(messages: list[Any]) -> pd.DataFrame:
+    """Odometry poses and twists; speed and yaw rate from the poses when no twist is set.
+
+    The twist is in the message's child frame: the speed is its planar norm (signed by
+    ``linear.x`` when that is the dominant axis, i.e. a child frame facing forward), so an
+    IMU-frame odometry yawed against the vehicle still gives the speed. Pose-only odometry
+    (SLAM/LIO, all twists zero while the pose moves) gets the speed and yaw rate of its poses.
+    """
     rows = []
     for m in messages:
         p = m.pose.pose
         tw = m.twist.twist
+        planar = float(np.hypot(tw.linear.x, tw.linear.y))
+        sign = -1.0 if tw.linear.x < 0 and abs(tw.linear.x) >= abs(tw.linear.y) else 1.0
         rows.append(
             (
                 decode.stamp_ns(m),
                 p.position.x,
                 p.position.y,
                 decode.quaternion_yaw(p.orientation),
-                tw.linear.x,
+                sign * planar,
                 tw.angular.z,
             )
         )
-    return pd.DataFrame(rows, columns=["stamp_ns", "x", "y", "yaw", "speed", "yaw_rate"])
+    table = pd.DataFrame(rows, columns=["stamp_ns", "x", "y", "yaw", "speed", "yaw_rate"])
+    if len(table) < 3 or table[["speed", "yaw_rate"]].abs().to_numpy().max() > 0:
+        return table
+    t = (table["stamp_ns"].to_numpy(np.int64) - int(table["stamp_ns"].iloc[0])) / 1e9
+    xy = table[["x", "y"]].to_numpy(float)
+    if np.hypot(*np.diff(xy, axis=0).T).sum() <= MIN_POSE_PATH_M or np.any(np.diff(t) <= 0):
+        return table  # standing still (or stamps the caller refuses)
+    table["speed"] = np.hypot(np.gradient(xy[:, 0], t), np.gradient(xy[:, 1], t))
+    table["yaw_rate"] = np.gradient(np.unwrap(table["yaw"].to_numpy(float)), t)
+    return table
+
+
+def _known_orientation(imu: Any) -> bool:
+    """Whether an Imu message carries an orientation (REP 145: covariance[0] = -1 = unknown)."""
+    q = imu.orientation
+    norm = float(np.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w))
+    return float(imu.orientation_covariance[0]) != -1.0 and norm > 0.5
 
 
 def _gps_table(fixes: list[Any], imus: list[Any]) -> pd.DataFrame:
@@ -65,8 +94,15 @@ def _gps_table(fixes: list[Any], imus: list[Any]) -> pd.DataFrame:
         for f in fixes
         if f.status.status >= 0 and np.isfinite(f.latitude) and np.isfinite(f.longitude)
     ]
+    # A receiver publishing faster than it updates repeats its fix: keep the first of each run
+    # (differentiating repeated positions gives 0, then bursts of several times the speed).
+    good = [
+        f
+        for i, f in enumerate(good)
+        if i == 0 or (f.latitude, f.longitude) != (good[i - 1].latitude, good[i - 1].longitude)
+    ]
     if len(good) < 2:
-        raise ValueError("fewer than 2 valid GPS fixes")
+        raise ValueError("fewer than 2 valid, distinct GPS fixes")
     stamps = np.array([decode.stamp_ns(f) for f in good], dtype=np.int64)
     lat = np.radians([f.latitude for f in good])
     lon = np.radians([f.longitude for f in good])
@@ -75,15 +111,16 @@ def _gps_table(fixes: list[Any], imus: list[Any]) -> pd.DataFrame:
     ts = (stamps - stamps[0]) / 1e9
     vx, vy = np.gradient(x, ts), np.gradient(y, ts)
     speed = np.hypot(vx, vy)
+    yaw = np.unwrap(np.arctan2(vy, vx))  # the course over ground
+    yaw_rate = np.gradient(yaw, ts)
     if imus:
         istamps = np.array([decode.stamp_ns(m) for m in imus], dtype=np.int64)
         it = (istamps - stamps[0]) / 1e9
-        iyaw = np.unwrap([decode.quaternion_yaw(m.orientation) for m in imus])
-        yaw = np.interp(ts, it, iyaw)
         yaw_rate = np.interp(ts, it, [m.angular_velocity.z for m in imus])
-    else:
-        yaw = np.unwrap(np.arctan2(vy, vx))
-        yaw_rate = np.gradient(yaw, ts)
+        oriented = [m for m in imus if _known_orientation(m)]
+        if len(oriented) == len(imus):  # an IMU without orientation keeps the GPS course
+            iyaw = np.unwrap([decode.quaternion_yaw(m.orientation) for m in imus])
+            yaw = np.interp(ts, it, iyaw)
     yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
     return pd.DataFrame(
         {"stamp_ns": stamps, "x": x, "y": y, "yaw": yaw, "speed": speed, "yaw_rate": yaw_rate}

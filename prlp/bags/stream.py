@@ -45,12 +45,14 @@ class FrameStats:
         n_frames: Frames yielded.
         dropped_points: NaN/inf LiDAR points dropped.
         frames_without_image: LiDAR frames with no camera image within the tolerance.
+        frames_without_ego: Frames outside the ego topic's time span (no ego state).
         topics: The sensors map actually used.
     """
 
     n_frames: int = 0
     dropped_points: int = 0
     frames_without_image: int = 0
+    frames_without_ego: int = 0
     topics: dict[str, str] = field(default_factory=dict)
 
 
@@ -281,6 +283,7 @@ def iter_frames(
                 ego=ego.at(stamp) if ego is not None else None,
                 extras=extras,
             )
+            stats.frames_without_ego += ego is not None and frame.ego is None
             state["index"] += 1
             stats.n_frames += 1
             return frame
@@ -337,6 +340,16 @@ def iter_frames(
             raise BagError(located(bag, f"{trigger} has no messages: no frames to perceive"))
         if sensors.lidar is not None and empty_sweeps == n_trigger:
             raise BagError(located(bag, f"{sensors.lidar}: all {n_trigger} point clouds are empty"))
+        if ego_table is not None and stats.frames_without_ego == stats.n_frames:
+            ego_topic = sensors.odometry or sensors.gps
+            raise BagError(
+                located(
+                    bag,
+                    f"no frame of {trigger} falls within the stamps of {ego_topic} "
+                    f"({int(ego_table['stamp_ns'].iloc[0])}..{int(ego_table['stamp_ns'].iloc[-1])}"
+                    f" ns, first frame {state['t0']} ns): the two clocks differ",
+                )
+            )
 
 
 def _points(
