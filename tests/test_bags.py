@@ -415,3 +415,83 @@ def test_mcap_crc_check_passes_recorded_crcs_and_names_the_damaged_chunk(tmp_pat
     file.write_bytes(bytes(data[: len(data) - 40]))
     with pytest.raises(BagError, match="truncated or corrupt mcap file"):
         check_mcap(file, bag=bag)
+
+
+def _ns(**kw):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(**kw)
+
+
+def _header(t: float):
+    return _ns(stamp=_ns(sec=int(t), nanosec=round((t % 1) * 1e9)))
+
+
+def _quat(yaw: float):
+    return _ns(x=0.0, y=0.0, z=float(np.sin(yaw / 2)), w=float(np.cos(yaw / 2)))
+
+
+def _odom(t: float, x: float, twist_x: float, twist_y: float, yaw: float = 0.0):
+    return _ns(
+        header=_header(t),
+        pose=_ns(pose=_ns(position=_ns(x=x, y=0.0), orientation=_quat(yaw))),
+        twist=_ns(twist=_ns(linear=_ns(x=twist_x, y=twist_y), angular=_ns(z=0.0))),
+    )
+
+
+def test_ego_speed_of_pose_only_odometry_and_of_a_yawed_child_frame() -> None:
+    """SLAM/LIO odometry leaves the twist at zero; an IMU-frame twist carries speed along y."""
+    from prlp.bags.ego import _odometry_table
+
+    t = np.arange(0, 2, 0.1)
+    pose_only = _odometry_table([_odom(s, 10.0 * s, 0.0, 0.0) for s in t])
+    np.testing.assert_allclose(pose_only["speed"], 10.0, rtol=1e-6)
+    yawed = _odometry_table([_odom(s, 10.0 * s, 0.0, -10.0, yaw=np.pi / 2) for s in t])
+    np.testing.assert_allclose(yawed["speed"], 10.0)
+    reversing = _odometry_table([_odom(s, -2.0 * s, -2.0, 0.0) for s in t])
+    np.testing.assert_allclose(reversing["speed"], -2.0)
+    standing = _odometry_table([_odom(s, 0.0, 0.0, 0.0) for s in t])
+    assert (standing["speed"] == 0).all()
+
+
+def _fix(t: float, north_m: float):
+    lat = np.degrees(north_m / 6_378_137.0)
+    return _ns(header=_header(t), status=_ns(status=0), latitude=float(lat), longitude=0.0)
+
+
+def _imu(t: float, known: bool):
+    return _ns(
+        header=_header(t),
+        orientation=_quat(0.0) if known else _ns(x=0.0, y=0.0, z=0.0, w=0.0),
+        orientation_covariance=np.array([0.01 if known else -1.0] + [0.0] * 8),
+        angular_velocity=_ns(z=0.0),
+    )
+
+
+def test_gps_ego_ignores_an_unknown_imu_orientation_and_repeated_fixes() -> None:
+    from prlp.bags.ego import _gps_table
+
+    t = np.arange(0, 3, 0.1)
+    north = [_fix(s, 10.0 * s) for s in t]
+    course = _gps_table(north, [_imu(s, known=False) for s in t])
+    np.testing.assert_allclose(course["yaw"], np.pi / 2, atol=1e-6)  # driving north
+    trusted = _gps_table(north, [_imu(s, known=True) for s in t])
+    np.testing.assert_allclose(trusted["yaw"], 0.0, atol=1e-9)  # the IMU's, when it has one
+    # a 1 Hz receiver published at 10 Hz: the repeats are dropped, the speed stays 10 m/s
+    repeated = [_fix(s, 10.0 * np.floor(s)) for s in t]
+    table = _gps_table(repeated, [])
+    assert len(table) == 3
+    np.testing.assert_allclose(table["speed"], 10.0, rtol=1e-6)
+
+
+def test_a_lidar_on_another_clock_than_the_odometry_is_refused(tmp_path: Path) -> None:
+    """GPS vs UTC time: every sweep 18 s after the odometry ends; no frame would get ego."""
+    from prlp.bags.fixtures import START_NS
+
+    stamps = [START_NS + 18_000_000_000 + k * 100_000_000 for k in range(5)]
+    bag = make_bag(tmp_path / "clock.mcap", "mcap", lidar_stamps=stamps)
+    with pytest.raises(BagError, match=r"falls within the stamps of /odom.*the two clocks differ"):
+        list(iter_frames(bag))
+    stats = FrameStats()
+    frames = list(iter_frames(make_bag(tmp_path / "ok.mcap", "mcap"), stats=stats))
+    assert frames and stats.frames_without_ego == 0
