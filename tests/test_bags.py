@@ -12,7 +12,7 @@ from conftest import shared_subdir
 
 from prlp.bags import decode
 from prlp.bags.ego import read_ego_motion
-from prlp.bags.fixtures import CAMERA_XYZ, LIDAR_XYZ, START_NS, make_bag
+from prlp.bags.fixtures import CAMERA_XYZ, LIDAR_XYZ, START_NS, fixed_track_perceive, make_bag
 from prlp.bags.reader import bag_files, bag_id, bag_info
 from prlp.bags.sensors import Extrinsic, Sensors, autodetect, load_sensors
 from prlp.bags.stream import FrameStats, frame_to_base, iter_frames
@@ -495,3 +495,47 @@ def test_a_lidar_on_another_clock_than_the_odometry_is_refused(tmp_path: Path) -
     stats = FrameStats()
     frames = list(iter_frames(make_bag(tmp_path / "ok.mcap", "mcap"), stats=stats))
     assert frames and stats.frames_without_ego == 0
+
+
+def test_autodetect_prefers_the_raw_sensor_streams() -> None:
+    from prlp.bags import msgs
+    from prlp.bags.sensors import autodetect
+
+    found = autodetect(
+        {
+            "/points_ground": msgs.POINTCLOUD2,
+            "/camera/depth/color/points": msgs.POINTCLOUD2,
+            "/points_raw": msgs.POINTCLOUD2,
+            "/camera/aligned_depth_to_color/image_raw": msgs.IMAGE,
+            "/camera/color/image_raw": msgs.IMAGE,
+        }
+    )
+    assert found.lidar == "/points_raw" and found.camera_image == "/camera/color/image_raw"
+    assert autodetect({"/points_ground": msgs.POINTCLOUD2}).lidar == "/points_ground"  # the only
+
+
+def test_an_unusable_autodetected_camera_does_not_cost_a_lidar_bag(tmp_path, monkeypatch) -> None:
+    """A Bayer camera: the LiDAR detector never reads images, so the bag is ingested without it;
+    a detector that reads images (or a sensors file naming the camera) still refuses it."""
+    from prlp.bags.ingest import ingest_bag
+    from prlp.bags.write import BagWriter
+    from prlp.config import IngestParams
+
+    plain = BagWriter.image
+
+    def bayer(self, *args, **kwargs):
+        message = plain(self, *args, **kwargs)
+        message.encoding = "bayer_rggb8"
+        return message
+
+    monkeypatch.setattr(BagWriter, "image", bayer)
+    bag = make_bag(tmp_path / "bayer.mcap", "mcap", camera_hz=10.0)
+    stats = FrameStats()
+    frames = list(iter_frames(bag, needs_images=False, stats=stats))
+    assert frames and all(f.image is None for f in frames)
+    assert "'bayer_rggb8'" in stats.camera_skipped and "camera_image" not in stats.topics
+    with pytest.raises(BagError, match="'bayer_rggb8' is not supported"):
+        list(iter_frames(bag))
+    assert ingest_bag(bag, None, perceive=fixed_track_perceive).ok
+    hog = ingest_bag(bag, None, IngestParams(detector="hog"), perceive=fixed_track_perceive)
+    assert hog.row.status == "quarantined" and "bayer_rggb8" in hog.row.error

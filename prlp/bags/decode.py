@@ -99,6 +99,10 @@ def pointcloud2_xyzi(message: Any) -> np.ndarray:
     return out
 
 
+IMAGE_ENCODINGS = {"bgr8": 3, "rgb8": 3, "mono8": 1, "bgra8": 4, "rgba8": 4}
+"""Raw ``sensor_msgs/Image`` encodings :func:`image_bgr` reads, with their channel counts."""
+
+
 def image_bgr(message: Any, compressed: bool) -> np.ndarray:
     """Decode ``Image`` (bgr8, rgb8, mono8, bgra8, rgba8) or ``CompressedImage`` to BGR uint8.
 
@@ -120,7 +124,7 @@ def image_bgr(message: Any, compressed: bool) -> np.ndarray:
             raise ValueError(f"CompressedImage ({message.format}) cannot be decoded")
         return img
     h, w, step, enc = int(message.height), int(message.width), int(message.step), message.encoding
-    channels = {"bgr8": 3, "rgb8": 3, "mono8": 1, "bgra8": 4, "rgba8": 4}.get(enc)
+    channels = IMAGE_ENCODINGS.get(enc)
     if channels is None:
         raise ValueError(
             f"Image encoding {enc!r} is not supported (bgr8, rgb8, mono8, bgra8, rgba8)"

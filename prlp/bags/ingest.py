@@ -31,6 +31,10 @@ from prlp.bags.partitions import (
 )
 from prlp.errors import BagError, InputError, PRLPError, located
 
+IMAGE_DETECTORS = ("hog", "onnx", "fusion")
+"""Detectors that read camera images when the frame has a scan (``auto`` and ``lidar`` do not:
+:mod:`prlp.perception.pipeline`), so that only these decode a LiDAR bag's images."""
+
 if TYPE_CHECKING:
     import pandas as pd
 
@@ -236,6 +240,7 @@ def ingest_bag(
             ego_max_gap_s=params.ego_max_gap_s,
             max_coordinate_m=params.max_coordinate_m,
             stats=stats,
+            needs_images=params.detector in IMAGE_DETECTORS,
         )
         run = perceive or _default_perceive()
         tracks = run(_counting(frames, on_frame), params, scene=row.scene, dataset=dataset)

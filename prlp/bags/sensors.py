@@ -7,6 +7,7 @@ odometry or GPS (+ IMU). With no sensors file, :func:`autodetect` picks topics b
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -115,8 +116,19 @@ def load_sensors(path: str | Path) -> Sensors:
         raise ConfigError(located(path, "; ".join(problems))) from exc
 
 
+DERIVED_TOPIC = re.compile(
+    r"ground|filter|obstacle|cluster|depth|downsampl|voxel|map|accumulat|aligned|segment", re.I
+)
+"""Topic names of derived streams (a ground-removed or filtered cloud, a depth camera's points
+or images): the raw sensor topic beside them is preferred."""
+
+
 def autodetect(topic_types: Mapping[str, str], base_frame: str = "base_link") -> Sensors:
-    """Pick one topic per role by message type (the first in name order).
+    """Pick one topic per role by message type: a raw sensor stream first, then name order.
+
+    For the LiDAR and the camera, a topic whose name says it is derived (:data:`DERIVED_TOPIC`:
+    ``/points_ground``, ``/camera/depth/color/points``, ...) is taken only when there is no
+    other; the sensors file names the topics when this guess is wrong.
 
     Args:
         topic_types: Topic → message type, as found in a bag.
@@ -129,10 +141,12 @@ def autodetect(topic_types: Mapping[str, str], base_frame: str = "base_link") ->
 
     chosen: dict[str, str] = {}
     for role in ROLES:
-        for topic in sorted(topic_types):
-            if topic_types[topic] in ROLE_TYPES[role]:
-                chosen[role] = topic
-                break
+        matching = [t for t in topic_types if topic_types[t] in ROLE_TYPES[role]]
+        if matching:
+            ranked = role in ("lidar", "camera_image", "camera_info")
+            chosen[role] = min(
+                matching, key=lambda t: (ranked and bool(DERIVED_TOPIC.search(t)), t)
+            )
     return Sensors(**chosen, base_frame=base_frame)
 
 

@@ -47,6 +47,7 @@ class FrameStats:
         frames_without_image: LiDAR frames with no camera image within the tolerance.
         frames_without_ego: Frames outside the ego topic's time span (no ego state).
         topics: The sensors map actually used.
+        camera_skipped: Why an autodetected camera was left out ("" = it was not).
     """
 
     n_frames: int = 0
@@ -54,6 +55,7 @@ class FrameStats:
     frames_without_image: int = 0
     frames_without_ego: int = 0
     topics: dict[str, str] = field(default_factory=dict)
+    camera_skipped: str = ""
 
 
 def _frame(name: str) -> str:
@@ -120,6 +122,24 @@ def _resolve(
     return mat
 
 
+def _optional_camera(reader: Any, bag: Path, sensors: Sensors) -> tuple[Sensors, str]:
+    """Leave out an autodetected camera the LiDAR path could never use (see :func:`iter_frames`)."""
+    if sensors.camera_image is None:
+        return sensors, ""
+    topic = sensors.camera_image
+    why = ""
+    if sensors.camera_info is None:
+        why = f"{topic} has no camera_info topic"
+    else:
+        first = next((m for *_, m in read_messages(reader, bag, [topic])), None)
+        encoding = getattr(first, "encoding", None)  # a CompressedImage has a format instead
+        if encoding is not None and encoding not in decode.IMAGE_ENCODINGS:
+            why = f"{topic} has encoding {encoding!r}, which no detector here reads"
+    if not why:
+        return sensors, ""
+    return sensors.model_copy(update={"camera_image": None, "camera_info": None}), why
+
+
 def _check_roles(types: dict[str, str], bag: Path, sensors: Sensors) -> dict[str, str]:
     if sensors.lidar is None and sensors.camera_image is None:
         have = ", ".join(f"{t} ({ty})" for t, ty in sorted(types.items())) or "none"
@@ -177,6 +197,7 @@ def iter_frames(
     ego_max_gap_s: float = 0.5,
     max_coordinate_m: float = 1000.0,
     stats: FrameStats | None = None,
+    needs_images: bool = True,
 ) -> Iterator[SensorFrame]:
     """Stream the time-aligned sensor frames of a bag.
 
@@ -189,6 +210,12 @@ def iter_frames(
         max_coordinate_m: A finite LiDAR point beyond this on any axis (sensor frame) is
             implausible: the bag is corrupt (m).
         stats: Optional counters filled while iterating.
+        needs_images: The detector reads camera images. False (a LiDAR detector that never does):
+            in a bag with a LiDAR and no detections topic, an *autodetected* camera that could
+            never be used — no camera_info topic, or an encoding no decoder reads (a depth,
+            Bayer or YUV stream) — is left out instead of costing the bag
+            (:attr:`FrameStats.camera_skipped` says why). A camera named in a sensors file,
+            and a usable one, are read and checked as always.
 
     Yields:
         Frames in time order, ``index`` 0, 1, ...; ``t`` from the first frame.
@@ -203,6 +230,8 @@ def iter_frames(
         types = topic_types(reader)
         if sensors is None:
             sensors = autodetect(types)
+            if not needs_images and sensors.lidar is not None and sensors.detections is None:
+                sensors, stats.camera_skipped = _optional_camera(reader, bag, sensors)
         found = _check_roles(types, bag, sensors)
         stats.topics = sensors.topics()
 
