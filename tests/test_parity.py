@@ -87,14 +87,23 @@ def test_served_risk_pyfunc_equals_risk_predictor(
         assert 15 in frames
 
 
+@pytest.mark.parametrize("own_obs", [None, (6, 8)])
 def test_served_trajectory_pyfunc_equals_risk_predictor_positions(
-    tmp_path: Path, tracks: pd.DataFrame, predictor: RiskPredictor
+    tmp_path: Path, tracks: pd.DataFrame, predictor: RiskPredictor, own_obs: tuple | None
 ) -> None:
+    """Both served models predict from the same states, also with the predictor's own
+    min_obs/max_obs (recorded as the trajectory pyfunc's model config)."""
     from prlp.registry.models import save_trajectory_model
     from prlp.trajectory import save_model
 
+    served_by = None
+    if own_obs is not None:
+        predictor = RiskPredictor(
+            predictor.trajectory, predictor.phi_all, min_obs=own_obs[0], max_obs=own_obs[1]
+        )
+        served_by = {"min_obs": own_obs[0], "max_obs": own_obs[1], "view": predictor.view}
     model_file = save_model(predictor.trajectory, tmp_path / "trajectory.pt")
-    save_trajectory_model(Path(model_file), tmp_path / "trajectory-model")
+    save_trajectory_model(Path(model_file), tmp_path / "trajectory-model", served_by)
     served = _served(tmp_path / "trajectory-model").predict(tracks)
     risk = predictor.predict(tracks)
     pd.testing.assert_frame_equal(
@@ -102,28 +111,10 @@ def test_served_trajectory_pyfunc_equals_risk_predictor_positions(
         risk[["track_id", "frame", "k", "x", "y"]].astype({"track_id": object}),
         check_dtype=False,
     )
-    direct = predict_positions(predictor.trajectory, tracks, min_obs=4, max_obs=12)
-    pd.testing.assert_frame_equal(served.reset_index(drop=True), direct, check_dtype=False)
-
-
-def test_the_trajectory_pyfunc_serves_from_the_risk_predictors_states(
-    tmp_path: Path, tracks: pd.DataFrame, predictor: RiskPredictor
-) -> None:
-    """A predictor with its own min_obs/max_obs: both served models predict from the same rows."""
-    from prlp.registry.models import save_trajectory_model
-    from prlp.trajectory import save_model
-
-    own = RiskPredictor(predictor.trajectory, predictor.phi_all, min_obs=6, max_obs=8)
-    model_file = save_model(own.trajectory, tmp_path / "trajectory.pt")
-    served_by = {"min_obs": own.min_obs, "max_obs": own.max_obs, "view": own.view}
-    save_trajectory_model(Path(model_file), tmp_path / "trajectory-model", served_by)
-    served = _served(tmp_path / "trajectory-model").predict(tracks)
-    risk = own.predict(tracks)
-    pd.testing.assert_frame_equal(
-        served.reset_index(drop=True),
-        risk[["track_id", "frame", "k", "x", "y"]].astype({"track_id": object}),
-        check_dtype=False,
+    direct = predict_positions(
+        predictor.trajectory, tracks, min_obs=predictor.min_obs, max_obs=predictor.max_obs
     )
+    pd.testing.assert_frame_equal(served.reset_index(drop=True), direct, check_dtype=False)
 
 
 def test_evaluation_predicts_what_the_predictor_predicts(tracks: pd.DataFrame) -> None:

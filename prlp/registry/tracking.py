@@ -107,6 +107,18 @@ def git_state(repo: Path) -> tuple[str | None, bool | None]:
     return commit or None, bool(status.strip())
 
 
+def _lock_stages(lock: Path) -> dict[str, Any]:
+    """The ``stages`` mapping of an existing ``dvc.lock`` (InputError naming the file)."""
+    try:
+        raw = yaml.safe_load(lock.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise InputError(located(lock, f"not valid YAML ({exc})")) from exc
+    stages = raw.get("stages") if isinstance(raw, dict) else None
+    if not isinstance(stages, dict):
+        raise InputError(located(lock, "no 'stages' mapping: not a dvc.lock file"))
+    return stages
+
+
 def dvc_lock_hashes(lock: Path) -> dict[str, str]:
     """Hashes of every stage's dependencies and outputs recorded in ``dvc.lock``.
 
@@ -121,13 +133,7 @@ def dvc_lock_hashes(lock: Path) -> dict[str, str]:
     """
     if not lock.exists():
         return {}
-    try:
-        raw = yaml.safe_load(lock.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise InputError(located(lock, f"not valid YAML ({exc})")) from exc
-    stages = raw.get("stages") if isinstance(raw, dict) else None
-    if not isinstance(stages, dict):
-        raise InputError(located(lock, "no 'stages' mapping: not a dvc.lock file"))
+    stages = _lock_stages(lock)
     out: dict[str, str] = {}
     for stage, body in stages.items():
         if not isinstance(body, dict):
@@ -181,13 +187,7 @@ def recipe_id_from_lock(lock: Path, stage: str = "evaluate") -> str | None:
     """
     if not lock.exists():
         return None
-    try:
-        raw = yaml.safe_load(lock.read_text()) or {}
-    except yaml.YAMLError as exc:
-        raise InputError(located(lock, f"not valid YAML ({exc})")) from exc
-    stages = raw.get("stages") if isinstance(raw, dict) else None
-    if not isinstance(stages, dict):
-        raise InputError(located(lock, "no 'stages' mapping: not a dvc.lock file"))
+    stages = _lock_stages(lock)
     recipe = []
     for name, body in sorted(stages.items()):
         if not isinstance(body, dict) or (name != stage and not name.startswith(f"{stage}@")):
