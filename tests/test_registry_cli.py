@@ -165,6 +165,20 @@ def test_the_champion_is_rechecked_and_an_older_version_needs_a_regate(project, 
         assert done.returncode == EXIT_ERROR and "not a model version number" in done.stderr
 
 
+def test_metrics_of_another_model_are_refused(project, tmp_path):
+    """The predictor predicts 3 frames; metrics of a 5-frame run describe another model."""
+    other = write_metrics_dir(tmp_path / "other", risk_metrics(0.01, 0.05, 0.95))
+    study = json.loads((other / "trajectory.json").read_text())
+    for entry in study.values():
+        entry["t_pred"] = 5
+    (other / "trajectory.json").write_text(json.dumps(study))
+    done = prlp(
+        project, "log", "--metrics-dir", str(other), "--predictor-dir", str(project["predictor"])
+    )
+    assert done.returncode == EXIT_ERROR, done.stdout + done.stderr
+    assert "5-frame horizon" in done.stderr and "metrics of another model" in done.stderr
+
+
 def test_a_version_whose_run_was_deleted_is_refused_before_anything_moves(project):
     mlflow = client(project)
     champion = str(mlflow.get_model_version_by_alias("prlp-risk", "champion").version)

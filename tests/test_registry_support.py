@@ -156,7 +156,7 @@ def write_metrics_dir(path: Path, risk: dict, naming_ok: bool = True) -> Path:
         json.dumps(
             {
                 ds: {
-                    "t_pred": 5,
+                    "t_pred": 3,  # the horizon of make_predictor()
                     "ade": {
                         "lstm": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8],
                         "cv": [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9],

@@ -32,7 +32,8 @@ import pandas as pd
 
 from prlp.config import GateParams, MlflowParams, Params
 from prlp.errors import InputError, PRLPError, located
-from prlp.metrics import RiskMetrics, parse_risk, read_risk
+from prlp.io import read_json
+from prlp.metrics import RiskMetrics, parse_risk, read_risk, read_trajectory
 from prlp.registry.client import check_reachable, make_client, with_retries
 from prlp.registry.gate import GateDecision, GateMetrics, decide
 from prlp.registry.lock import RegistryLock
@@ -288,6 +289,8 @@ def register_and_gate(
         clustering = _clustering_metrics(Path(metrics))
     if not isinstance(parts, ModelParts):
         parts = ModelParts.from_predictor_dir(parts)
+    if not isinstance(metrics, Mapping):
+        _check_same_model(Path(metrics), Path(parts.predictor))
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
@@ -466,6 +469,30 @@ def _clustering_metrics(metrics: Path) -> Mapping[str, Any] | None:
     except (OSError, ValueError) as exc:
         raise InputError(located(path, f"cannot read the clustering metrics ({exc})")) from exc
     return content if isinstance(content, dict) else None
+
+
+def _check_same_model(metrics: Path, predictor: Path) -> None:
+    """Refuse metrics that describe another model than the predictor being registered.
+
+    The horizon is the one number both record (``trajectory.json[ds].t_pred`` beside the
+    metrics, ``predictor.json`` ``t_pred``): metrics of a run with another horizon are another
+    model's, whatever their values.
+    """
+    folder = metrics if metrics.is_dir() else metrics.parent
+    study = folder / "trajectory.json"
+    config = predictor / "predictor.json"
+    if not study.exists() or not config.exists():
+        return
+    t_pred = read_json(config).get("t_pred")
+    for ds, entry in read_trajectory(study, lenient=True).items():
+        if entry.t_pred != t_pred:
+            raise InputError(
+                located(
+                    study,
+                    f"{ds}: the metrics are for a {entry.t_pred}-frame horizon but {config} "
+                    f"predicts {t_pred} frames: metrics of another model",
+                )
+            )
 
 
 def _now() -> str:
