@@ -277,7 +277,7 @@ def test_dataset_metrics_flattening(tmp_path):
     m = read_metrics(write_metrics_dir(tmp_path / "m", risk_metrics(0.02, 0.1, 0.9)))
     flat = dataset_metrics(m, "kitti")
     assert flat["trajectory.ade.lstm"][0] == (0.1, 1) and len(flat["trajectory.ade.lstm"]) == 8
-    assert flat["trajectory.ade.lstm.at_t_pred"] == [(0.5, 0)]
+    assert flat["trajectory.ade.lstm.at_t_pred"] == [(0.3, 0)]  # ADE at t_pred, 3 frames
     assert flat["risk.error.dangerous"] == [(0.02, 0)]
     assert flat["risk.confusion.alert.alert"] == [(30.0, 0)]
     assert flat["classifier.all.gaussian.obs_per_s"] == [(3e4, 0)]
