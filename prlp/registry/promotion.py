@@ -146,7 +146,8 @@ def gate_version(
         if critical_hook is not None:
             critical_hook()
         champ = version_by_alias(client, RISK, CHAMPION)
-        early = _recheck_or_rollback(candidate, champ, gate, required, regate_reason)
+        cand_metrics = stored_metrics(candidate)
+        early = _recheck_or_rollback(candidate, cand_metrics, champ, gate, required, regate_reason)
         if early is not None and "prlp.gate.decision" in (candidate.tags or {}):
             for key, value in early.tags().items():  # the original decision tags stay
                 retry(
@@ -162,7 +163,6 @@ def gate_version(
                 lambda n=name, v=ver: client.set_registered_model_alias(n, CHALLENGER, v),
                 "set challenger",
             )
-        cand_metrics = stored_metrics(candidate)
         champ_metrics = None
         if champ is not None:
             override = (champion_metrics or {}).get(champ.version)
@@ -379,6 +379,7 @@ def _require_active_run(
 
 def _recheck_or_rollback(
     candidate: ModelVersion,
+    stored: GateMetrics | None,
     champ: ModelVersion | None,
     gate: GateParams,
     required: Collection[str],
@@ -394,7 +395,7 @@ def _recheck_or_rollback(
     """
     if champ is None:
         return None
-    numbers = stored_metrics(candidate) or GateMetrics(datasets={})
+    numbers = stored or GateMetrics(datasets={})
     version, champion = str(candidate.version), str(champ.version)
     if version == champion:
         recheck = decide(numbers, None, gate, required=required, version=version)

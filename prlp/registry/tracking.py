@@ -108,7 +108,9 @@ def git_state(repo: Path) -> tuple[str | None, bool | None]:
 
 
 def _lock_stages(lock: Path) -> dict[str, Any]:
-    """The ``stages`` mapping of an existing ``dvc.lock`` (InputError naming the file)."""
+    """The ``stages`` mapping of ``dvc.lock`` (empty when absent; InputError naming the file)."""
+    if not lock.exists():
+        return {}
     try:
         raw = yaml.safe_load(lock.read_text()) or {}
     except yaml.YAMLError as exc:
@@ -131,9 +133,10 @@ def dvc_lock_hashes(lock: Path) -> dict[str, str]:
     Raises:
         InputError: The file exists but is not a dvc.lock (invalid YAML, no ``stages``).
     """
-    if not lock.exists():
-        return {}
-    stages = _lock_stages(lock)
+    return _stage_hashes(_lock_stages(lock))
+
+
+def _stage_hashes(stages: Mapping[str, Any]) -> dict[str, str]:
     out: dict[str, str] = {}
     for stage, body in stages.items():
         if not isinstance(body, dict):
@@ -185,9 +188,10 @@ def recipe_id_from_lock(lock: Path, stage: str = "evaluate") -> str | None:
     Returns:
         16 hex digits; None without a lock file or an evaluation stage in it.
     """
-    if not lock.exists():
-        return None
-    stages = _lock_stages(lock)
+    return _recipe_id(_lock_stages(lock), stage)
+
+
+def _recipe_id(stages: Mapping[str, Any], stage: str = "evaluate") -> str | None:
     recipe = []
     for name, body in sorted(stages.items()):
         if not isinstance(body, dict) or (name != stage and not name.startswith(f"{stage}@")):
@@ -215,7 +219,8 @@ def collect_lineage(
     """Lineage of a retrain from the repository at ``repo`` (git and ``dvc.lock``)."""
     commit, dirty = git_state(repo)
     lock = dvc_lock if dvc_lock is not None else repo / "dvc.lock"
-    hashes = dvc_lock_hashes(lock)
+    stages = _lock_stages(lock)  # read once: the hashes and the recipe come from it
+    hashes = _stage_hashes(stages)
     return Lineage(
         git_commit=commit,
         git_dirty=dirty,
@@ -223,7 +228,7 @@ def collect_lineage(
         bag_ids=tuple(sorted(set(bag_ids))),
         datasets=tuple(datasets),
         audit_id=audit_id_from_lock(hashes),
-        recipe_id=recipe_id_from_lock(lock),
+        recipe_id=_recipe_id(stages),
     )
 
 
