@@ -225,14 +225,22 @@ stages:
         - prlp/commands
         - prlp/config.py
         - prlp/errors.py
+        - prlp/features
+        - prlp/history.py
         - prlp/io.py
         - prlp/parallel.py
+        - prlp/predictor.py
         - prlp/protocol.py
         - prlp/risk
         - prlp/schema.py
+        - prlp/trajectory
       params:
         - seed
         - risk
+        - features
+        - trajectory.t_pred
+        - trajectory.min_obs
+        - trajectory.max_obs
       outs:
         - models/${item}/classifier
         - data/metrics/${item}/classifier.json

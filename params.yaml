@@ -92,6 +92,12 @@ risk:
     max_train_states: 20000   # subsample of states used to fit an SVM
     speed_rows: 100000        # rows used to measure prediction speed (observations/s)
     accuracy_tolerance: 0.005 # best kernel = fastest within this CV-accuracy gap of the most accurate
+  operating_point:            # how readily Φ_all says Dangerous/Alert (prlp.risk.operating_point): offsets of
+                              #   its one-vs-one vote, chosen on constant-velocity predictions of the training tracks only
+    enabled: true             # false = the plain vote (the paper's)
+    max_dangerous_miss: 0.04  # target Dangerous miss rate on those predictions (below the gate's 0.05: unseen scenes drift)
+    max_alert_miss: 0.12      # target Alert miss rate (below the gate's 0.15)
+    max_accuracy_cost: 0.03   # accuracy the offsets may cost against the plain vote on those predictions (share)
 
 gate:                         # challenger -> champion rule (prlp/registry/gate.py); per dataset
   max_dangerous_error: 0.05   # promote only if the Dangerous miss rate is strictly below this (share)

@@ -230,11 +230,21 @@ class NamingParams(Section):
         return self
 
 
+class OperatingPointParams(Section):
+    """Warning operating point of Φ_all (documented in ``prlp.risk.operating_point``)."""
+
+    enabled: bool = True
+    max_dangerous_miss: float = Field(0.04, gt=0, le=1)
+    max_alert_miss: float = Field(0.12, gt=0, le=1)
+    max_accuracy_cost: float = Field(0.03, ge=0, le=1)
+
+
 class RiskParams(Section):
     """Risk identification: clustering, classifiers, end-to-end evaluation."""
 
     clustering: ClusteringParams = ClusteringParams()
     classifier: ClassifierParams = ClassifierParams()
+    operating_point: OperatingPointParams = OperatingPointParams()
     naming: NamingParams = NamingParams()
     folds: int = Field(5, ge=2)
     repeats: int = Field(3, ge=1)

@@ -225,6 +225,14 @@ def train(
                 progress=lambda k, key=key: _say(f"{dataset} Φ_{key}: {k} kernel"),
                 groups=groups, repeats=rp.repeats, mirror=mirror,
             )  # fmt: skip
+        if key == "all" and rp.operating_point.enabled:
+            from prlp.risk.operating_point import calibrate
+
+            with _one_blas_thread():
+                point = calibrate(clf, data, y_str, cfg)
+            clf.set_operating_point(point)
+            study["operating_point"] = point.to_dict()
+            _say(f"{dataset} Φ_all operating point: {point.describe()}")
         clf.save(output, f"phi_{key}")
         study[key] = {
             k: {"accuracy": r.accuracy, "folds": r.folds, "n_support": r.n_support}

@@ -32,6 +32,7 @@ from prlp import LEVELS
 from prlp.errors import InputError, located
 from prlp.io import atomic_path, read_json, write_json
 from prlp.risk.fast_svm import RBFSVM, PolynomialSVM, closed_form, ovo, pairwise_coupling, vote
+from prlp.risk.operating_point import OperatingPoint, pair_offsets
 from prlp.risk.symmetry import embed_states
 
 KERNELS: dict[str, dict[str, object]] = {
@@ -137,6 +138,8 @@ class LevelClassifier:
         prob_b: Platt offsets per pair.
         mirror: The pipeline was fitted on mirror-canonical states (:mod:`prlp.risk.symmetry`);
             inputs are raw states either way and embedded here.
+        operating_point: Offsets of the one-vs-one decision values towards the risky levels
+            (:mod:`prlp.risk.operating_point`); None = the plain vote (the paper's).
 
     Attributes:
         evaluator_: The numpy evaluator of every prediction (:func:`prlp.risk.fast_svm.closed_form`;
@@ -153,6 +156,7 @@ class LevelClassifier:
         prob_a: Sequence[float] | np.ndarray | None = None,
         prob_b: Sequence[float] | np.ndarray | None = None,
         mirror: bool = False,
+        operating_point: OperatingPoint | None = None,
     ) -> None:
         self.pipeline = pipeline
         self.kernel = kernel
@@ -168,17 +172,41 @@ class LevelClassifier:
             evaluator if isinstance(evaluator, PolynomialSVM) else None
         )
         self._column = np.array([LEVELS.index(c) for c in self.classes_], dtype=np.int64)
+        self.operating_point: OperatingPoint | None = None
+        self._offsets: np.ndarray | None = None
+        self.set_operating_point(operating_point)
+
+    def set_operating_point(self, operating_point: OperatingPoint | None) -> LevelClassifier:
+        """Use ``operating_point``'s offsets in every later decision (None = the plain vote)."""
+        self.operating_point = operating_point
+        self._offsets = None
+        if operating_point is not None and len(self.classes_) > 1:
+            offsets = pair_offsets(
+                self.classes_, operating_point.dangerous_bias, operating_point.risky_bias
+            )
+            self._offsets = offsets if offsets.any() else None
+        return self
 
     def embed(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
         """The model's input embedding of raw states (columns :attr:`features`)."""
         return embed_states(X, self.features, self.mirror)
 
-    def decision_function(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
-        """One-vs-one decision values of raw states (numpy evaluator where the kernel has one)."""
+    def decision_function(self, X: np.ndarray, biased: bool = True) -> np.ndarray:  # noqa: N803
+        """One-vs-one decision values of raw states (numpy evaluator where the kernel has one).
+
+        Args:
+            X: Raw states (columns :attr:`features`).
+            biased: Add the operating point's offsets (what every prediction uses); False gives
+                the SVM's own values (what the operating point is chosen on).
+        """
         x = self.embed(X)
         if self.evaluator_ is not None:
-            return self.evaluator_.decision_function(x)
-        return ovo(self.pipeline.decision_function(x), len(self.classes_))
+            dec = self.evaluator_.decision_function(x)
+        else:
+            dec = ovo(self.pipeline.decision_function(x), len(self.classes_))
+        if biased and self._offsets is not None:
+            dec = dec + self._offsets
+        return dec
 
     def predict(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
         """Level name of every row (raw states)."""
@@ -228,6 +256,9 @@ class LevelClassifier:
             "prob_a": None if self.prob_a is None else self.prob_a.tolist(),
             "prob_b": None if self.prob_b is None else self.prob_b.tolist(),
             "mirror_symmetric": self.mirror,
+            "operating_point": (
+                None if self.operating_point is None else self.operating_point.to_dict()
+            ),
         }
         write_json(meta, directory / f"{name}.json")
         return directory / f"{name}.skops"
@@ -257,6 +288,7 @@ class LevelClassifier:
             meta["prob_a"],
             meta["prob_b"],
             bool(meta.get("mirror_symmetric", False)),  # classifiers saved before the flag: raw
+            OperatingPoint.from_dict(meta.get("operating_point")),  # older files: plain vote
         )
 
 

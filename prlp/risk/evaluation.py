@@ -10,7 +10,9 @@ training folds only:
    aligned by Hungarian matching to its reference definition, so level names mean the same in
    every fold); the test states are labelled *out of sample* (the level of the nearest training
    state, :class:`prlp.risk.level_model.LevelModel`), never clustered with the training states;
-2. Φ_all is fitted on the training states and their levels; Φ_ttc on TTC alone against its own
+2. Φ_all is fitted on the training states and their levels, and its warning operating point
+   (:mod:`prlp.risk.operating_point`) chosen on constant-velocity predictions of the training
+   tracks (``risk.operating_point``); Φ_ttc on TTC alone against its own
    TTC-only clustering (also refitted per fold), and it is scored against those TTC-only labels;
 3. the trajectory model (LSTM via :func:`prlp.trajectory.fit_lstm`, or constant velocity) is
    fitted in each view.
@@ -49,6 +51,7 @@ from prlp.config import Params
 from prlp.errors import InputError, located
 from prlp.parallel import map_folds
 from prlp.risk.naming import STATE_COLUMNS
+from prlp.risk.operating_point import OperatingPoint, calibrate, summarise_points
 from prlp.risk.pairs import ViewPairs, collect_pairs, pooled_metrics
 from prlp.risk.training import fit_classifier
 
@@ -140,11 +143,13 @@ def evaluate_risk(
 
     pairs = {view: ViewPairs() for view in views}
     fold_missing: list[list[str]] = []
+    points: list[OperatingPoint | None] = []
     far = (0, 0)
     fps = None
     for result in map_folds(_evaluate_fold, tasks, jobs, done):
         fold_missing.append(result.missing)  # combined in fold order: same metrics for any jobs
         far = (far[0] + result.far[0], far[1] + result.far[1])
+        points.append(result.operating_point)
         fps = result.fps if result.fps is not None else fps
         for view, fold_pairs in result.pairs.items():
             pairs[view].merge(fold_pairs)
@@ -153,6 +158,7 @@ def evaluate_risk(
     for i, view in enumerate(views):
         block = pooled_metrics(pairs[view], rp.bootstrap, seed, fps or 1.0)
         block.update({"trajectory": trajectory, "kernel": kernel, "kernel_ttc": kernel_ttc})
+        block["operating_point"] = summarise_points(points)
         block["protocol"] = {
             "group_by": rp.group_by,
             "folds": rp.folds,
@@ -196,6 +202,7 @@ class _FoldResult:
     fps: float | None
     pairs: dict[str, ViewPairs]
     far: tuple[int, int] = (0, 0)  # test states beyond FAR_SD of every training state, of all
+    operating_point: OperatingPoint | None = None  # Φ_all's, chosen on the training tracks
 
 
 def _evaluate_fold(
@@ -232,18 +239,21 @@ def _evaluate_fold(
         states[train_rows], train_levels, setting.kernel, rp.classifier, seed, STATE_COLUMNS,
         mirror=mirror,
     )  # fmt: skip
+    train = data.iloc[train_rows]
+    if rp.operating_point.enabled:  # chosen on the training tracks only
+        phi.set_operating_point(calibrate(phi, train, train_levels, params))
     phi_ttc = None
     if setting.kernel_ttc is not None and len(np.unique(truth_ttc[train_rows])) > 1:
         phi_ttc = fit_classifier(
             states[train_rows][:, 4:5], truth_ttc[train_rows].astype(str), setting.kernel_ttc,
             rp.classifier, seed, ("ttc",),
         )  # fmt: skip
-    train = data.iloc[train_rows]
     test = data.iloc[test_rows].copy()
     test["_level"] = truth[test_rows].astype(str)
     test["_level_ttc"] = truth_ttc[test_rows].astype(str)
     distance = levels.nearest_distance(states[test_rows])
     out = _FoldResult(levels.missing, None, {}, (int(np.sum(distance > FAR_SD)), len(test_rows)))
+    out.operating_point = phi.operating_point
     for view in setting.views:
         if setting.trajectory == "lstm":
             from prlp.trajectory import fit_lstm

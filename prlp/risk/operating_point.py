@@ -1,0 +1,230 @@
+"""The warning operating point of Φ_all: how readily it says Dangerous or Alert.
+
+The paper classifies by the SVM's one-vs-one vote, which weighs a missed Dangerous state like any
+other error. A warning system does not: the gate asks for few missed Dangerous and Alert
+states, and a false warning costs less. Two offsets added to the one-vs-one decision values move
+the vote towards the risky levels:
+
+* ``dangerous_bias``: added in favour of Dangerous on every pair that contains it (against Alert
+  too);
+* ``risky_bias``: added in favour of the risky level (Dangerous or Alert) on every pair of a risky
+  and a safe level.
+
+**Choice** (:func:`choose_operating_point`), made on training data only: the future states that
+constant velocity predicts from the causal (runtime) histories of the *training* tracks, with the
+true levels of the states they predict. Constant velocity needs no fitting, so these predictions
+are out of sample and carry the error a served trajectory has. Every offset pair of
+:data:`BIASES` × :data:`BIASES` is scored; among those that cost at most ``max_accuracy_cost`` of
+accuracy against the plain vote, the most accurate one that meets both miss-rate targets wins; if
+none meets them, the one closest to them (smallest ``max(miss / target)``). Ties go to the
+smaller offsets. The result records whether the targets were met on the training data; whether
+they hold on unseen scenes is what the end-to-end evaluation measures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from prlp.risk.fast_svm import _pairs, vote
+
+DANGEROUS, ALERT = "Dangerous", "Alert"
+RISKY_LEVELS = (DANGEROUS, ALERT)
+BIASES: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+"""Offsets tried for each of the two biases (decision-value units of the standardised SVM)."""
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Offsets of the one-vs-one decision values and what they gave on the calibration states.
+
+    Attributes:
+        dangerous_bias: Offset in favour of Dangerous on every pair containing it.
+        risky_bias: Offset in favour of a risky level on every risky-vs-safe pair.
+        met: Both miss-rate targets were met on the calibration states.
+        calibration: Accuracy and Dangerous/Alert miss rates on the calibration states, with
+            the plain vote's beside them, the targets and the number of states.
+    """
+
+    dangerous_bias: float = 0.0
+    risky_bias: float = 0.0
+    met: bool | None = None
+    calibration: dict[str, Any] = field(default_factory=dict)
+
+    def describe(self) -> str:
+        """One line: the offsets and the calibration miss rates against the plain vote's."""
+        c = self.calibration
+        if "miss" not in c:
+            return "plain vote (nothing to calibrate on)"
+        miss, plain = c["miss"], c["miss_plain_vote"]
+        verdict = "targets met" if self.met else "targets NOT met within the accuracy budget"
+        return (
+            f"Dangerous bias {self.dangerous_bias:g}, risky bias {self.risky_bias:g}: "
+            f"miss Dangerous {miss[DANGEROUS]:.3f} (plain vote {plain[DANGEROUS]:.3f}), "
+            f"Alert {miss[ALERT]:.3f} ({plain[ALERT]:.3f}), accuracy {c['accuracy']:.3f} "
+            f"({c['accuracy_plain_vote']:.3f}) on {c['n']:,} training predictions; {verdict}"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON form (saved beside the classifier and in the metrics)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, content: dict[str, Any] | None) -> OperatingPoint | None:
+        """Inverse of :meth:`to_dict` (None stays None: the plain vote)."""
+        if content is None:
+            return None
+        return cls(
+            float(content.get("dangerous_bias", 0.0)),
+            float(content.get("risky_bias", 0.0)),
+            content.get("met"),
+            dict(content.get("calibration") or {}),
+        )
+
+
+def pair_offsets(classes: np.ndarray, dangerous_bias: float, risky_bias: float) -> np.ndarray:
+    """Offset of every one-vs-one pair ``(i, j)`` (positive favours class ``i``) of ``classes``."""
+    names = [str(c) for c in classes]
+    out = np.zeros(len(_pairs(len(names))))
+    for p, (i, j) in enumerate(_pairs(len(names))):
+        a, b = names[i], names[j]
+        out[p] += dangerous_bias * ((a == DANGEROUS) - (b == DANGEROUS))
+        out[p] += risky_bias * ((a in RISKY_LEVELS) - (b in RISKY_LEVELS))
+    return out
+
+
+def _rates(true: np.ndarray, pred: np.ndarray) -> tuple[float, dict[str, float]]:
+    miss = {}
+    for level in RISKY_LEVELS:
+        mask = true == level
+        miss[level] = float(np.mean(pred[mask] != level)) if mask.any() else 0.0
+    return float(np.mean(true == pred)), miss
+
+
+def choose_operating_point(
+    decision: np.ndarray,
+    true: np.ndarray,
+    classes: np.ndarray,
+    max_dangerous_miss: float,
+    max_alert_miss: float,
+    max_accuracy_cost: float,
+) -> OperatingPoint:
+    """The offsets of the module docstring's rule on calibration decision values.
+
+    Args:
+        decision: One-vs-one decision values of the calibration states (m, n_pairs), unbiased.
+        true: Their true level names (m,).
+        classes: The classifier's class names (the pair order of ``decision``).
+        max_dangerous_miss: Target Dangerous miss rate.
+        max_alert_miss: Target Alert miss rate.
+        max_accuracy_cost: Largest accuracy loss against the plain vote allowed.
+
+    Returns:
+        The chosen :class:`OperatingPoint` (the plain vote when there is nothing to calibrate).
+    """
+    true = np.asarray(true).astype(str)
+    classes = np.asarray(classes).astype(str)
+    if len(true) == 0 or len(classes) < 2:
+        return OperatingPoint(calibration={"n": len(true)})
+    targets = {DANGEROUS: max_dangerous_miss, ALERT: max_alert_miss}
+    scored = []
+    for bd in BIASES:
+        for br in BIASES:
+            pred = classes[vote(decision + pair_offsets(classes, bd, br), len(classes))]
+            accuracy, miss = _rates(true, pred)
+            worst = max(miss[level] / targets[level] for level in RISKY_LEVELS)
+            scored.append((bd, br, accuracy, miss, worst))
+    base = scored[0]  # (0, 0): the plain vote
+    allowed = [s for s in scored if s[2] >= base[2] - max_accuracy_cost - 1e-12]
+    feasible = [s for s in allowed if s[4] <= 1.0]
+    if feasible:
+        best = min(feasible, key=lambda s: (-s[2], s[0] + s[1]))
+    else:
+        best = min(allowed, key=lambda s: (s[4], -s[2], s[0] + s[1]))
+    calibration = {
+        "states": "constant-velocity predictions from the runtime histories of the training tracks",
+        "n": len(true),
+        "accuracy": best[2],
+        "miss": best[3],
+        "accuracy_plain_vote": base[2],
+        "miss_plain_vote": base[3],
+        "targets": {
+            "max_dangerous_miss": max_dangerous_miss,
+            "max_alert_miss": max_alert_miss,
+            "max_accuracy_cost": max_accuracy_cost,
+        },
+    }
+    return OperatingPoint(best[0], best[1], bool(best[4] <= 1.0), calibration)
+
+
+def calibration_states(
+    table: pd.DataFrame, levels: np.ndarray, phi: Any, params: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-velocity predicted states of ``table``'s tracks (runtime view) and their levels.
+
+    Args:
+        table: Features table (whole-track and causal columns) of the training tracks.
+        levels: True level name of every row of ``table``.
+        phi: The classifier being calibrated (the composed predictor needs one).
+        params: All parameters (``trajectory.t_pred/min_obs/max_obs``, ``features``).
+
+    Returns:
+        Predicted ``x, y, vx, vy, ttc`` of every (origin, horizon) pair with a true future state
+        (m, 5) and the true level of that future state (m,).
+    """
+    from prlp.history import infer_fps
+    from prlp.predictor import RiskPredictor
+    from prlp.trajectory import ConstantVelocityPredictor
+
+    tp = params.trajectory
+    data = table.reset_index(drop=True).copy()
+    data["_calibration_level"] = np.asarray(levels).astype(str)
+    model = ConstantVelocityPredictor(t_pred=tp.t_pred, fps=infer_fps(data))
+    sp = RiskPredictor(
+        model, phi, None, min_obs=tp.min_obs, max_obs=tp.max_obs,
+        ttc_cap_s=params.features.ttc_cap_s, view="runtime", features=params.features,
+    ).predict_states(data)  # fmt: skip
+    valid = sp.target >= 0
+    row_levels = sp.table["_calibration_level"].to_numpy().astype(str)
+    return sp.states[valid].reshape(-1, 5), row_levels[sp.target[valid]]
+
+
+def calibrate(phi: Any, table: pd.DataFrame, levels: np.ndarray, params: Any) -> OperatingPoint:
+    """Choose Φ_all's operating point on ``table``'s tracks (``risk.operating_point``)."""
+    op = params.risk.operating_point
+    states, true = calibration_states(table, levels, phi, params)
+    decision = phi.decision_function(states, biased=False) if len(states) else np.zeros((0, 1))
+    return choose_operating_point(
+        decision, true, phi.classes_, op.max_dangerous_miss, op.max_alert_miss,
+        op.max_accuracy_cost,
+    )  # fmt: skip
+
+
+def summarise_points(points: list[OperatingPoint | None]) -> dict[str, Any]:
+    """The operating points of the folds of an evaluation, for ``risk.json``.
+
+    Returns:
+        ``{"enabled": False}`` when no fold had one, else the offsets of every fold, how many
+        folds met the targets on their training tracks, and the mean calibration miss rates.
+    """
+    chosen = [p for p in points if p is not None]
+    if not chosen:
+        return {"enabled": False, "meaning": "the plain one-vs-one vote (the paper's)"}
+    miss = {
+        level: float(np.mean([p.calibration.get("miss", {}).get(level, np.nan) for p in chosen]))
+        for level in RISKY_LEVELS
+    }
+    return {
+        "enabled": True,
+        "meaning": "offsets of Φ_all's vote towards Dangerous/Alert, chosen per fold on "
+        "constant-velocity predictions of its training tracks (prlp.risk.operating_point)",
+        "dangerous_bias": [p.dangerous_bias for p in chosen],
+        "risky_bias": [p.risky_bias for p in chosen],
+        "folds_meeting_targets": sum(bool(p.met) for p in chosen),
+        "folds": len(chosen),
+        "training_miss_mean": miss,
+        "targets": chosen[0].calibration.get("targets"),
+    }
