@@ -95,6 +95,11 @@ def test_ego_columns_hold_the_newest_past_sample_and_a_missing_yaw_rate_stays_nu
     t = np.arange(0, 3, 0.1)
     no_yaw = track("b", t, 10 - t, 0 * t, yaw_rate=None)
     assert compute_features(no_yaw, NO_RULE)["ego_yaw_rate"].isna().all()
+    # the summary counts the rows a model reading ego motion would take as 0
+    with_yaw = track("a", t, 10 - t, 0 * t)
+    _out, summary = build_features(pd.concat([with_yaw, no_yaw], ignore_index=True), NO_RULE)
+    assert 0 < summary.rows_without_ego < summary.rows
+    assert summary.rows_without_ego == int((_out["track_id"] == "b").sum())
 
 
 def test_tracks_split_at_gaps_and_short_segments_are_dropped() -> None:

@@ -281,6 +281,9 @@ def test_dataset_metrics_flattening(tmp_path):
     assert flat["risk.error.dangerous"] == [(0.02, 0)]
     assert flat["risk.confusion.alert.alert"] == [(30.0, 0)]
     assert flat["classifier.all.gaussian.obs_per_s"] == [(3e4, 0)]
+    assert flat["classifier.operating_point.dangerous_bias"] == [(2.0, 0)]
+    assert flat["classifier.operating_point.training_miss.dangerous"] == [(0.03, 0)]
+    assert not any(key.startswith("classifier.operating_point.calibration") for key in flat)
     assert flat["clustering.silhouette.kpca_kmc"] == [(0.41, 0)]
     assert flat["clustering.bic"] == [(11.0, 2), (9.5, 3)]
     head = headline_metrics(m, "kitti")

@@ -195,6 +195,12 @@ def write_metrics_dir(path: Path, risk: dict, naming_ok: bool = True) -> Path:
                         "gaussian": {"accuracy": 0.9, "obs_per_s": 3e4},
                     },
                     "ttc": {"linear": {"accuracy": 0.7, "obs_per_s": 2e5}},
+                    "operating_point": {
+                        "dangerous_bias": 2.0,
+                        "risky_bias": 0.5,
+                        "met": True,
+                        "calibration": {"miss": {"Dangerous": 0.03, "Alert": 0.1}, "n": 10},
+                    },
                 }
                 for ds in risk
             }

@@ -51,6 +51,7 @@ class NightSummary:
         lead_time: Warning lead time of the model (frames and s before a Dangerous onset).
         dangerous_by_horizon: The model's Dangerous miss rate per horizon, after that of the
             current observed state classified with no prediction (``("now", rate)`` first).
+        operating_point: The evaluation's ``operating_point`` block (how readily Φ_all warns).
         levels: Level name → centroid (``x, y, vx, vy, ttc``).
         naming_ok: Whether every level satisfied its semantic guard.
         version: The new ``prlp-risk`` version.
@@ -81,6 +82,7 @@ class NightSummary:
     risk: dict[str, dict[str, float]] = field(default_factory=dict)
     lead_time: dict[str, float] = field(default_factory=dict)
     dangerous_by_horizon: list[tuple[str, float]] = field(default_factory=list)
+    operating_point: dict[str, Any] = field(default_factory=dict)
     levels: dict[str, dict[str, float]] = field(default_factory=dict)
     naming_ok: bool | None = None
     version: str | None = None
@@ -194,6 +196,7 @@ def collect_night(night: NightSummary, root: Path, dataset: str, result: Any) ->
             night.risk[str(name)] = _risk_numbers(entry)
         lead = (raw.get("lead_time") or {}).get("model") or {}
         night.lead_time = {k: _num(v) for k, v in lead.items() if not isinstance(v, dict)}
+        night.operating_point = dict(raw.get("operating_point") or {})
         now = ((raw.get("now") or {}).get("error") or {}).get("Dangerous")
         per_k = (raw.get("error_per_horizon") or {}).get("model") or {}
         night.dangerous_by_horizon = [("now", _num(now))] + [
@@ -301,6 +304,17 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
                 "Dangerous miss by horizon",
                 " · ".join(f"{k} {_f(v)}" for k, v in n.dangerous_by_horizon)
                 + " (now = the observed state classified, no prediction)",
+            )
+        )
+    point = n.operating_point
+    if point.get("enabled"):
+        rows.append(
+            (
+                "warning operating point",
+                "every predictor's levels come from one SVM whose vote leans towards "
+                f"Dangerous/Alert, chosen per fold on constant-velocity predictions of the "
+                f"training tracks (targets met there in {point.get('folds_meeting_targets')} of "
+                f"{point.get('folds')} folds); risk.operating_point",
             )
         )
     if n.lead_time:

@@ -87,6 +87,12 @@ def features(
         f"(from {s.input_tracks} tracks / {s.segments} segments: {s.short_segments} too short, "
         f"{s.no_interaction} without interaction)"
     )
+    if s.rows_without_ego:
+        typer.echo(
+            f"warning: {src}: {s.rows_without_ego} of {s.rows} rows have no ego speed or yaw "
+            "rate; models that read ego motion take them as 0 there",
+            err=True,
+        )
 
 
 def stats(

@@ -43,7 +43,11 @@ EGO_INPUTS = ("ego_speed", "ego_yaw_rate")
 
 @dataclass
 class FeatureSummary:
-    """What the feature stage kept and dropped (counts of tracks and rows)."""
+    """What the feature stage kept and dropped (counts of tracks and rows).
+
+    ``rows_without_ego`` counts kept rows whose ego speed or yaw rate is unknown: models that read
+    ego motion (the ego frame, ``trajectory.extra_inputs``) take it as 0 there.
+    """
 
     input_tracks: int = 0
     input_rows: int = 0
@@ -52,6 +56,7 @@ class FeatureSummary:
     no_interaction: int = 0
     tracks: int = 0
     rows: int = 0
+    rows_without_ego: int = 0
 
     def to_dict(self) -> dict[str, int]:
         """The counts as a plain dict (for JSON and logs)."""
@@ -211,6 +216,7 @@ def build_features(
     features = validate(features, "features", source)
     summary.tracks = int(features["track_id"].nunique())
     summary.rows = len(features)
+    summary.rows_without_ego = int(features[list(EGO_INPUTS)].isna().any(axis=1).sum())
     return features, summary
 
 

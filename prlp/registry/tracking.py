@@ -303,7 +303,14 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
                 put(f"clustering.{crit}", value, int(k))
 
     clf = metrics.get("classifier", {}).get(dataset, {})
+    point = clf.get("operating_point") or {}  # the served Φ_all's (prlp.risk.operating_point)
+    for name in ("dangerous_bias", "risky_bias"):
+        put(f"classifier.operating_point.{name}", point.get(name))
+    for level, value in ((point.get("calibration") or {}).get("miss") or {}).items():
+        put(f"classifier.operating_point.training_miss.{_key(level)}", value)
     for inputs, kernels in clf.items():
+        if inputs == "operating_point":
+            continue
         for kernel, numbers in (kernels if isinstance(kernels, dict) else {}).items():
             if not isinstance(numbers, dict):  # e.g. {"best": {"all": "gaussian"}}
                 continue

@@ -214,7 +214,27 @@ def _misses_by_horizon(entry: dict[str, Any]) -> str:
             rows.append([name, level, "", *cells])
     return (
         "<h4>Miss rate of the risky levels per horizon (k = 0: the observed state classified "
-        "as it is now)</h4>" + _table(["predictor", "level", "k=0", *[f"k={k}" for k in ks]], rows)
+        "as it is now)</h4>"
+        + _operating_point(entry.get("operating_point") or {})
+        + _table(["predictor", "level", "k=0", *[f"k={k}" for k in ks]], rows)
+    )
+
+
+def _operating_point(point: dict[str, Any]) -> str:
+    """One sentence on how readily Φ_all warns (``risk.json`` ``operating_point``)."""
+    if not point:
+        return ""
+    if not point.get("enabled"):
+        return "<p>Levels by the plain one-vs-one vote of the SVM (the paper's).</p>"
+    targets = point.get("targets") or {}
+    return (
+        "<p>Every predictor's levels come from the same classifier, whose vote is shifted "
+        "towards Dangerous and Alert (the warning operating point), chosen in each fold on "
+        "constant-velocity predictions of the training tracks only, for targets of "
+        f"{_f(targets.get('max_dangerous_miss'))} (Dangerous) and "
+        f"{_f(targets.get('max_alert_miss'))} (Alert) missed; "
+        f"{point.get('folds_meeting_targets')} of {point.get('folds')} folds met them there. "
+        "More warnings, fewer misses: accuracy above pays for it.</p>"
     )
 
 
