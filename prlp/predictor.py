@@ -19,8 +19,10 @@ arrays (what a vehicle runs per frame, see ``benchmarks/bench_online.py``).
 
 Output rows (``prlp.schema.RISK``): ``dataset, scene, track_id, frame, t`` of the *observed*
 state, the horizon ``k`` (the predicted state is ``k`` frames, ``k / fps`` seconds, later), the
-predicted ``x, y, vx, vy, ttc``, ``level`` (the SVM's one-vs-one vote) and ``p_<level>`` for the
-four levels (Platt-coupled SVM probabilities; one-hot when the classifier has none). With Φ_ttc an
+predicted ``x, y, vx, vy, ttc``, ``level`` (the SVM's one-vs-one vote, shifted towards
+Dangerous/Alert by the classifier's warning operating point, :mod:`prlp.risk.operating_point`)
+and ``p_<level>`` for the four levels (Platt-coupled probabilities of the unshifted SVM, so
+``level`` need not be the most probable one; one-hot when the classifier has none). With Φ_ttc an
 extra column ``level_ttc`` is added.
 
 Saved as a directory of safe formats: ``predictor.json`` (config), ``trajectory.pt`` (torch

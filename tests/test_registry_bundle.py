@@ -22,6 +22,7 @@ from prlp.registry.models import (
     BUNDLED_SUBPACKAGES,
     ModelParts,
     code_bundle,
+    save_classifier_model,
     save_risk_model,
     save_trajectory_model,
 )
@@ -93,3 +94,23 @@ def test_trajectory_model_serves_from_the_bundle_alone(lstm, tmp_path):
     got = _serve(model, features, tmp_path)
     assert list(got.columns) == ["track_id", "frame", "k", "x", "y"] and len(got) > 0
     assert np.isfinite(got[["x", "y"]].to_numpy()).all()
+
+
+def test_classifier_model_serves_the_served_decision_from_the_bundle_alone(lstm, tmp_path):
+    from prlp.risk.operating_point import OperatingPoint
+
+    pred, features, _, _ = lstm
+    phi = pred.phi_all
+    states = pred.predict(features)[["x", "y", "vx", "vy", "ttc"]]
+    plain = phi.predict(states.to_numpy())
+    phi.set_operating_point(OperatingPoint(dangerous_bias=3.0, risky_bias=1.0))
+    try:
+        served = phi.predict(states.to_numpy())
+        assert (served != plain).any()  # the offsets change decisions on these states
+        model = tmp_path / "classifier"
+        save_classifier_model(phi, model)
+        got = _serve(model, states, tmp_path)
+    finally:
+        phi.set_operating_point(None)
+    assert list(got["level"]) == list(served)
+    assert {"p_dangerous", "p_alert"} <= set(got.columns)

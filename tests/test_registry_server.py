@@ -259,7 +259,6 @@ def test_register_gate_and_load_champion_in_a_fresh_process(backend, request, pr
     if backend == "sqlite":  # the component models load with their flavors
         import mlflow.artifacts
         import mlflow.pyfunc
-        import mlflow.sklearn
 
         def local(name: str) -> str:  # no global URIs: mlflow.set_tracking_uri sets the env var
             source = version_by_alias(client, name, CHAMPION).source
@@ -268,9 +267,10 @@ def test_register_gate_and_load_champion_in_a_fresh_process(backend, request, pr
 
         traj = mlflow.pyfunc.load_model(local(TRAJECTORY)).predict(features)
         assert list(traj.columns) == ["track_id", "frame", "k", "x", "y"] and len(traj) > 0
-        clf = mlflow.sklearn.load_model(local(CLASSIFIER))
-        states = pred.predict(features)[["x", "y", "vx", "vy", "ttc"]].to_numpy()
-        assert (clf.predict(states) == pred.phi_all.pipeline.predict(states)).all()
+        clf = mlflow.pyfunc.load_model(local(CLASSIFIER))
+        states = pred.predict(features)[["x", "y", "vx", "vy", "ttc"]]
+        served = pred.phi_all.predict(states.to_numpy())  # the served decision, offsets included
+        assert (clf.predict(states)["level"].to_numpy() == served).all()
     from prlp.registry.serving import load_risk_model  # what prlp predict uses, over HTTP too
 
     safe = load_risk_model(f"models:/{RISK}@{CHAMPION}", params.mlflow).predict(features)

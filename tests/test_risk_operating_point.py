@@ -170,3 +170,54 @@ def test_evaluation_reports_the_folds_operating_points() -> None:
     risky = [LEVELS.index(level) for level in ("Dangerous", "Alert")]
     called = np.asarray(on["confusion"])[:, risky].sum()
     assert called >= np.asarray(off["confusion"])[:, risky].sum()
+    # what it costs is reported beside: the plain vote on the same predicted states
+    assert "plain_vote" in on and "plain_vote" not in off
+    assert on["plain_vote"]["accuracy"] == pytest.approx(off["accuracy"])
+    assert on["false_warning"] >= on["plain_vote"]["false_warning"]
+    assert 0 <= on["baselines"]["cv"]["false_warning"] <= 1
+
+
+@pytest.mark.parametrize("bad", [float("nan"), -50.0, "2", [1.0], True])
+def test_a_malformed_saved_operating_point_is_refused(tmp_path: Path, fitted, bad) -> None:
+    import json
+
+    from prlp.errors import InputError
+
+    _features, phi, _levels, _params = fitted
+    phi.save(tmp_path, "phi_all")
+    meta_path = tmp_path / "phi_all.json"
+    meta = json.loads(meta_path.read_text())
+    meta["operating_point"] = {"dangerous_bias": bad, "risky_bias": 0.0}
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match=r"phi_all\.json.*dangerous_bias"):
+        LevelClassifier.load(tmp_path, "phi_all")
+    meta["operating_point"] = "lean towards Dangerous"
+    meta_path.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="must be a mapping"):
+        LevelClassifier.load(tmp_path, "phi_all")
+
+
+def test_probabilities_stay_the_svms_own(fitted) -> None:
+    from prlp.risk.training import fit_classifier
+
+    features, _phi, levels, params = fitted
+    states = features[["x", "y", "vx", "vy", "ttc"]].to_numpy(float)
+    phi = fit_classifier(states, levels, "linear", params.risk.classifier, 0,
+                         ("x", "y", "vx", "vy", "ttc"), platt=True)  # fmt: skip
+    plain_levels, plain_proba = phi.predict_with_proba(states)
+    phi.set_operating_point(OperatingPoint(dangerous_bias=4.0, risky_bias=2.0))
+    levels_shifted, proba = phi.predict_with_proba(states)
+    np.testing.assert_allclose(proba, plain_proba)  # calibrated beliefs are not shifted
+    assert (levels_shifted == phi.predict(states)).all()  # the decision is
+    assert np.sum(levels_shifted == "Dangerous") > np.sum(plain_levels == "Dangerous")
+
+
+def test_summary_of_folds_without_calibration_is_json_safe() -> None:
+    import json
+
+    from prlp.risk.operating_point import summarise_points
+
+    empty = OperatingPoint(calibration={"n": 0})
+    summary = summarise_points([empty, empty])
+    assert summary["training_miss_mean"] == {"Dangerous": None, "Alert": None}
+    json.dumps(summary, allow_nan=False)

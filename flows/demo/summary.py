@@ -52,6 +52,7 @@ class NightSummary:
         dangerous_by_horizon: The model's Dangerous miss rate per horizon, after that of the
             current observed state classified with no prediction (``("now", rate)`` first).
         operating_point: The evaluation's ``operating_point`` block (how readily Φ_all warns).
+        plain_vote: The model's numbers by the plain vote (``risk.json`` ``plain_vote``).
         levels: Level name → centroid (``x, y, vx, vy, ttc``).
         naming_ok: Whether every level satisfied its semantic guard.
         version: The new ``prlp-risk`` version.
@@ -83,6 +84,7 @@ class NightSummary:
     lead_time: dict[str, float] = field(default_factory=dict)
     dangerous_by_horizon: list[tuple[str, float]] = field(default_factory=list)
     operating_point: dict[str, Any] = field(default_factory=dict)
+    plain_vote: dict[str, Any] = field(default_factory=dict)
     levels: dict[str, dict[str, float]] = field(default_factory=dict)
     naming_ok: bool | None = None
     version: str | None = None
@@ -162,6 +164,7 @@ def _risk_numbers(entry: Any) -> dict[str, float]:
         "change_accuracy": _num(entry.get("change_accuracy")),
         "dangerous_error": _num(error.get("Dangerous")),
         "alert_error": _num(error.get("Alert")),
+        "false_warning": _num(entry.get("false_warning")),
     }
 
 
@@ -197,6 +200,7 @@ def collect_night(night: NightSummary, root: Path, dataset: str, result: Any) ->
         lead = (raw.get("lead_time") or {}).get("model") or {}
         night.lead_time = {k: _num(v) for k, v in lead.items() if not isinstance(v, dict)}
         night.operating_point = dict(raw.get("operating_point") or {})
+        night.plain_vote = dict(raw.get("plain_vote") or {})
         now = ((raw.get("now") or {}).get("error") or {}).get("Dangerous")
         per_k = (raw.get("error_per_horizon") or {}).get("model") or {}
         night.dangerous_by_horizon = [("now", _num(now))] + [
@@ -306,15 +310,34 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
                 + " (now = the observed state classified, no prediction)",
             )
         )
+    rows.append(
+        (
+            "false warnings",
+            "safe states called Dangerous/Alert: "
+            + " · ".join(
+                f"{label} {_f(block.get('false_warning', float('nan')))}"
+                for label, block in (
+                    ("model", model),
+                    ("constant velocity", cv_r),
+                    ("persistence", pers),
+                )
+            ),
+        )
+    )
     point = n.operating_point
     if point.get("enabled"):
+        plain = n.plain_vote
+        error = plain.get("error") or {}
         rows.append(
             (
                 "warning operating point",
                 "every predictor's levels come from one SVM whose vote leans towards "
                 f"Dangerous/Alert, chosen per fold on constant-velocity predictions of the "
                 f"training tracks (targets met there in {point.get('folds_meeting_targets')} of "
-                f"{point.get('folds')} folds); risk.operating_point",
+                f"{point.get('folds')} folds); the model by the plain vote: accuracy "
+                f"{_f(_num(plain.get('accuracy')))}, Dangerous miss "
+                f"{_f(_num(error.get('Dangerous')))}, Alert miss {_f(_num(error.get('Alert')))}, "
+                f"false warnings {_f(_num(plain.get('false_warning')))}",
             )
         )
     if n.lead_time:

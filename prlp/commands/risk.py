@@ -171,6 +171,8 @@ def train(
 
     Saves the best kernel of each (cheapest within ``accuracy_tolerance`` of the most accurate)
     as ``phi_all.skops``/``phi_ttc.skops`` with JSON sidecars, and ``classifier_study.json``.
+    Φ_all gets its warning operating point (``risk.operating_point``: offsets of its vote towards
+    Dangerous/Alert, chosen on constant-velocity predictions of the tracks), saved with it.
     Accuracies (mean and per fold) go to ``--metrics``; measured speeds, which vary run to run,
     to the untracked ``--speed`` file so the DVC outputs stay byte-reproducible.
     """

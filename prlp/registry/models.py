@@ -13,7 +13,8 @@ Order (so that no half-registered bundle exists):
    not ``registered``, so a leftover is never aliased champion.
 
 Formats: the trajectory model is a pyfunc around the torch ``state_dict`` file (loaded with
-``weights_only=True``); the classifier uses the sklearn flavor with ``skops`` serialization; the
+``weights_only=True``); the classifier is a pyfunc around Φ_all's ``skops`` files, predicting as
+the served predictor classifies (state embedding and warning operating point included); the
 risk model is a pyfunc (models from code) around the ``RiskPredictor`` directory, with an explicit
 signature built from the ``features``/``risk`` Arrow schemas and an input example. Requirements
 are passed explicitly (inference would cost ~15 s a model) and the prlp package is bundled with
@@ -72,6 +73,7 @@ BUNDLED_REGISTRY = (
     "serving.py",
     "risk_model_code.py",
     "trajectory_model_code.py",
+    "classifier_model_code.py",
 )
 """The serving part of :mod:`prlp.registry` (not the gate, tracking or MLflow client code).
 
@@ -284,27 +286,48 @@ def save_trajectory_model(
 
 
 def save_classifier_model(classifier: Any, path: Path) -> None:
-    """Write the ``prlp-risk-classifier`` sklearn model (skops serialization) to ``path``."""
-    import mlflow.sklearn
-    import skops.io
+    """Write the ``prlp-risk-classifier`` pyfunc (around Φ_all's skops files) to ``path``.
 
-    metadata = None
-    if hasattr(classifier, "pipeline"):  # prlp.risk.classifier.LevelClassifier
-        metadata = {
-            "kernel": classifier.kernel,
-            "features": list(classifier.features),
-            "classes": [str(c) for c in classifier.classes_],
-        }
-        classifier = classifier.pipeline
-    trusted = skops.io.get_untrusted_types(data=skops.io.dumps(classifier))
-    mlflow.sklearn.save_model(
-        classifier,
-        str(path),
-        serialization_format="skops",
-        skops_trusted_types=trusted,
-        pip_requirements=pip_requirements(),
-        metadata=metadata,
+    Args:
+        classifier: The served :class:`prlp.risk.classifier.LevelClassifier`; the pyfunc
+            predicts with it as the served predictor does (embedding, operating point).
+        path: Model folder to write.
+    """
+    import mlflow.pyfunc
+    from mlflow.models import ModelSignature
+    from mlflow.types import ColSpec, Schema
+
+    from prlp import LEVELS
+    from prlp.schema import probability_column
+
+    inputs = Schema([ColSpec("double", name) for name in classifier.features])
+    outputs = Schema(
+        [ColSpec("string", "level")]
+        + [ColSpec("double", probability_column(level)) for level in LEVELS]
     )
+    example = pd.DataFrame(
+        [[12.0, 1.5, -2.0, -0.5, 4.0], [6.0, -3.0, -0.5, 0.2, 10.0]],
+        columns=["x", "y", "vx", "vy", "ttc"],
+    )[list(classifier.features)]
+    with (
+        tempfile.TemporaryDirectory(prefix="prlp-code-") as code,
+        tempfile.TemporaryDirectory(prefix="prlp-phi-") as folder,
+    ):
+        classifier.save(folder, "phi_all")
+        mlflow.pyfunc.save_model(
+            str(path),
+            python_model=str(Path(__file__).with_name("classifier_model_code.py")),
+            artifacts={"classifier": folder},
+            signature=ModelSignature(inputs=inputs, outputs=outputs),
+            input_example=example,
+            pip_requirements=pip_requirements(),
+            code_paths=[str(code_bundle(Path(code)))],
+            metadata={
+                "kernel": classifier.kernel,
+                "features": list(classifier.features),
+                "classes": [str(c) for c in classifier.classes_],
+            },
+        )
 
 
 def log_models(

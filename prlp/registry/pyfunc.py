@@ -11,6 +11,11 @@ and the prlp package itself is bundled with the model (``code_paths``), so
   Its only artifact is the directory written by ``RiskPredictor.save``.
 * ``prlp-trajectory``: input = the same DataFrame; output = predicted positions ``(x, y)`` per
   observed state and horizon ``k`` (columns ``track_id, frame, k, x, y``).
+* ``prlp-risk-classifier``: input = states (columns ``x, y, vx, vy, ttc``); output = ``level``
+  and per-level probabilities, from the same :class:`prlp.risk.classifier.LevelClassifier` the
+  served predictor uses (its state embedding and warning operating point included). Its only
+  artifact is the folder of ``phi_all.skops`` and ``phi_all.json`` (skops, loaded with the
+  type allow-list; never pickle).
 """
 
 from __future__ import annotations
@@ -106,3 +111,37 @@ class TrajectoryModel(mlflow.pyfunc.PythonModel):
             max_obs=self.max_obs,
             view=self.view,
         )
+
+
+class ClassifierModel(mlflow.pyfunc.PythonModel):
+    """pyfunc around Φ_all (artifact ``classifier`` = folder of ``phi_all.skops``/``.json``).
+
+    Predicts exactly as the served predictor classifies a state: the mirror embedding and the
+    warning operating point saved with the classifier are applied (a bare scikit-learn pipeline
+    would skip both).
+    """
+
+    def load_context(self, context: mlflow.pyfunc.PythonModelContext) -> None:
+        """Load Φ_all with the skops type allow-list."""
+        from prlp.risk.classifier import LevelClassifier
+
+        self.classifier = LevelClassifier.load(Path(context.artifacts["classifier"]), "phi_all")
+
+    def predict(
+        self,
+        context: mlflow.pyfunc.PythonModelContext,
+        model_input: pd.DataFrame,
+        params: dict[str, Any] | None = None,
+    ) -> pd.DataFrame:
+        """``level`` and ``p_<level>`` of every row of ``model_input`` (raw states)."""
+        from prlp import LEVELS
+        from prlp.schema import probability_column
+
+        frame = pd.DataFrame(model_input)
+        levels, proba = self.classifier.predict_with_proba(
+            frame[list(self.classifier.features)].to_numpy(dtype=float)
+        )
+        out = pd.DataFrame({"level": levels.astype(str)})
+        for j, level in enumerate(LEVELS):
+            out[probability_column(level)] = proba[:, j]
+        return out

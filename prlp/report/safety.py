@@ -129,7 +129,10 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
             ("model", block),
             ("constant velocity", base.get("cv") or {}),
             ("persistence", base.get("persistence") or {}),
+            ("model, plain vote", block.get("plain_vote") or {}),
         ):
+            if not scores:
+                continue
             err = scores.get("error") or {}
             rows.append(
                 [
@@ -139,6 +142,7 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
                     _f(scores.get("change_accuracy")),
                     _f(err.get("Dangerous")),
                     _f(err.get("Alert")),
+                    _f(scores.get("false_warning")),
                 ]
             )
     limits = (
@@ -157,6 +161,7 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
                 "level-change accuracy",
                 "Dangerous miss rate",
                 "Alert miss rate",
+                "false warnings (safe called risky)",
             ],
             rows,
         )

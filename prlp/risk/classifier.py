@@ -215,10 +215,19 @@ class LevelClassifier:
             return np.full(len(x), self.classes_[0], dtype=object)
         return self.classes_[vote(self.decision_function(x), len(self.classes_))]
 
+    def predict_plain(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
+        """Level name of every row by the plain vote (the operating point ignored)."""
+        x = np.asarray(X, dtype=float)
+        if len(self.classes_) == 1:
+            return np.full(len(x), self.classes_[0], dtype=object)
+        return self.classes_[vote(self.decision_function(x, biased=False), len(self.classes_))]
+
     def predict_proba(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
         """Probabilities (n, 4) in :data:`prlp.LEVELS` order (absent levels 0).
 
-        Platt-coupled when fitted with probabilities; otherwise the predicted level gets 1.
+        Platt-coupled when fitted with probabilities, from the SVM's own decision values (the
+        Platt sigmoids were fitted on them; the operating point shifts the decision, not the
+        probabilities); otherwise the predicted level gets 1.
         """
         return self.predict_with_proba(X)[1]
 
@@ -234,10 +243,10 @@ class LevelClassifier:
         if n_classes == 1:
             out[:, self._column[0]] = 1.0
             return np.full(n, self.classes_[0], dtype=object), out
-        dec = self.decision_function(x)
-        winner = vote(dec, n_classes)
+        raw = self.decision_function(x, biased=False)
+        winner = vote(raw if self._offsets is None else raw + self._offsets, n_classes)
         if self.prob_a is not None and self.prob_b is not None:
-            out[:, self._column] = pairwise_coupling(dec, self.prob_a, self.prob_b, n_classes)
+            out[:, self._column] = pairwise_coupling(raw, self.prob_a, self.prob_b, n_classes)
         else:
             out[np.arange(n), self._column[winner]] = 1.0
         return self.classes_[winner], out
@@ -288,7 +297,8 @@ class LevelClassifier:
             meta["prob_a"],
             meta["prob_b"],
             bool(meta.get("mirror_symmetric", False)),  # classifiers saved before the flag: raw
-            OperatingPoint.from_dict(meta.get("operating_point")),  # older files: plain vote
+            # older files: the plain vote; a malformed entry is refused, naming the file
+            OperatingPoint.from_dict(meta.get("operating_point"), Path(directory) / f"{name}.json"),
         )
 
 

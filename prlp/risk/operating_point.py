@@ -12,8 +12,10 @@ the vote towards the risky levels:
 
 **Choice** (:func:`choose_operating_point`), made on training data only: the future states that
 constant velocity predicts from the causal (runtime) histories of the *training* tracks, with the
-true levels of the states they predict. Constant velocity needs no fitting, so these predictions
-are out of sample and carry the error a served trajectory has. Every offset pair of
+true levels of the states they predict. Constant velocity needs no fitting, so the trajectory
+error is out of sample; the levels and Φ_all were fitted on the same tracks, and unseen scenes
+drift, so the miss rates on these states are optimistic (only the end-to-end evaluation's
+held-out numbers are gated). Every offset pair of
 :data:`BIASES` × :data:`BIASES` is scored; among those that cost at most ``max_accuracy_cost`` of
 accuracy against the plain vote, the most accurate one that meets both miss-rate targets wins; if
 none meets them, the one closest to them (smallest ``max(miss / target)``). Ties go to the
@@ -23,12 +25,15 @@ they hold on unseen scenes is what the end-to-end evaluation measures.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from prlp.errors import InputError, located
 from prlp.risk.fast_svm import _pairs, vote
 
 DANGEROUS, ALERT = "Dangerous", "Alert"
@@ -73,15 +78,33 @@ class OperatingPoint:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, content: dict[str, Any] | None) -> OperatingPoint | None:
-        """Inverse of :meth:`to_dict` (None stays None: the plain vote)."""
+    def from_dict(cls, content: Any, source: str | Path | None = None) -> OperatingPoint | None:
+        """Inverse of :meth:`to_dict` (None stays None: the plain vote).
+
+        Raises:
+            InputError: Not a mapping, or a bias that is not a finite number >= 0 (a NaN or a
+                negative offset would silently stop every Dangerous call).
+        """
         if content is None:
             return None
+        where = "operating_point"
+        if not isinstance(content, dict):
+            raise InputError(located(source, f"{where} must be a mapping, got {content!r}"))
+        biases = []
+        for key in ("dangerous_bias", "risky_bias"):
+            value = content.get(key, 0.0)
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if not ok or not math.isfinite(value) or value < 0:
+                raise InputError(
+                    located(source, f"{where}.{key} must be a finite number >= 0, got {value!r}")
+                )
+            biases.append(float(value))
+        calibration = content.get("calibration") or {}
         return cls(
-            float(content.get("dangerous_bias", 0.0)),
-            float(content.get("risky_bias", 0.0)),
+            biases[0],
+            biases[1],
             content.get("met"),
-            dict(content.get("calibration") or {}),
+            dict(calibration) if isinstance(calibration, dict) else {},
         )
 
 
@@ -213,10 +236,11 @@ def summarise_points(points: list[OperatingPoint | None]) -> dict[str, Any]:
     chosen = [p for p in points if p is not None]
     if not chosen:
         return {"enabled": False, "meaning": "the plain one-vs-one vote (the paper's)"}
-    miss = {
-        level: float(np.mean([p.calibration.get("miss", {}).get(level, np.nan) for p in chosen]))
+    rates = {
+        level: [p.calibration["miss"][level] for p in chosen if "miss" in p.calibration]
         for level in RISKY_LEVELS
     }
+    miss = {level: float(np.mean(v)) if v else None for level, v in rates.items()}
     return {
         "enabled": True,
         "meaning": "offsets of Φ_all's vote towards Dangerous/Alert, chosen per fold on "

@@ -27,6 +27,8 @@ from prlp.risk.scores import (
 )
 
 PREDICTORS = ("model", "cv", "persistence")
+PLAIN_VOTE = "model_plain_vote"
+"""The model's predicted states classified by the plain vote (no operating point)."""
 
 
 @dataclass
@@ -127,6 +129,10 @@ def collect_pairs(store: ViewPairs, sp: Any, sp_cv: Any, phi: Any, view: str, fo
     for name, levels in full.items():
         store.add(name, store.preds, levels[valid].astype(str))
         store.add(name, store.leads, lead_times(sp.origin, sp.target, row_levels, levels))
+    if getattr(phi, "operating_point", None) is not None and len(sp.states):
+        # the same predicted states by the plain vote: what the operating point changed
+        plain = phi.predict_plain(sp.states[valid].reshape(-1, sp.states.shape[-1]))
+        store.add(PLAIN_VOTE, store.preds, plain.astype(str))
     if sp.levels_ttc is not None:
         store.ttc.append(
             (
@@ -174,6 +180,15 @@ def pooled_metrics(store: ViewPairs, n_boot: int, seed: int, fps: float) -> dict
         }
         for name in PREDICTORS
     }
+    if len(store.preds.get(PLAIN_VOTE, [])) == len(store.true):  # every fold had an operating point
+        plain = score(true, np.concatenate(store.preds[PLAIN_VOTE]), current)
+        metrics["plain_vote"] = {
+            key: plain[key] for key in ("accuracy", "error", "false_warning", "dangerous_precision")
+        }
+        metrics["plain_vote"]["meaning"] = (
+            "the model's predicted states classified by the plain one-vs-one vote (no warning "
+            "operating point): what the operating point changed"
+        )
     now_true, now_pred = np.concatenate(store.now_true), np.concatenate(store.now_pred)
     now = score(now_true, now_pred, now_true)
     metrics["now"] = {

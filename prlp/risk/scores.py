@@ -35,7 +35,9 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
 
     Returns:
         ``{"accuracy", "balanced_accuracy", "macro_f1", "labels", "confusion", "error",
-        "change_accuracy", "transition_recall", "n", "n_change"}``.
+        "change_accuracy", "transition_recall", "false_warning", "dangerous_precision", "n",
+        "n_change"}``; ``false_warning`` is the share of truly safe states predicted Dangerous
+        or Alert, ``dangerous_precision`` the share of Dangerous calls that were Dangerous.
     """
     index = {name: i for i, name in enumerate(LEVELS)}
     true, pred, current = (np.asarray(a).astype(str) for a in (true, pred, current))
@@ -53,6 +55,11 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
         if support[i] + predicted[i]
     ]
     change = true != current
+    safe = ~np.isin(true, RISKY)
+    # false warnings: truly safe states called Dangerous or Alert (what more warnings cost)
+    false_warning = float(np.mean(np.isin(pred[safe], RISKY))) if safe.any() else None
+    called = pred == "Dangerous"
+    dangerous_precision = float(np.mean(true[called] == "Dangerous")) if called.any() else None
     transition = {}
     for level in RISKY:
         into = change & (true == level)
@@ -66,6 +73,8 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
         "error": error,
         "change_accuracy": float(np.mean(true[change] == pred[change])) if change.any() else None,
         "transition_recall": transition,
+        "false_warning": false_warning,
+        "dangerous_precision": dangerous_precision,
         "n": len(t),
         "n_change": int(change.sum()),
     }

@@ -146,7 +146,8 @@ def test_registered_classifier_is_stored_as_skops(registry_setup, tmp_path):
     _, predictor, _, _, _ = registry_setup
     save_classifier_model(LevelClassifier.load(predictor, "phi_all"), tmp_path / "clf")
     mlmodel = yaml.safe_load((tmp_path / "clf" / "MLmodel").read_text())
-    assert mlmodel["flavors"]["sklearn"]["serialization_format"] == "skops"
+    assert "python_function" in mlmodel["flavors"] and "sklearn" not in mlmodel["flavors"]
+    assert list((tmp_path / "clf").rglob("phi_all.skops"))  # the classifier itself: skops
     assert not list((tmp_path / "clf").rglob("*.pkl"))
 
 
