@@ -46,7 +46,7 @@ from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.history import Histories, build_histories, infer_fps, view_columns
 from prlp.io import read_json, write_json
 from prlp.risk.classifier import LevelClassifier
-from prlp.schema import probability_column, validate
+from prlp.schema import probability_columns, validate
 
 FORMAT = "prlp.predictor/1"
 STATE = ("x", "y", "vx", "vy", "ttc")  # canonical state columns (prlp.history.STATE)
@@ -285,9 +285,8 @@ class RiskPredictor:
         for j, name in enumerate(STATE):
             out[name] = flat[:, j]
         out["level"] = sp.levels.reshape(-1).astype(str)
-        proba = sp.proba.reshape(-1, len(LEVELS))
-        for j, level in enumerate(LEVELS):
-            out[probability_column(level)] = proba[:, j]
+        for column, values in probability_columns(sp.proba.reshape(-1, len(LEVELS))).items():
+            out[column] = values
         if sp.levels_ttc is not None:
             out["level_ttc"] = sp.levels_ttc.reshape(-1).astype(str)
         if n == 0:

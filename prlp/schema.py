@@ -117,6 +117,13 @@ def probability_column(level: str) -> str:
     return f"p_{level.lower().replace(' ', '_')}"
 
 
+def probability_columns(proba: np.ndarray) -> dict[str, np.ndarray]:
+    """``{p_<level>: column}`` of probabilities (n, 4) in :data:`prlp.LEVELS` order."""
+    from prlp import LEVELS
+
+    return {probability_column(level): proba[:, j] for j, level in enumerate(LEVELS)}
+
+
 def validate(df: pd.DataFrame, kind: str, source: str | Path | None = None) -> pd.DataFrame:
     """Check a table against its schema and return it with columns in schema order and types.
 

@@ -7,9 +7,10 @@ import os
 from pathlib import Path
 
 import pytest
+from risk_fixtures import small_risk_params
 from trajectory_fixtures import synthetic_features
 
-from prlp.config import ClassifierParams, ClusteringParams, Params, TrajectoryParams
+from prlp.config import TrajectoryParams
 from prlp.errors import InputError
 from prlp.parallel import cgroup_cpus, default_jobs, map_folds
 from prlp.risk.evaluation import evaluate_risk
@@ -83,17 +84,9 @@ def test_the_ade_study_is_identical_in_workers() -> None:
 
 def test_the_risk_evaluation_is_identical_in_workers() -> None:
     features = crossing_features(48, frames=16, seed=7)
-    params = Params(
-        trajectory={"hidden_size": 8, "epochs": 2, "min_steps": 0, "max_obs": 8},
-        risk={
-            "folds": 3,
-            "repeats": 1,
-            "bootstrap": 20,
-            "clustering": ClusteringParams(k_min=4, k_max=4, method="kpca_kmc",
-                                           stability_resamples=0),
-            "classifier": ClassifierParams(folds=3, kernels=["linear"]),
-        },
-    )  # fmt: skip
+    params = small_risk_params(
+        trajectory={"hidden_size": 8, "epochs": 2, "min_steps": 0, "max_obs": 8}
+    )
     definition = discover_levels(features, params.risk.clustering, 0).definition("synthetic")
     alone, timeline = evaluate_risk(features, definition, params, "linear", "linear", "lstm")
     workers, timeline_w = evaluate_risk(

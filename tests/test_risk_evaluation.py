@@ -6,9 +6,10 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from risk_fixtures import small_risk_params
 from threadpoolctl import threadpool_limits
 
-from prlp.config import ClassifierParams, ClusteringParams, Params
+from prlp.config import Params
 from prlp.errors import InputError
 from prlp.risk.evaluation import evaluate_risk
 from prlp.risk.levels import discover_levels
@@ -74,16 +75,7 @@ def test_bootstrap_interval_brackets_the_rate_and_narrows_with_scenes() -> None:
 @pytest.fixture(scope="module")
 def evaluated() -> tuple[dict, Params]:
     features = crossing_features(70, frames=18, seed=11)
-    params = Params(
-        risk={
-            "folds": 3,
-            "repeats": 2,
-            "bootstrap": 50,
-            "clustering": ClusteringParams(k_min=4, k_max=4, method="kpca_kmc",
-                                           stability_resamples=0),
-            "classifier": ClassifierParams(folds=3, kernels=["linear"]),
-        }
-    )  # fmt: skip
+    params = small_risk_params(repeats=2, bootstrap=50)
     found = discover_levels(features, params.risk.clustering, 0)
     definition = found.definition("synthetic")
     metrics, _timeline = evaluate_risk(features, definition, params, "linear", "linear", "cv")

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from risk_fixtures import small_risk_params
 from threadpoolctl import threadpool_limits
 
 from prlp import LEVELS
-from prlp.config import ClassifierParams, ClusteringParams, Params
+from prlp.config import Params
 from prlp.risk.classifier import LevelClassifier
 from prlp.risk.evaluation import evaluate_risk
 from prlp.risk.fast_svm import vote
@@ -105,13 +106,7 @@ def test_nothing_to_calibrate_is_the_plain_vote() -> None:
 @pytest.fixture(scope="module")
 def fitted() -> tuple[object, LevelClassifier, np.ndarray, Params]:
     features = crossing_features(40, frames=18, seed=5)
-    params = Params(
-        risk={
-            "clustering": ClusteringParams(k_min=4, k_max=4, method="kpca_kmc",
-                                           stability_resamples=0),
-            "classifier": ClassifierParams(folds=3, kernels=["linear"]),
-        }
-    )  # fmt: skip
+    params = small_risk_params()
     found = discover_levels(features, params.risk.clustering, 0)
     states = features[["x", "y", "vx", "vy", "ttc"]].to_numpy(float)
     levels = found.labels["level"].to_numpy().astype(str)
@@ -146,17 +141,9 @@ def test_evaluation_reports_the_folds_operating_points() -> None:
     features = crossing_features(70, frames=18, seed=11)
     results = {}
     for enabled in (True, False):
-        params = Params(
-            risk={
-                "folds": 3,
-                "repeats": 1,
-                "bootstrap": 20,
-                "clustering": ClusteringParams(k_min=4, k_max=4, method="kpca_kmc",
-                                               stability_resamples=0),
-                "classifier": ClassifierParams(folds=3, kernels=["linear"]),
-                "operating_point": {"enabled": enabled, "max_dangerous_miss": 0.01,
-                                    "max_alert_miss": 0.01, "max_accuracy_cost": 0.05},
-            }
+        params = small_risk_params(
+            operating_point={"enabled": enabled, "max_dangerous_miss": 0.01,
+                             "max_alert_miss": 0.01, "max_accuracy_cost": 0.05},
         )  # fmt: skip
         definition = discover_levels(features, params.risk.clustering, 0).definition("synthetic")
         results[enabled], _ = evaluate_risk(

@@ -134,14 +134,10 @@ class ClassifierModel(mlflow.pyfunc.PythonModel):
         params: dict[str, Any] | None = None,
     ) -> pd.DataFrame:
         """``level`` and ``p_<level>`` of every row of ``model_input`` (raw states)."""
-        from prlp import LEVELS
-        from prlp.schema import probability_column
+        from prlp.schema import probability_columns
 
         frame = pd.DataFrame(model_input)
         levels, proba = self.classifier.predict_with_proba(
             frame[list(self.classifier.features)].to_numpy(dtype=float)
         )
-        out = pd.DataFrame({"level": levels.astype(str)})
-        for j, level in enumerate(LEVELS):
-            out[probability_column(level)] = proba[:, j]
-        return out
+        return pd.DataFrame({"level": levels.astype(str), **probability_columns(proba)})

@@ -208,19 +208,12 @@ class LevelClassifier:
             dec = dec + self._offsets
         return dec
 
-    def predict(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
-        """Level name of every row (raw states)."""
+    def predict(self, X: np.ndarray, biased: bool = True) -> np.ndarray:  # noqa: N803
+        """Level name of every row (raw states); ``biased=False``: the plain vote."""
         x = np.asarray(X, dtype=float)
         if len(self.classes_) == 1:
             return np.full(len(x), self.classes_[0], dtype=object)
-        return self.classes_[vote(self.decision_function(x), len(self.classes_))]
-
-    def predict_plain(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
-        """Level name of every row by the plain vote (the operating point ignored)."""
-        x = np.asarray(X, dtype=float)
-        if len(self.classes_) == 1:
-            return np.full(len(x), self.classes_[0], dtype=object)
-        return self.classes_[vote(self.decision_function(x, biased=False), len(self.classes_))]
+        return self.classes_[vote(self.decision_function(x, biased), len(self.classes_))]
 
     def predict_proba(self, X: np.ndarray) -> np.ndarray:  # noqa: N803
         """Probabilities (n, 4) in :data:`prlp.LEVELS` order (absent levels 0).

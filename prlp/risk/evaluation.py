@@ -252,8 +252,8 @@ def _evaluate_fold(
     test["_level"] = truth[test_rows].astype(str)
     test["_level_ttc"] = truth_ttc[test_rows].astype(str)
     distance = levels.nearest_distance(states[test_rows])
-    out = _FoldResult(levels.missing, None, {}, (int(np.sum(distance > FAR_SD)), len(test_rows)))
-    out.operating_point = phi.operating_point
+    far = (int(np.sum(distance > FAR_SD)), len(test_rows))
+    out = _FoldResult(levels.missing, None, {}, far, phi.operating_point)
     for view in setting.views:
         if setting.trajectory == "lstm":
             from prlp.trajectory import fit_lstm

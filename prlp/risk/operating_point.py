@@ -28,16 +28,18 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
-import pandas as pd
 
 from prlp.errors import InputError, located
 from prlp.risk.fast_svm import _pairs, vote
+from prlp.risk.scores import RISKY
 
-DANGEROUS, ALERT = "Dangerous", "Alert"
-RISKY_LEVELS = (DANGEROUS, ALERT)
+if TYPE_CHECKING:
+    import pandas as pd
+
+DANGEROUS, ALERT = RISKY
 BIASES: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 """Offsets tried for each of the two biases (decision-value units of the standardised SVM)."""
 
@@ -115,16 +117,35 @@ def pair_offsets(classes: np.ndarray, dangerous_bias: float, risky_bias: float) 
     for p, (i, j) in enumerate(_pairs(len(names))):
         a, b = names[i], names[j]
         out[p] += dangerous_bias * ((a == DANGEROUS) - (b == DANGEROUS))
-        out[p] += risky_bias * ((a in RISKY_LEVELS) - (b in RISKY_LEVELS))
+        out[p] += risky_bias * ((a in RISKY) - (b in RISKY))
     return out
 
 
-def _rates(true: np.ndarray, pred: np.ndarray) -> tuple[float, dict[str, float]]:
+class _Scored(NamedTuple):
+    """One offset pair of the grid and what it gave on the calibration states."""
+
+    dangerous_bias: float
+    risky_bias: float
+    accuracy: float
+    miss: dict[str, float]
+    worst: float  # max(miss / target) over the risky levels: <= 1 meets both targets
+
+    @property
+    def size(self) -> float:
+        return self.dangerous_bias + self.risky_bias
+
+
+def _score(
+    decision: np.ndarray, true: np.ndarray, classes: np.ndarray, bd: float, br: float,
+    targets: dict[str, float],
+) -> _Scored:  # fmt: skip
+    pred = classes[vote(decision + pair_offsets(classes, bd, br), len(classes))]
     miss = {}
-    for level in RISKY_LEVELS:
+    for level in RISKY:
         mask = true == level
         miss[level] = float(np.mean(pred[mask] != level)) if mask.any() else 0.0
-    return float(np.mean(true == pred)), miss
+    worst = max(miss[level] / targets[level] for level in RISKY)
+    return _Scored(bd, br, float(np.mean(true == pred)), miss, worst)
 
 
 def choose_operating_point(
@@ -153,34 +174,28 @@ def choose_operating_point(
     if len(true) == 0 or len(classes) < 2:
         return OperatingPoint(calibration={"n": len(true)})
     targets = {DANGEROUS: max_dangerous_miss, ALERT: max_alert_miss}
-    scored = []
-    for bd in BIASES:
-        for br in BIASES:
-            pred = classes[vote(decision + pair_offsets(classes, bd, br), len(classes))]
-            accuracy, miss = _rates(true, pred)
-            worst = max(miss[level] / targets[level] for level in RISKY_LEVELS)
-            scored.append((bd, br, accuracy, miss, worst))
+    scored = [_score(decision, true, classes, bd, br, targets) for bd in BIASES for br in BIASES]
     base = scored[0]  # (0, 0): the plain vote
-    allowed = [s for s in scored if s[2] >= base[2] - max_accuracy_cost - 1e-12]
-    feasible = [s for s in allowed if s[4] <= 1.0]
+    allowed = [s for s in scored if s.accuracy >= base.accuracy - max_accuracy_cost - 1e-12]
+    feasible = [s for s in allowed if s.worst <= 1.0]
     if feasible:
-        best = min(feasible, key=lambda s: (-s[2], s[0] + s[1]))
+        best = min(feasible, key=lambda s: (-s.accuracy, s.size))
     else:
-        best = min(allowed, key=lambda s: (s[4], -s[2], s[0] + s[1]))
+        best = min(allowed, key=lambda s: (s.worst, -s.accuracy, s.size))
     calibration = {
         "states": "constant-velocity predictions from the runtime histories of the training tracks",
         "n": len(true),
-        "accuracy": best[2],
-        "miss": best[3],
-        "accuracy_plain_vote": base[2],
-        "miss_plain_vote": base[3],
+        "accuracy": best.accuracy,
+        "miss": best.miss,
+        "accuracy_plain_vote": base.accuracy,
+        "miss_plain_vote": base.miss,
         "targets": {
             "max_dangerous_miss": max_dangerous_miss,
             "max_alert_miss": max_alert_miss,
             "max_accuracy_cost": max_accuracy_cost,
         },
     }
-    return OperatingPoint(best[0], best[1], bool(best[4] <= 1.0), calibration)
+    return OperatingPoint(best.dangerous_bias, best.risky_bias, best.worst <= 1.0, calibration)
 
 
 def calibration_states(
@@ -238,7 +253,7 @@ def summarise_points(points: list[OperatingPoint | None]) -> dict[str, Any]:
         return {"enabled": False, "meaning": "the plain one-vs-one vote (the paper's)"}
     rates = {
         level: [p.calibration["miss"][level] for p in chosen if "miss" in p.calibration]
-        for level in RISKY_LEVELS
+        for level in RISKY
     }
     miss = {level: float(np.mean(v)) if v else None for level, v in rates.items()}
     return {

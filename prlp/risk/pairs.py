@@ -131,7 +131,7 @@ def collect_pairs(store: ViewPairs, sp: Any, sp_cv: Any, phi: Any, view: str, fo
         store.add(name, store.leads, lead_times(sp.origin, sp.target, row_levels, levels))
     if getattr(phi, "operating_point", None) is not None and len(sp.states):
         # the same predicted states by the plain vote: what the operating point changed
-        plain = phi.predict_plain(sp.states[valid].reshape(-1, sp.states.shape[-1]))
+        plain = phi.predict(sp.states[valid].reshape(-1, sp.states.shape[-1]), biased=False)
         store.add(PLAIN_VOTE, store.preds, plain.astype(str))
     if sp.levels_ttc is not None:
         store.ttc.append(
