@@ -12,13 +12,8 @@ from prlp.config import GateParams, MlflowParams
 from prlp.errors import InputError
 from prlp.registry.client import RegistryUnavailableError, with_retries
 from prlp.registry.gate import GateMetrics, decide
-from prlp.registry.tracking import (
-    audit_id_from_lock,
-    dataset_metrics,
-    dvc_lock_hashes,
-    headline_metrics,
-    recipe_id_from_lock,
-)
+from prlp.registry.run_metrics import dataset_metrics, headline_metrics
+from prlp.registry.tracking import audit_id_from_lock, dvc_lock_hashes, recipe_id_from_lock
 
 GATE = GateParams(
     max_dangerous_error=0.05, max_alert_error=0.15, error_tolerance=0.005, max_accuracy_drop=0.01
@@ -272,7 +267,7 @@ def test_non_transient_errors_are_not_retried():
 def test_dataset_metrics_flattening(tmp_path):
     from test_registry_support import write_metrics_dir
 
-    from prlp.registry.tracking import read_metrics
+    from prlp.registry.run_metrics import read_metrics
 
     m = read_metrics(write_metrics_dir(tmp_path / "m", risk_metrics(0.02, 0.1, 0.9)))
     flat = dataset_metrics(m, "kitti")
