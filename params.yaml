@@ -102,6 +102,7 @@ risk:
 gate:                         # challenger -> champion rule (prlp/registry/gate.py); per dataset
   max_dangerous_error: 0.05   # promote only if the Dangerous miss rate is strictly below this (share)
   max_alert_error: 0.15       # promote only if the Alert miss rate is strictly below this (share)
+  max_false_warning: 0.15     # promote only if the share of truly safe states warned of (called Dangerous or Alert) is strictly below this
   error_tolerance: 0.005      # a miss rate may exceed the champion's by at most this; ties promote
   max_accuracy_drop: 0.01     # overall accuracy may fall below the champion's by at most this
   min_accuracy: 0.5           # absolute floor: promote only if overall accuracy >= this on every dataset

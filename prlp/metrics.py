@@ -330,6 +330,7 @@ class RiskMetrics:
     Attributes:
         accuracy: Share of future states whose level was predicted right.
         error: Miss rate per level (share of true states of that level predicted as another).
+        false_warning: Share of truly safe states predicted Dangerous or Alert (None: absent).
         labels: Row/column labels of ``confusion``.
         confusion: Confusion counts (rows true, columns predicted).
         views: Further views (``paper``).
@@ -339,6 +340,7 @@ class RiskMetrics:
 
     accuracy: float | None
     error: dict[str, float | None]
+    false_warning: float | None = None
     labels: tuple[str, ...] = ()
     confusion: tuple[tuple[float, ...], ...] = ()
     views: dict[str, RiskMetrics] = field(default_factory=dict)
@@ -376,6 +378,7 @@ class RiskMetrics:
         return cls(
             accuracy=_number(entry.get("accuracy"), where / "accuracy"),
             error={str(k): _number(v, where / "error" / k) for k, v in errors.items()},
+            false_warning=_number(entry.get("false_warning"), where / "false_warning"),
             labels=tuple(labels),
             confusion=tuple(_numbers(r, where / "confusion" / i) for i, r in enumerate(rows)),
             views=views,

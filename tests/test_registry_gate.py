@@ -46,9 +46,41 @@ def test_threshold_is_strict():
 def test_candidate_beating_champion_is_promoted():
     d = decide(metrics(0.01, 0.05, 0.93), metrics(0.03, 0.10, 0.90), GATE, champion_version="1")
     assert d.promote and "champion 1" in d.reason
-    # per dataset: two thresholds + accuracy floor, the same three against the best baseline,
-    # two miss rates vs champion + accuracy
-    assert len(d.checks) == 9 * len(DATASETS)
+    # per dataset: three thresholds (two miss rates, false warnings) + accuracy floor, two miss
+    # rates and accuracy against the best baseline, two miss rates, false warnings and accuracy
+    # against the champion
+    assert len(d.checks) == 11 * len(DATASETS)
+
+
+def test_a_warning_that_cries_wolf_is_never_promoted():
+    # Low miss rates bought by calling safe states risky: refused on the absolute limit, even
+    # though the baselines (classified by the same biased classifier) do not beat it.
+    d = decide(metrics(0.0, 0.0, 0.9, false_warning=0.30), None, GATE, version="2")
+    assert not d.promote
+    assert "false-warning rate < threshold 0.3000 vs 0.1500: FAILED" in d.reason
+    assert decide(metrics(0.0, 0.0, 0.9, false_warning=0.149), None, GATE).promote
+    assert not decide(metrics(0.0, 0.0, 0.9, false_warning=0.15), None, GATE).promote  # strict
+    # Against the champion: at most its rate + the tolerance.
+    champion = metrics(0.01, 0.05, 0.9, false_warning=0.05)
+    worse = decide(metrics(0.01, 0.05, 0.9, false_warning=0.06), champion, GATE)
+    assert not worse.promote and "false-warning rate <= champion + tolerance" in worse.reason
+    assert decide(metrics(0.01, 0.05, 0.9, false_warning=0.055), champion, GATE).promote
+
+
+def test_a_candidate_must_report_its_false_warnings_but_an_older_champion_may_lack_them():
+    risk = risk_metrics(0.01, 0.05, 0.9)
+    for entry in risk.values():
+        del entry["false_warning"]
+    bare = GateMetrics.from_risk_metrics(risk, clustering=naming())
+    d = decide(bare, None, GATE)
+    assert not d.promote and "incomplete metrics (kitti: false_warning" in d.reason
+    # A champion registered before the rule: its tag has no false-warning number. It stays a
+    # valid champion; only that comparison is left out (the absolute limit still applies).
+    old = GateMetrics.from_json(bare.to_json())
+    assert all(math.isnan(m.false_warning) for m in old.datasets.values())
+    d = decide(metrics(0.01, 0.05, 0.9), old, GATE, champion_version="3")
+    assert d.promote and "champion 3" in d.reason
+    assert not any("false-warning rate <= champion" in c.name for c in d.checks)
 
 
 def test_worse_than_champion_beyond_tolerance_is_rejected():

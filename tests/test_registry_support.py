@@ -113,20 +113,36 @@ def naming(datasets=DATASETS, ok: bool = True) -> dict:
     }
 
 
-def gate_metrics(dangerous: float, alert: float, accuracy: float, datasets=DATASETS, **kw):
+def gate_metrics(
+    dangerous: float,
+    alert: float,
+    accuracy: float,
+    datasets=DATASETS,
+    false_warning: float = 0.05,
+    **kw,
+):
     """``GateMetrics`` of :func:`risk_metrics` with confirmed level names."""
     from prlp.registry.gate import GateMetrics
 
     return GateMetrics.from_risk_metrics(
-        risk_metrics(dangerous, alert, accuracy, datasets), clustering=naming(datasets), **kw
+        risk_metrics(dangerous, alert, accuracy, datasets, false_warning),
+        clustering=naming(datasets),
+        **kw,
     )
 
 
-def risk_metrics(dangerous: float, alert: float, accuracy: float, datasets=DATASETS) -> dict:
+def risk_metrics(
+    dangerous: float,
+    alert: float,
+    accuracy: float,
+    datasets=DATASETS,
+    false_warning: float = 0.05,
+) -> dict:
     labels = list(LEVELS)
     return {
         ds: {
             "accuracy": accuracy,
+            "false_warning": false_warning,
             "labels": labels,
             "confusion": [[10, 1, 0, 0], [1, 10, 1, 0], [0, 1, 20, 1], [0, 0, 1, 30]],
             "error": {

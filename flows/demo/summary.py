@@ -290,14 +290,15 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
                 f"{_f(pers.get(key, float('nan')))}",
             )
         )
-    for key, label, target in (
-        ("dangerous_error", "Dangerous miss rate", "< 0.05"),
-        ("alert_error", "Alert miss rate", "< 0.15"),
+    for key, label, check in (
+        ("dangerous_error", "Dangerous miss rate", "Dangerous miss rate < threshold"),
+        ("alert_error", "Alert miss rate", "Alert miss rate < threshold"),
     ):
         rows.append(
             (
                 label,
-                f"model {_f(model.get(key, float('nan')))} (gate {target}) · constant velocity "
+                f"model {_f(model.get(key, float('nan')))} (gate < {_gate_limit(n, check)}) · "
+                "constant velocity "
                 f"{_f(cv_r.get(key, float('nan')))} · persistence "
                 f"{_f(pers.get(key, float('nan')))}",
             )
@@ -313,7 +314,8 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
     rows.append(
         (
             "false warnings",
-            "safe states called Dangerous/Alert: "
+            f"safe states called Dangerous/Alert (gate < "
+            f"{_gate_limit(n, 'false-warning rate < threshold')}): "
             + " · ".join(
                 f"{label} {_f(block.get('false_warning', float('nan')))}"
                 for label, block in (
@@ -371,6 +373,14 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
     rows.append(("champion", f"{before} → {after}"))
     rows.append(("night wall time", f"{n.wall_s:.0f} s"))
     return rows
+
+
+def _gate_limit(n: NightSummary, name: str) -> str:
+    """The limit of the gate's check ``name`` as recorded for the night ("?" when not made)."""
+    for check in n.checks:
+        if isinstance(check, dict) and check.get("name") == name:
+            return _f(_num(check.get("limit")), 2)
+    return "?"
 
 
 def _check_text(check: Any) -> str:

@@ -4,12 +4,13 @@ The rule (``gate`` section of ``params.yaml``), checked in this order; the first
 rejects the candidate with a one-sentence reason:
 
 1. **Complete metrics.** For every dataset the candidate reports (top-level keys of
-   ``metrics/risk.json``), a finite overall ``accuracy`` and finite ``Dangerous`` and ``Alert``
-   miss rates (``error``). Only JSON numbers count: a string (``"0.9"``), a boolean or a list is
-   *not* a number and counts as missing. The gate reads the **runtime view** (the top-level keys
-   of each dataset entry); other views (``"views": {"paper": ...}``) are ignored, and so is a
-   top-level ``"views"`` key.
-2. **Ranges.** Accuracy and miss rates are shares: each must lie in ``[0, 1]``.
+   ``metrics/risk.json``), a finite overall ``accuracy``, finite ``Dangerous`` and ``Alert`` miss
+   rates (``error``) and a finite ``false_warning`` rate. Only JSON numbers count: a string
+   (``"0.9"``), a boolean or a list is *not* a number and counts as missing. The gate reads the
+   **runtime view** (the top-level keys of each dataset entry); other views (``"views": {"paper":
+   ...}``) are ignored, and so is a top-level ``"views"`` key.
+2. **Ranges.** Accuracy, miss rates and the false-warning rate are shares: each must lie in
+   ``[0, 1]``.
 3. **Coverage.** The candidate must report every dataset of ``params.datasets`` (the
    ``required`` argument) and every dataset the champion reports: a candidate cannot skip a
    comparison by leaving out a dataset or by reporting only datasets the champion lacks.
@@ -18,13 +19,20 @@ rejects the candidate with a one-sentence reason:
    risk levels whose names the semantic rule could not confirm are never promoted (absent or
    self-contradicting counts as not confirmed).
 5. **Absolute thresholds.** Dangerous miss rate ``< max_dangerous_error``, Alert miss rate
-   ``< max_alert_error`` (strictly below) and accuracy ``>= min_accuracy`` (the floor).
+   ``< max_alert_error``, false-warning rate (truly safe states called Dangerous or Alert)
+   ``< max_false_warning`` (strictly below) and accuracy ``>= min_accuracy`` (the floor). The
+   false-warning limit is what stops a classifier biased towards the risky levels (a warning
+   operating point pushed to the extreme, :mod:`prlp.risk.operating_point`) from buying low miss
+   rates with a warning that cries wolf: the baselines are classified by the same biased
+   classifier, so the baseline checks alone would not see it.
 5b. **Against the baselines** (``baselines`` of each dataset entry: constant velocity and
    persistence, scored on the same frames): accuracy ``>=`` the better baseline's, and each miss
    rate ``<=`` the better baseline's ``+ error_tolerance``. The platform never serves a model that
    a baseline beats; a candidate without baseline numbers fails these checks.
-6. **Against the champion** (when there is one): each miss rate ``<= champion +
-   error_tolerance`` and accuracy ``>= champion - max_accuracy_drop`` on every dataset. The
+6. **Against the champion** (when there is one): each miss rate and the false-warning rate
+   ``<= champion + error_tolerance`` and accuracy ``>= champion - max_accuracy_drop`` on every
+   dataset (a champion recorded before the false-warning rule has no such number; that one
+   comparison is then left out, the absolute limit still applies). The
    champion's numbers must themselves be complete and in range: a champion whose recorded
    numbers are invalid (registered before these checks) rejects every candidate until an
    operator re-gates against it (``prlp registry regate --reason``), which is recorded.
@@ -277,6 +285,13 @@ def _absolute_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Che
         ),
         Check(
             ds,
+            "false-warning rate < threshold",
+            m.false_warning,
+            params.max_false_warning,
+            m.false_warning < params.max_false_warning,
+        ),
+        Check(
+            ds,
             "accuracy >= floor",
             m.accuracy,
             params.min_accuracy,
@@ -325,6 +340,17 @@ def _champion_checks(
             (ALERT, m.alert_error, ref.alert_error + params.error_tolerance),
         )
     ]
+    if finite(ref.false_warning):
+        limit = ref.false_warning + params.error_tolerance
+        checks.append(
+            Check(
+                ds,
+                "false-warning rate <= champion + tolerance",
+                m.false_warning,
+                limit,
+                m.false_warning <= limit + _SLACK,
+            )
+        )
     floor = ref.accuracy - params.max_accuracy_drop
     checks.append(
         Check(

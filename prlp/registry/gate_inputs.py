@@ -1,10 +1,10 @@
 """The gate's inputs: the numbers of one model per dataset, read from its metrics files.
 
 :class:`GateMetrics` holds, for every dataset a candidate (or champion) reports, its runtime-view
-accuracy and Dangerous/Alert miss rates, the best baseline numbers on the same frames and the
-naming verdict (:func:`naming_ok`), plus the ids of the audit set and the recipe they come from;
-it round-trips through the ``prlp.gate.metrics`` tag. Anything absent, not a JSON number or out
-of range reads as NaN here, and :func:`prlp.registry.gate.decide` refuses it.
+accuracy, Dangerous/Alert miss rates and false-warning rate, the best baseline numbers on the same
+frames and the naming verdict (:func:`naming_ok`), plus the ids of the audit set and the recipe they
+come from; it round-trips through the ``prlp.gate.metrics`` tag. Anything absent, not a JSON number
+or out of range reads as NaN here, and :func:`prlp.registry.gate.decide` refuses it.
 """
 
 from __future__ import annotations
@@ -20,8 +20,10 @@ from prlp.errors import InputError
 from prlp.metrics import RiskMetrics, parse_clustering, parse_risk
 
 _NUMBERS = ("accuracy", "dangerous_error", "alert_error")
+_CANDIDATE_NUMBERS = (*_NUMBERS, "false_warning")
+"""What a candidate must report; a champion recorded before the false-warning rule lacks it."""
 _BASELINE_NUMBERS = ("baseline_accuracy", "baseline_dangerous_error", "baseline_alert_error")
-_RECORDED = _NUMBERS + _BASELINE_NUMBERS
+_RECORDED = _CANDIDATE_NUMBERS + _BASELINE_NUMBERS
 _BASELINES = ("cv", "persistence")
 """The baselines of ``metrics/risk.json`` (constant velocity, persistence)."""
 
@@ -34,6 +36,8 @@ class DatasetMetrics:
         accuracy: Overall end-to-end accuracy (share).
         dangerous_error: Share of true Dangerous states predicted as another level.
         alert_error: Same for Alert.
+        false_warning: Share of truly safe states predicted Dangerous or Alert (a warning that
+            cries wolf); NaN when absent.
         naming_ok: ``clustering.json[ds]["naming"]["ok"]`` (None when absent).
         baseline_accuracy: Best accuracy of the baselines on the same frames (NaN: none).
         baseline_dangerous_error: Lowest Dangerous miss rate of the baselines (NaN: none).
@@ -43,26 +47,31 @@ class DatasetMetrics:
     accuracy: float
     dangerous_error: float
     alert_error: float
+    false_warning: float = math.nan
     naming_ok: bool | None = None
     baseline_accuracy: float = math.nan
     baseline_dangerous_error: float = math.nan
     baseline_alert_error: float = math.nan
 
-    def missing(self) -> list[str]:
+    def missing(self, names: tuple[str, ...] = _CANDIDATE_NUMBERS) -> list[str]:
         """Names of the numbers that are absent, not numbers, or not finite."""
-        return [name for name in _NUMBERS if not finite(getattr(self, name))]
+        return [name for name in names if not finite(getattr(self, name))]
 
     def out_of_range(self) -> list[str]:
         """Names of the (finite) numbers outside ``[0, 1]``."""
         return [
             f"{name} {getattr(self, name):g}"
-            for name in _NUMBERS
+            for name in _CANDIDATE_NUMBERS
             if finite(getattr(self, name)) and not 0.0 <= getattr(self, name) <= 1.0
         ]
 
     def valid(self) -> bool:
-        """Complete and in range."""
-        return not self.missing() and not self.out_of_range()
+        """Complete and in range as a champion.
+
+        Accuracy and miss rates must be there (the false-warning rate may be absent: champions
+        recorded before that rule lack it); everything present lies in ``[0, 1]``.
+        """
+        return not self.missing(_NUMBERS) and not self.out_of_range()
 
 
 @dataclass(frozen=True)
@@ -115,6 +124,7 @@ class GateMetrics:
                 accuracy=_number(m.accuracy),
                 dangerous_error=_number(m.dangerous_error),
                 alert_error=_number(m.alert_error),
+                false_warning=_number(m.false_warning),
                 naming_ok=naming_ok(clustering, str(ds)),
                 **_best_baselines(m),
             )

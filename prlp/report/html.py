@@ -145,8 +145,8 @@ def build_report(
         sections: The sections to render, in order.
         extra_figures: More PNG files, placed after the plots folder's in their sections
             (e.g. the risk timelines of a ``prlp predict`` run).
-        gate_limits: The gate's params (``max_dangerous_error``, ``max_alert_error``), shown
-            beside the miss rates of the safety section.
+        gate_limits: The gate's params (``max_dangerous_error``, ``max_alert_error``,
+            ``max_false_warning``), shown beside the miss rates of the safety section.
 
     Returns:
         The report path.

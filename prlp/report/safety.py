@@ -147,7 +147,8 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
             )
     limits = (
         f" (gate: Dangerous &lt; {_f(gate.get('max_dangerous_error'), 2)}, Alert &lt; "
-        f"{_f(gate.get('max_alert_error'), 2)})"
+        f"{_f(gate.get('max_alert_error'), 2)}, false warnings &lt; "
+        f"{_f(gate.get('max_false_warning'), 2)})"
         if gate
         else ""
     )
