@@ -98,6 +98,7 @@ risk:
     max_dangerous_miss: 0.04  # target Dangerous miss rate on those predictions (below the gate's 0.05: unseen scenes drift)
     max_alert_miss: 0.12      # target Alert miss rate (below the gate's 0.15)
     max_accuracy_cost: 0.03   # accuracy the offsets may cost against the plain vote on those predictions (share)
+    max_false_warning: 0.12   # share of truly safe states the offsets may call Dangerous/Alert there (below the gate's 0.15)
 
 gate:                         # challenger -> champion rule (prlp/registry/gate.py); per dataset
   max_dangerous_error: 0.05   # promote only if the Dangerous miss rate is strictly below this (share)

@@ -237,6 +237,7 @@ class OperatingPointParams(Section):
     max_dangerous_miss: float = Field(0.04, gt=0, le=1)
     max_alert_miss: float = Field(0.12, gt=0, le=1)
     max_accuracy_cost: float = Field(0.03, ge=0, le=1)
+    max_false_warning: float = Field(0.12, gt=0, le=1)
 
 
 class RiskParams(Section):

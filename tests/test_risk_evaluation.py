@@ -41,6 +41,20 @@ def test_score_balanced_accuracy_macro_f1_and_transitions() -> None:
     assert s["n_change"] == 2 and s["change_accuracy"] == 0.5
 
 
+def test_false_and_missed_warnings_count_warnings_not_levels() -> None:
+    a, i = "Alert", "Independently Safe"
+    true = np.array([D, D, a, a, J, J, i, i])
+    # A true Alert called Dangerous is an Alert miss but still a warning; a true Dangerous
+    # called Jointly Safe is a missed warning; one of four safe states is called Alert.
+    pred = np.array([D, J, D, a, J, a, i, i])
+    s = score(true, pred, true)
+    assert s["error"]["Alert"] == 0.5 and s["error"]["Dangerous"] == 0.5
+    assert s["missed_warning"] == pytest.approx(1 / 4)
+    assert s["false_warning"] == pytest.approx(1 / 4)
+    assert s["dangerous_precision"] == pytest.approx(1 / 2)
+    assert score(true[4:], pred[4:], true[4:])["missed_warning"] is None  # no risky state
+
+
 def test_lead_time_of_a_dangerous_onset() -> None:
     # one segment of 8 rows; the true level turns Dangerous at row 5
     rows = np.array([J, J, J, J, J, D, D, J])

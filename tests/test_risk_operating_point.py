@@ -98,6 +98,28 @@ def test_unreachable_targets_are_reported_and_the_budget_holds() -> None:
     assert {strict.dangerous_bias, strict.risky_bias} <= set(BIASES)
 
 
+def test_the_choice_never_warns_of_more_safe_states_than_allowed() -> None:
+    decision, true = _noisy_decisions(4)
+    safe = ~np.isin(true, ("Dangerous", "Alert"))
+
+    def false_warning(point: OperatingPoint) -> float:
+        offsets = pair_offsets(CLASSES, point.dangerous_bias, point.risky_bias)
+        pred = CLASSES[vote(decision + offsets, 4)]
+        return float(np.mean(np.isin(pred[safe], ("Dangerous", "Alert"))))
+
+    free = choose_operating_point(decision, true, CLASSES, 0.01, 0.01, 0.2)
+    assert false_warning(free) > 0.05  # unreachable targets: the budget lets it warn a lot
+    capped = choose_operating_point(
+        decision, true, CLASSES, 0.01, 0.01, 0.2, max_false_warning=0.05
+    )
+    assert false_warning(capped) <= 0.05 < false_warning(free)
+    assert capped.calibration["false_warning"] == pytest.approx(false_warning(capped))
+    assert capped.calibration["targets"]["max_false_warning"] == 0.05
+    # a cap even the plain vote exceeds leaves the plain vote
+    none = choose_operating_point(decision, true, CLASSES, 0.01, 0.01, 0.2, max_false_warning=1e-6)
+    assert (none.dangerous_bias, none.risky_bias) == (0.0, 0.0)
+
+
 def test_nothing_to_calibrate_is_the_plain_vote() -> None:
     point = choose_operating_point(np.zeros((0, 6)), np.zeros(0, str), CLASSES, 0.04, 0.12, 0.03)
     assert (point.dangerous_bias, point.risky_bias) == (0.0, 0.0)

@@ -165,6 +165,7 @@ def _risk_numbers(entry: Any) -> dict[str, float]:
         "dangerous_error": _num(error.get("Dangerous")),
         "alert_error": _num(error.get("Alert")),
         "false_warning": _num(entry.get("false_warning")),
+        "missed_warning": _num(entry.get("missed_warning")),
     }
 
 
@@ -318,6 +319,20 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
             f"{_gate_limit(n, 'false-warning rate < threshold')}): "
             + " · ".join(
                 f"{label} {_f(block.get('false_warning', float('nan')))}"
+                for label, block in (
+                    ("model", model),
+                    ("constant velocity", cv_r),
+                    ("persistence", pers),
+                )
+            ),
+        )
+    )
+    rows.append(
+        (
+            "missed warnings",
+            "Dangerous/Alert states called safe (no warning at all): "
+            + " · ".join(
+                f"{label} {_f(block.get('missed_warning', float('nan')))}"
                 for label, block in (
                     ("model", model),
                     ("constant velocity", cv_r),

@@ -143,6 +143,7 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
                     _f(err.get("Dangerous")),
                     _f(err.get("Alert")),
                     _f(scores.get("false_warning")),
+                    _f(scores.get("missed_warning")),
                 ]
             )
     limits = (
@@ -163,6 +164,7 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
                 "Dangerous miss rate",
                 "Alert miss rate",
                 "false warnings (safe called risky)",
+                "missed warnings (risky called safe)",
             ],
             rows,
         )

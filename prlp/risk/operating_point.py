@@ -17,10 +17,12 @@ error is out of sample; the levels and Φ_all were fitted on the same tracks, an
 drift, so the miss rates on these states are optimistic (only the end-to-end evaluation's
 held-out numbers are gated). Every offset pair of
 :data:`BIASES` × :data:`BIASES` is scored; among those that cost at most ``max_accuracy_cost`` of
-accuracy against the plain vote, the most accurate one that meets both miss-rate targets wins; if
-none meets them, the one closest to them (smallest ``max(miss / target)``). Ties go to the
-smaller offsets. The result records whether the targets were met on the training data; whether
-they hold on unseen scenes is what the end-to-end evaluation measures.
+accuracy against the plain vote and warn of at most ``max_false_warning`` of the truly safe
+states (below the gate's ``gate.max_false_warning``, as the miss-rate targets sit below its
+limits), the most accurate one that meets both miss-rate targets wins; if none meets them, the
+one closest to them (smallest ``max(miss / target)``). The plain vote is always allowed. Ties go
+to the smaller offsets. The result records whether the targets were met on the training data;
+whether they hold on unseen scenes is what the end-to-end evaluation measures.
 """
 
 from __future__ import annotations
@@ -129,6 +131,7 @@ class _Scored(NamedTuple):
     accuracy: float
     miss: dict[str, float]
     worst: float  # max(miss / target) over the risky levels: <= 1 meets both targets
+    false_warning: float  # share of truly safe states called Dangerous or Alert
 
     @property
     def size(self) -> float:
@@ -145,7 +148,9 @@ def _score(
         mask = true == level
         miss[level] = float(np.mean(pred[mask] != level)) if mask.any() else 0.0
     worst = max(miss[level] / targets[level] for level in RISKY)
-    return _Scored(bd, br, float(np.mean(true == pred)), miss, worst)
+    safe = ~np.isin(true, RISKY)
+    false_warning = float(np.mean(np.isin(pred[safe], RISKY))) if safe.any() else 0.0
+    return _Scored(bd, br, float(np.mean(true == pred)), miss, worst, false_warning)
 
 
 def choose_operating_point(
@@ -155,6 +160,8 @@ def choose_operating_point(
     max_dangerous_miss: float,
     max_alert_miss: float,
     max_accuracy_cost: float,
+    *,
+    max_false_warning: float = 1.0,
 ) -> OperatingPoint:
     """The offsets of the module docstring's rule on calibration decision values.
 
@@ -165,6 +172,8 @@ def choose_operating_point(
         max_dangerous_miss: Target Dangerous miss rate.
         max_alert_miss: Target Alert miss rate.
         max_accuracy_cost: Largest accuracy loss against the plain vote allowed.
+        max_false_warning: Largest share of truly safe states an allowed pair may call
+            Dangerous or Alert (1 = no limit).
 
     Returns:
         The chosen :class:`OperatingPoint` (the plain vote when there is nothing to calibrate).
@@ -176,7 +185,15 @@ def choose_operating_point(
     targets = {DANGEROUS: max_dangerous_miss, ALERT: max_alert_miss}
     scored = [_score(decision, true, classes, bd, br, targets) for bd in BIASES for br in BIASES]
     base = scored[0]  # (0, 0): the plain vote
-    allowed = [s for s in scored if s.accuracy >= base.accuracy - max_accuracy_cost - 1e-12]
+    allowed = [
+        s
+        for s in scored
+        if s is base
+        or (
+            s.accuracy >= base.accuracy - max_accuracy_cost - 1e-12
+            and s.false_warning <= max_false_warning + 1e-12
+        )
+    ]
     feasible = [s for s in allowed if s.worst <= 1.0]
     if feasible:
         best = min(feasible, key=lambda s: (-s.accuracy, s.size))
@@ -187,12 +204,15 @@ def choose_operating_point(
         "n": len(true),
         "accuracy": best.accuracy,
         "miss": best.miss,
+        "false_warning": best.false_warning,
         "accuracy_plain_vote": base.accuracy,
         "miss_plain_vote": base.miss,
+        "false_warning_plain_vote": base.false_warning,
         "targets": {
             "max_dangerous_miss": max_dangerous_miss,
             "max_alert_miss": max_alert_miss,
             "max_accuracy_cost": max_accuracy_cost,
+            "max_false_warning": max_false_warning,
         },
     }
     return OperatingPoint(best.dangerous_bias, best.risky_bias, best.worst <= 1.0, calibration)
@@ -237,7 +257,7 @@ def calibrate(phi: Any, table: pd.DataFrame, levels: np.ndarray, params: Any) ->
     decision = phi.decision_function(states, biased=False) if len(states) else np.zeros((0, 1))
     return choose_operating_point(
         decision, true, phi.classes_, op.max_dangerous_miss, op.max_alert_miss,
-        op.max_accuracy_cost,
+        op.max_accuracy_cost, max_false_warning=op.max_false_warning,
     )  # fmt: skip
 
 

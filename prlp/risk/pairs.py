@@ -183,7 +183,14 @@ def pooled_metrics(store: ViewPairs, n_boot: int, seed: int, fps: float) -> dict
     if len(store.preds.get(PLAIN_VOTE, [])) == len(store.true):  # every fold had an operating point
         plain = score(true, np.concatenate(store.preds[PLAIN_VOTE]), current)
         metrics["plain_vote"] = {
-            key: plain[key] for key in ("accuracy", "error", "false_warning", "dangerous_precision")
+            key: plain[key]
+            for key in (
+                "accuracy",
+                "error",
+                "false_warning",
+                "missed_warning",
+                "dangerous_precision",
+            )
         }
         metrics["plain_vote"]["meaning"] = (
             "the model's predicted states classified by the plain one-vs-one vote (no warning "

@@ -35,9 +35,12 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
 
     Returns:
         ``{"accuracy", "balanced_accuracy", "macro_f1", "labels", "confusion", "error",
-        "change_accuracy", "transition_recall", "false_warning", "dangerous_precision", "n",
-        "n_change"}``; ``false_warning`` is the share of truly safe states predicted Dangerous
-        or Alert, ``dangerous_precision`` the share of Dangerous calls that were Dangerous.
+        "change_accuracy", "transition_recall", "false_warning", "missed_warning",
+        "dangerous_precision", "n", "n_change"}``; ``false_warning`` is the share of truly safe
+        states predicted Dangerous or Alert, ``missed_warning`` the share of truly risky
+        (Dangerous or Alert) states predicted safe (no warning at all: a true Alert called
+        Dangerous is an Alert miss but still a warning), ``dangerous_precision`` the share of
+        Dangerous calls that were Dangerous.
     """
     index = {name: i for i, name in enumerate(LEVELS)}
     true, pred, current = (np.asarray(a).astype(str) for a in (true, pred, current))
@@ -58,6 +61,7 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
     safe = ~np.isin(true, RISKY)
     # false warnings: truly safe states called Dangerous or Alert (what more warnings cost)
     false_warning = float(np.mean(np.isin(pred[safe], RISKY))) if safe.any() else None
+    missed_warning = float(np.mean(~np.isin(pred[~safe], RISKY))) if (~safe).any() else None
     called = pred == "Dangerous"
     dangerous_precision = float(np.mean(true[called] == "Dangerous")) if called.any() else None
     transition = {}
@@ -74,6 +78,7 @@ def score(true: np.ndarray, pred: np.ndarray, current: np.ndarray) -> dict[str, 
         "change_accuracy": float(np.mean(true[change] == pred[change])) if change.any() else None,
         "transition_recall": transition,
         "false_warning": false_warning,
+        "missed_warning": missed_warning,
         "dangerous_precision": dangerous_precision,
         "n": len(t),
         "n_change": int(change.sum()),
