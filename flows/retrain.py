@@ -66,14 +66,15 @@ class RetrainResult:
             "",
             f"MLflow run: `{self.run_id}`",
             "",
-            "| dataset | accuracy | Dangerous miss rate | Alert miss rate |",
-            "|---|---|---|---|",
+            "| dataset | accuracy | Dangerous miss rate | Alert miss rate | false warnings |",
+            "|---|---|---|---|---|",
         ]
         for ds, m in sorted(self.metrics.items()):
             lines.append(
                 f"| {ds} | {m.get('accuracy', float('nan')):.3f} | "
                 f"{m.get('dangerous_error', float('nan')):.3f} | "
-                f"{m.get('alert_error', float('nan')):.3f} |"
+                f"{m.get('alert_error', float('nan')):.3f} | "
+                f"{m.get('false_warning', float('nan')):.3f} |"
             )
         return "\n".join(lines) + "\n"
 
@@ -119,6 +120,7 @@ def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
             "accuracy": m.accuracy,
             "dangerous_error": m.dangerous_error,
             "alert_error": m.alert_error,
+            "false_warning": m.false_warning,
         }
         for ds, m in decision.candidate.datasets.items()
     }

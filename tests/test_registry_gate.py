@@ -76,11 +76,38 @@ def test_a_candidate_must_report_its_false_warnings_but_an_older_champion_may_la
     assert not d.promote and "incomplete metrics (kitti: false_warning" in d.reason
     # A champion registered before the rule: its tag has no false-warning number. It stays a
     # valid champion; only that comparison is left out (the absolute limit still applies).
-    old = GateMetrics.from_json(bare.to_json())
+    tag = json.loads(metrics(0.01, 0.05, 0.9).to_json())
+    for entry in tag["datasets"].values():
+        del entry["false_warning"]  # the tag as written before the rule
+    old = GateMetrics.from_json(json.dumps(tag))
     assert all(math.isnan(m.false_warning) for m in old.datasets.values())
+    assert not any(m.false_warning_recorded for m in old.datasets.values())
     d = decide(metrics(0.01, 0.05, 0.9), old, GATE, champion_version="3")
     assert d.promote and "champion 3" in d.reason
     assert not any("false-warning rate <= champion" in c.name for c in d.checks)
+    assert "false-warning comparison was left out on kitti, vci-dut" in d.reason
+    assert GateMetrics.from_json(old.to_json()) == old  # stays "not recorded" through the tag
+
+
+@pytest.mark.parametrize("recorded", ['"0.01"', "1e400", "null", "true", "-0.1"])
+def test_a_champion_whose_recorded_false_warnings_are_broken_is_invalid(recorded):
+    # A present but broken value is not "recorded before the rule": the comparison must not be
+    # skipped silently; the champion is invalid until an audited re-gate.
+    tag = json.loads(metrics(0.01, 0.05, 0.9, false_warning=0.01).to_json())
+    text = json.dumps(tag).replace('"false_warning": 0.01', f'"false_warning": {recorded}')
+    champion = GateMetrics.from_json(text)
+    d = decide(metrics(0.01, 0.05, 0.9, false_warning=0.14), champion, GATE, champion_version="5")
+    assert not d.promote and "champion 5 has invalid recorded numbers" in d.reason
+
+
+def test_the_numbers_tag_is_always_valid_json():
+    many = tuple(f"dataset-{i}" for i in range(12))
+    cand = metrics(0.01, 0.05, 0.9, datasets=many)
+    d = decide(cand, metrics(0.01, 0.05, 0.9, datasets=many), GATE, champion_version="1")
+    tag = d.tags()["prlp.gate.numbers"]
+    assert len(tag) <= 5000
+    content = json.loads(tag)  # never cut mid-JSON
+    assert "omitted" in content or content["checks"].startswith("omitted")
 
 
 def test_worse_than_champion_beyond_tolerance_is_rejected():

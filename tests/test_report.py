@@ -206,3 +206,18 @@ def test_report_opens_with_the_safety_reviewers_section(
         assert text in safety, text
     assert "fig13" in safety and safety.count("data:image/png;base64,") == 1
     assert page.count("data:image/png;base64,") == 5  # the 4 plots + Fig. 13
+    # Without limits passed in, the report shows those the gate's recorded checks applied.
+    gate = json.loads((metrics / "gate.json").read_text())
+    gate["checks"] = [
+        {"dataset": "kitti", "name": name, "value": 0.1, "limit": limit, "passed": True}
+        for name, limit in (
+            ("Dangerous miss rate < threshold", 0.04),
+            ("Alert miss rate < threshold", 0.13),
+            ("false-warning rate < threshold", 0.12),
+        )
+    ]
+    gate["candidate"]["datasets"]["kitti"]["false_warning"] = 0.0777
+    (metrics / "gate.json").write_text(json.dumps(gate))
+    page = build_report(metrics, plots, tmp_path / "report2.html").read_text()
+    for text in ("Dangerous &lt; 0.04", "Alert &lt; 0.13", "false warnings &lt; 0.12", "0.078"):
+        assert text in page, text

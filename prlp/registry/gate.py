@@ -32,7 +32,8 @@ rejects the candidate with a one-sentence reason:
 6. **Against the champion** (when there is one): each miss rate and the false-warning rate
    ``<= champion + error_tolerance`` and accuracy ``>= champion - max_accuracy_drop`` on every
    dataset (a champion recorded before the false-warning rule has no such number; that one
-   comparison is then left out, the absolute limit still applies). The
+   comparison is then left out and the reason says so, the absolute limit still applies; a
+   recorded number that is not a valid share makes the champion invalid). The
    champion's numbers must themselves be complete and in range: a champion whose recorded
    numbers are invalid (registered before these checks) rejects every candidate until an
    operator re-gates against it (``prlp registry regate --reason``), which is recorded.
@@ -127,7 +128,7 @@ class GateDecision:
             "prlp.gate.decision": self.verdict,
             "prlp.gate.reason": self.reason[:5000],
             "prlp.gate.champion_before": self.champion_version or "none",
-            "prlp.gate.numbers": json.dumps(self.numbers(), sort_keys=True)[:5000],
+            "prlp.gate.numbers": _tag_json(self.numbers()),
         }
 
     def to_markdown(self) -> str:
@@ -259,12 +260,41 @@ def decide(
         return result(True, "no champion yet and every threshold is met", checks)
     if tie:
         return result(True, f"every threshold is met; {tie} (ties go to the candidate)", checks)
+    unrecorded = sorted(ds for ds, m in champion.datasets.items() if not m.false_warning_recorded)
+    left_out = (
+        f"; the false-warning comparison was left out on {', '.join(unrecorded)} (champion "
+        f"{champion_version} recorded no false-warning rate: registered before that rule)"
+        if unrecorded
+        else ""
+    )
     return result(
         True,
         f"every threshold is met and not worse than champion {champion_version} beyond the "
-        f"tolerances on {', '.join(sorted(champion.datasets))} (ties go to the candidate)",
+        f"tolerances on {', '.join(sorted(champion.datasets))} (ties go to the candidate)"
+        + left_out,
         checks,
     )
+
+
+_TAG_LIMIT = 5000
+"""Longest tag value written (MLflow's limit for a model-version tag)."""
+
+
+def _tag_json(numbers: dict[str, Any]) -> str:
+    """``numbers`` as JSON that fits a tag (never cut mid-JSON).
+
+    Without the checks (they are in the gate report) when too long, and a pointer to the report
+    when even that is too long.
+    """
+    text = json.dumps(numbers, sort_keys=True)
+    if len(text) <= _TAG_LIMIT:
+        return text
+    short = {k: v for k, v in numbers.items() if k != "checks"}
+    short["checks"] = "omitted (too long for a tag): see the gate report artifact"
+    text = json.dumps(short, sort_keys=True)
+    if len(text) <= _TAG_LIMIT:
+        return text
+    return json.dumps({"omitted": "too long for a tag: see the gate report artifact"})
 
 
 def _absolute_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Check]:
@@ -340,7 +370,7 @@ def _champion_checks(
             (ALERT, m.alert_error, ref.alert_error + params.error_tolerance),
         )
     ]
-    if finite(ref.false_warning):
+    if ref.false_warning_recorded:  # a valid champion's recorded rate is a finite share
         limit = ref.false_warning + params.error_tolerance
         checks.append(
             Check(

@@ -38,6 +38,9 @@ class DatasetMetrics:
         alert_error: Same for Alert.
         false_warning: Share of truly safe states predicted Dangerous or Alert (a warning that
             cries wolf); NaN when absent.
+        false_warning_recorded: False only for numbers recorded (as a champion's tag) before
+            the gate read false warnings: the key is absent, so there is nothing to compare
+            against. A key that is present must hold a valid share.
         naming_ok: ``clustering.json[ds]["naming"]["ok"]`` (None when absent).
         baseline_accuracy: Best accuracy of the baselines on the same frames (NaN: none).
         baseline_dangerous_error: Lowest Dangerous miss rate of the baselines (NaN: none).
@@ -48,6 +51,7 @@ class DatasetMetrics:
     dangerous_error: float
     alert_error: float
     false_warning: float = math.nan
+    false_warning_recorded: bool = True
     naming_ok: bool | None = None
     baseline_accuracy: float = math.nan
     baseline_dangerous_error: float = math.nan
@@ -68,10 +72,12 @@ class DatasetMetrics:
     def valid(self) -> bool:
         """Complete and in range as a champion.
 
-        Accuracy and miss rates must be there (the false-warning rate may be absent: champions
-        recorded before that rule lack it); everything present lies in ``[0, 1]``.
+        Accuracy, miss rates and the false-warning rate must be there, except a false-warning
+        rate never recorded (:attr:`false_warning_recorded`: champions registered before that
+        rule); everything present lies in ``[0, 1]``.
         """
-        return not self.missing(_NUMBERS) and not self.out_of_range()
+        needed = _CANDIDATE_NUMBERS if self.false_warning_recorded else _NUMBERS
+        return not self.missing(needed) and not self.out_of_range()
 
 
 @dataclass(frozen=True)
@@ -136,7 +142,11 @@ class GateMetrics:
         """Compact JSON (used as a model-version tag); NaN is written as null."""
         body = {
             ds: {
-                **{k: (getattr(m, k) if finite(getattr(m, k)) else None) for k in _RECORDED},
+                **{
+                    k: (getattr(m, k) if finite(getattr(m, k)) else None)
+                    for k in _RECORDED
+                    if k != "false_warning" or m.false_warning_recorded
+                },
                 "naming_ok": m.naming_ok,
             }
             for ds, m in sorted(self.datasets.items())
@@ -148,11 +158,17 @@ class GateMetrics:
 
     @classmethod
     def from_json(cls, text: str) -> GateMetrics:
-        """Inverse of :meth:`to_json` (a tag without ``naming_ok`` reads as None)."""
+        """Inverse of :meth:`to_json`.
+
+        A tag without ``naming_ok`` reads as None; one without ``false_warning`` (written before
+        the gate read it) as not recorded, while a ``false_warning`` that is there but not a
+        number reads as NaN (an invalid champion).
+        """
         raw = json.loads(text)
         datasets = {
             str(ds): DatasetMetrics(
                 **{k: _number(m.get(k)) for k in _RECORDED},
+                false_warning_recorded="false_warning" in m,
                 naming_ok=m.get("naming_ok") if isinstance(m.get("naming_ok"), bool) else None,
             )
             for ds, m in raw.get("datasets", {}).items()

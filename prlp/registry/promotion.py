@@ -304,6 +304,7 @@ def register_and_gate(
         tags[f"prlp.metric.{ds}.accuracy"] = f"{m.accuracy:.6g}"
         tags[f"prlp.metric.{ds}.dangerous_error"] = f"{m.dangerous_error:.6g}"
         tags[f"prlp.metric.{ds}.alert_error"] = f"{m.alert_error:.6g}"
+        tags[f"prlp.metric.{ds}.false_warning"] = f"{m.false_warning:.6g}"
         tags[f"prlp.metric.{ds}.naming_ok"] = str(m.naming_ok).lower()
     if audit_id:
         tags["prlp.audit_id"] = audit_id

@@ -94,6 +94,10 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
         put(f"classifier.operating_point.{name}", point.get(name))
     for level, value in ((point.get("calibration") or {}).get("miss") or {}).items():
         put(f"classifier.operating_point.training_miss.{_key(level)}", value)
+    put(
+        "classifier.operating_point.training_false_warning",
+        (point.get("calibration") or {}).get("false_warning"),
+    )
     for inputs, kernels in clf.items():
         if inputs == "operating_point":
             continue
@@ -107,6 +111,8 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
     put("risk.accuracy", risk.get("accuracy"))
     for level, value in (risk.get("error") or {}).items():
         put(f"risk.error.{_key(level)}", value)
+    put("risk.false_warning", risk.get("false_warning"))
+    put("risk.missed_warning", risk.get("missed_warning"))
     for k, rates in ((risk.get("error_per_horizon") or {}).get("model") or {}).items():
         for level, value in (rates or {}).items():
             put(f"risk.error_per_horizon.{_key(level)}", value, int(k))
@@ -121,9 +127,17 @@ def dataset_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> d
 
 
 def headline_metrics(metrics: Mapping[str, Mapping[str, Any]], dataset: str) -> dict[str, float]:
-    """The few numbers shown per dataset on the parent run (accuracy, miss rates, ADE at T_pred)."""
+    """The few numbers shown per dataset on the parent run.
+
+    Accuracy, miss rates, false warnings and the ADE at T_pred.
+    """
     flat = dataset_metrics(metrics, dataset)
-    keep = ("risk.accuracy", "risk.error.", "trajectory.ade.lstm.at_t_pred")
+    keep = (
+        "risk.accuracy",
+        "risk.error.",
+        "risk.false_warning",
+        "trajectory.ade.lstm.at_t_pred",
+    )
     return {
         f"{_key(dataset)}.{key}": values[-1][0]
         for key, values in flat.items()

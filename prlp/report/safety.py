@@ -301,11 +301,23 @@ def _gate(gate: dict[str, Any]) -> str:
                         _f(m.get("accuracy")),
                         _f(m.get("dangerous_error")),
                         _f(m.get("alert_error")),
+                        _f(m.get("false_warning")),
                         block.get("audit_id") or "",
                     ]
                 )
     table = (
-        _table(["model", "dataset", "accuracy", "Dangerous miss", "Alert miss", "audit set"], rows)
+        _table(
+            [
+                "model",
+                "dataset",
+                "accuracy",
+                "Dangerous miss",
+                "Alert miss",
+                "false warnings",
+                "audit set",
+            ],
+            rows,
+        )
         if rows
         else ""
     )
@@ -330,13 +342,30 @@ def timeline_figures(plots_dir: Path, out_dir: Path) -> list[Path]:
     return figures
 
 
+_LIMIT_CHECKS = {
+    "Dangerous miss rate < threshold": "max_dangerous_error",
+    "Alert miss rate < threshold": "max_alert_error",
+    "false-warning rate < threshold": "max_false_warning",
+}
+"""The gate's absolute checks (:mod:`prlp.registry.gate`) and the params they apply."""
+
+
+def _limits_from_checks(gate: dict[str, Any]) -> dict[str, Any]:
+    """The gate's limits as its recorded checks applied them (empty when none was made)."""
+    limits = {}
+    for check in gate.get("checks") or []:
+        if isinstance(check, dict) and check.get("name") in _LIMIT_CHECKS:
+            limits[_LIMIT_CHECKS[check["name"]]] = check.get("limit")
+    return limits
+
+
 def safety_html(metrics_dir: Path, gate_limits: dict[str, Any] | None = None) -> str:
     """The safety reviewer's section (HTML fragment) from the run's metrics files."""
     traj = _load(metrics_dir / "trajectory.json")
     risk = _load(metrics_dir / "risk.json")
     clus = _load(metrics_dir / "clustering.json")
     gate = _load(metrics_dir / "gate.json")
-    limits = gate_limits or gate.get("limits") or {}
+    limits = gate_limits or gate.get("limits") or _limits_from_checks(gate)
     parts = [_gate(gate)]
     for ds in sorted(set(traj) | set(risk) | set(clus)):
         parts.append(f"<h3>{html.escape(ds)}</h3>")

@@ -54,8 +54,9 @@ class OperatingPoint:
         dangerous_bias: Offset in favour of Dangerous on every pair containing it.
         risky_bias: Offset in favour of a risky level on every risky-vs-safe pair.
         met: Both miss-rate targets were met on the calibration states.
-        calibration: Accuracy and Dangerous/Alert miss rates on the calibration states, with
-            the plain vote's beside them, the targets and the number of states.
+        calibration: Accuracy, Dangerous/Alert miss rates and false-warning rate on the
+            calibration states, with the plain vote's beside them, the targets and the number
+            of states.
     """
 
     dangerous_bias: float = 0.0
@@ -65,7 +66,7 @@ class OperatingPoint:
 
     def describe(self) -> str:
         """One line: the offsets and the calibration miss rates against the plain vote's."""
-        c = self.calibration
+        c, nan = self.calibration, float("nan")
         if "miss" not in c:
             return "plain vote (nothing to calibrate on)"
         miss, plain = c["miss"], c["miss_plain_vote"]
@@ -74,7 +75,9 @@ class OperatingPoint:
             f"Dangerous bias {self.dangerous_bias:g}, risky bias {self.risky_bias:g}: "
             f"miss Dangerous {miss[DANGEROUS]:.3f} (plain vote {plain[DANGEROUS]:.3f}), "
             f"Alert {miss[ALERT]:.3f} ({plain[ALERT]:.3f}), accuracy {c['accuracy']:.3f} "
-            f"({c['accuracy_plain_vote']:.3f}) on {c['n']:,} training predictions; {verdict}"
+            f"({c['accuracy_plain_vote']:.3f}), false warnings {c.get('false_warning', nan):.3f} "
+            f"({c.get('false_warning_plain_vote', nan):.3f}) on {c['n']:,} training predictions; "
+            f"{verdict}"
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -266,7 +269,8 @@ def summarise_points(points: list[OperatingPoint | None]) -> dict[str, Any]:
 
     Returns:
         ``{"enabled": False}`` when no fold had one, else the offsets of every fold, how many
-        folds met the targets on their training tracks, and the mean calibration miss rates.
+        folds met the targets on their training tracks, and the mean calibration miss rates
+        and false-warning rate.
     """
     chosen = [p for p in points if p is not None]
     if not chosen:
@@ -285,5 +289,12 @@ def summarise_points(points: list[OperatingPoint | None]) -> dict[str, Any]:
         "folds_meeting_targets": sum(bool(p.met) for p in chosen),
         "folds": len(chosen),
         "training_miss_mean": miss,
+        "training_false_warning_mean": _mean(
+            [p.calibration["false_warning"] for p in chosen if "false_warning" in p.calibration]
+        ),
         "targets": chosen[0].calibration.get("targets"),
     }
+
+
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
