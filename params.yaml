@@ -165,7 +165,7 @@ ingest:
     onnx_person_class: 0      # class index of "person" in the ONNX detector's output (COCO: 0)
     ground_z_m: 0.0           # ground height in the base frame for camera-only depth (m)
     min_box_points: 3         # LiDAR points inside a box needed to fuse it with LiDAR depth
-    confirm_above: 0.9        # with a 2D source: LiDAR candidates the camera sees without a box are dropped below this probability (>1: never)
+    confirm_above: 0.9        # with a 2D source: LiDAR candidates the camera sees without a box are not confirmed below this probability: they continue a track, never start one (>1: always confirmed)
   tracker:
     gate_m: 1.5               # association gate: max distance prediction-detection (m)
     min_hits: 3               # detections before a track is confirmed (its first rows are kept)

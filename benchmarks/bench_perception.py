@@ -17,7 +17,8 @@ Prints median and p99 ms per frame, the real-time factor at the paper's 6.5 fps
 and the baseline's ratio; ``min`` is the least contended time
 and ``CPU`` the median CPU time of this process (both robust to a shared machine). Run:
 ``.venv/bin/python benchmarks/bench_perception.py [--frames 200] [--beams 64|32]``;
-``--replay-kitti 0011,0015,0016,0017`` measures accuracy instead (:func:`replay_accuracy`).
+``--replay-kitti 0011,0015,0016,0017`` measures accuracy instead (:func:`replay_accuracy`;
+``--replay-fusion`` fuses the drives' recorded 2-D detections).
 """
 
 from __future__ import annotations
@@ -134,9 +135,14 @@ def main() -> None:
         "0011,0015,0016,0017) in the simulator's 32-beam drive and score LiDAR-only tracks",
     )
     parser.add_argument("--replay-seconds", type=float, default=6.0)
+    parser.add_argument(
+        "--replay-fusion",
+        action="store_true",
+        help="with --replay-kitti: fuse the simulator's recorded 2-D detections (default: LiDAR)",
+    )
     args = parser.parse_args()
     if args.replay_kitti:
-        replay_accuracy(args.replay_kitti.split(","), args.replay_seconds)
+        replay_accuracy(args.replay_kitti.split(","), args.replay_seconds, args.replay_fusion)
         return
     scans = make_scans(args.frames, beams=args.beams)
     n_pts = int(np.median([len(s) for s in scans]))
@@ -241,13 +247,15 @@ def main() -> None:
     )
 
 
-def replay_accuracy(scenes: list[str], seconds: float) -> dict[str, float]:
-    """Recall/precision of LiDAR-only tracks on replayed KITTI scenes (simulated 32 beams).
+def replay_accuracy(scenes: list[str], seconds: float, fused: bool = False) -> dict[str, float]:
+    """Recall/precision of tracks on replayed KITTI scenes (simulated 32 beams).
 
     The scenes' pedestrians (KITTI tracking labels under the shared data) walk the simulator's
     world (:func:`prlp.sim.drive.write_drive`, default sensors: 32 beams); the tracks of
     :func:`prlp.perception.pipeline.perceive` are scored against the simulator's truth
     (visible, within 25 m, match within 0.75 m). Prints one line per scene and the pooled one.
+    LiDAR only by default; ``fused``: the drives record the simulator's 2-D detections (the
+    true boxes, 10 % missed, ±2 px: a good detector) and the default ``auto`` detector fuses them.
     """
     import tempfile
     from pathlib import Path
@@ -273,10 +281,11 @@ def replay_accuracy(scenes: list[str], seconds: float) -> dict[str, float]:
         for scene in scenes:
             bag = write_drive(
                 Path(tmp) / f"{scene}.mcap", tracks, "mcap", seed=0, duration_s=seconds,
-                scene=scene, options=DriveOptions(detections=False),
+                scene=scene, options=DriveOptions(detections=fused),
             )  # fmt: skip
             truth = pd.read_parquet(truth_path(bag))
-            pred = perceive(iter_frames(bag), IngestParams(detector="lidar"), scene=scene)
+            params = IngestParams(detector="auto" if fused else "lidar")
+            pred = perceive(iter_frames(bag), params, scene=scene)
             m = evaluate_tracks(pred, truth, max_distance=0.75, max_range=25.0)
             print(scene, " ".join(f"{k} {m[k]:.3f}" for k in (*keys, "recall", "precision")))
             for k in keys:

@@ -49,3 +49,25 @@ def test_camera_boxes_confirm_and_reject_lidar_candidates(shared_data: Path) -> 
     assert exact["precision"] >= lidar["precision"] + 0.1, (lidar, exact)
     assert noisy["recall"] >= lidar["recall"] - 0.1 and noisy["precision"] >= 0.85, noisy
     assert exact["rmse"] <= 0.3
+
+
+def test_a_candidate_the_camera_leaves_unboxed_only_continues_tracks(shared_data: Path) -> None:
+    root = shared_subdir(shared_data, "sensors")
+    frame = next(
+        f
+        for f in (read_frame(s, image=False, root=root) for s in find_scans(root))
+        if sum(o.kind == "Pedestrian" for o in f.objects) >= 3
+    )
+    boxes = np.array([np.r_[o.box, 0.9] for o in frame.objects if o.kind == "Pedestrian"])
+    params = IngestParams(max_range_m=30.0, camera={"confirm_above": 1.0})  # only a box confirms
+    lidar = FramePerception(params.model_copy(update={"detector": "lidar"}))(
+        frame.sensor_frame(0, with_image=False)
+    )
+    # The recorded detections miss every pedestrian: each LiDAR candidate in view is unboxed.
+    unboxed = replace(frame.sensor_frame(0, with_image=False), detections=boxes[:0])
+    perception = FramePerception(params.model_copy(update={"detector": "topic"}))
+    tracked, _ = perception.detect(unboxed)
+    in_view = tracked.source == "unboxed"
+    assert in_view.sum() >= 1 and len(tracked) == len(lidar)  # kept for the tracker ...
+    single = perception(unboxed)
+    assert "unboxed" not in set(single.source) and len(single) == len(lidar) - in_view.sum()

@@ -86,6 +86,26 @@ def test_weak_detections_continue_confirmed_tracks_but_never_start_one() -> None
     assert run(off, weak_from=4)["frame"].max() == 3
 
 
+def test_unboxed_detections_continue_tracks_but_never_start_one() -> None:
+    params = TrackerParams(min_hits=3, max_misses=1)
+    walk = [np.array([[5.0 + 0.2 * k, 1.0]]) for k in range(10)]
+
+    def run(sources: list[str]) -> pd.DataFrame:
+        tracker, rows = PedestrianTracker(params), []
+        for k, (xy, source) in enumerate(zip(walk, sources, strict=True)):
+            rows += tracker.step(k, k * DT, xy, [source])
+        return pd.DataFrame(rows)
+
+    # Born from a confirmed detection, the track goes on through frames the camera left
+    # unboxed (the 2-D detector missed it), while still tentative and once confirmed.
+    mixed = ["lidar", "unboxed", "lidar", "unboxed", "unboxed", *["lidar"] * 5]
+    out = run(mixed)
+    assert out["track"].nunique() == 1 and out["frame"].tolist() == list(range(10))
+    assert out.loc[out["frame"] == 1, "source"].item() == "unboxed"
+    # Never boxed (clutter the camera sees and rejects): no track at all.
+    assert run(["unboxed"] * 10).empty
+
+
 def test_static_pedestrian_stays_static_in_the_world_while_ego_turns() -> None:
     ped_world = np.array([20.0, 5.0])
     poses = []

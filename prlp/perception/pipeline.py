@@ -9,14 +9,19 @@ Detector choice (``ingest.detector``):
 * ``hog`` / ``onnx`` / ``topic``: that 2D source, fused with the LiDAR when the frame has a scan,
   camera-only otherwise. Boxes *confirm* LiDAR candidates and *rescue* partial ones (sparse,
   far or partly hidden clusters the LiDAR alone would not report); a candidate the camera sees
-  without a box on it is *rejected* unless its LiDAR probability is at least
-  ``camera.confirm_above``; candidates outside the camera's view are kept as ``"lidar"``.
+  without a box on it is *not confirmed* (source ``"unboxed"``) unless its LiDAR probability is
+  at least ``camera.confirm_above``: it may continue a pedestrian's track, never start one, so
+  clutter the camera never boxes (a trunk, a pillar) makes no track while a detector's missed
+  box in one frame does not break a pedestrian's; a single frame's detections
+  (:meth:`FramePerception.__call__`) leave it out. Candidates outside the camera's view are
+  kept as ``"lidar"``.
 * ``fusion``: like the above with the 2D source chosen as topic → onnx → HOG.
 
 Each row's ``source`` says how that position was measured: ``"fusion"`` (box + LiDAR depth),
 ``"lidar"`` (LiDAR cluster alone), ``"camera"`` (box on the ground plane) or ``"coasted"``
-(a short gap of the track filled with its prediction) or ``"partial"`` (a LiDAR cluster below
-the pedestrian threshold that continues a confirmed track: :meth:`FramePerception.detect`
+(a short gap of the track filled with its prediction), ``"unboxed"`` (a LiDAR candidate in the
+camera's view without a box, continuing a track; see above) or ``"partial"`` (a LiDAR cluster
+below the pedestrian threshold that continues a confirmed track: :meth:`FramePerception.detect`
 reports these *weak* detections beside the detections, and only the tracker uses them).
 """
 
@@ -32,7 +37,7 @@ from prlp.config import IngestParams
 from prlp.errors import BagError, ConfigError
 from prlp.perception import detect2d, fusion, lidar
 from prlp.perception.fusion import Detections
-from prlp.perception.tracking import PedestrianTracker, to_vehicle, to_world
+from prlp.perception.tracking import UNBOXED, PedestrianTracker, to_vehicle, to_world
 from prlp.schema import empty, validate
 
 
@@ -56,8 +61,14 @@ class FramePerception:
             raise ConfigError("ingest.detector is 'onnx' but ingest.onnx_model is not set")
 
     def __call__(self, frame: SensorFrame) -> Detections:
-        """Detect the pedestrians of one frame (base frame positions)."""
-        return self.detect(frame)[0]
+        """Detect the pedestrians of one frame (base frame positions).
+
+        What one frame alone can claim: without ``"unboxed"`` candidates, which only continue
+        a track (in a single frame each would start one).
+        """
+        dets = self.detect(frame)[0]
+        keep = dets.source != UNBOXED
+        return Detections(dets.xy[keep], dets.score[keep], dets.source[keep])
 
     def detect(self, frame: SensorFrame) -> tuple[Detections, np.ndarray]:
         """The detections of one frame and its weak detections (base frame positions).
@@ -119,12 +130,13 @@ class FramePerception:
             max_range=p.max_range_m,
         )
         keep = ~used
+        source = lidar_only.source.copy()
         if p.camera.confirm_above <= 1.0 and len(cands):
-            # A camera that sees a candidate and puts no box on it rejects it, unless the
-            # LiDAR alone is sure enough (confirm_above).
+            # A camera that sees a candidate and puts no box on it does not confirm it, unless
+            # the LiDAR alone is sure enough (confirm_above): it may continue a track only.
             seen = fusion.in_view(cands.xy, scan.sensor_z - 1.0, frame.camera)
-            keep &= ~seen | (cands.score >= p.camera.confirm_above)
-        rest = Detections(lidar_only.xy[keep], lidar_only.score[keep], lidar_only.source[keep])
+            source[seen & (cands.score < p.camera.confirm_above)] = UNBOXED
+        rest = Detections(lidar_only.xy[keep], lidar_only.score[keep], source[keep])
         return Detections.concat([fused, rest])
 
     def _boxes(

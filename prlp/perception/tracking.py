@@ -19,6 +19,11 @@ people) are associated in a second round, ByteTrack-style (Zhang et al., ECCV 20
 detections, the confirmed tracks still unmatched take the weak detections within
 ``weak_gate_m`` of their prediction (Hungarian), source ``"partial"``. A weak detection never
 starts a track, so it can only continue a pedestrian the detector already confirmed.
+
+Detections with source ``"unboxed"`` (LiDAR candidates a camera saw without putting a box on
+them, :mod:`prlp.perception.pipeline`) take part in the first association like any detection,
+but an unmatched one starts no track: the camera's veto applies to new objects, not to a
+pedestrian whose box the 2-D detector missed in one frame.
 """
 
 from __future__ import annotations
@@ -30,6 +35,8 @@ from scipy.optimize import linear_sum_assignment
 
 from prlp.config import TrackerParams
 
+UNBOXED = "unboxed"
+"""Source of a detection that may continue a track but never start one (see module doc)."""
 WEAK_NOISE_SCALE = 3.0
 """A weak detection's position noise relative to a detection's (a partial cluster's centre is
 biased towards its visible side)."""
@@ -171,6 +178,8 @@ class PedestrianTracker:
             survivors.append(track)
         self._tracks = survivors
         for di in unmatched:
+            if labels[di] == UNBOXED:
+                continue
             self._tracks.append(self._birth(frame, t, xy[di], labels[di]))
             if self.params.min_hits <= 1:
                 track = self._tracks[-1]
