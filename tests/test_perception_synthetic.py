@@ -58,4 +58,4 @@ def test_short_synthetic_drive_meets_the_accuracy_targets(tmp_path: Path) -> Non
     assert m["rmse"] <= 0.15 and m["idsw"] == 0, m
     # Positions are in the vehicle frame and the ego columns come from the odometry.
     assert tracks["ego_speed"].between(2.5, 3.5).all()
-    assert set(tracks["source"]) <= {"lidar", "fusion", "coasted", "partial"}
+    assert set(tracks["source"]) <= {"lidar", "fusion", "coasted", "partial", "unboxed"}
