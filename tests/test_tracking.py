@@ -102,8 +102,10 @@ def test_unboxed_detections_continue_tracks_but_never_start_one() -> None:
     out = run(mixed)
     assert out["track"].nunique() == 1 and out["frame"].tolist() == list(range(10))
     assert out.loc[out["frame"] == 1, "source"].item() == "unboxed"
-    # Never boxed (clutter the camera sees and rejects): no track at all.
+    # Never boxed (clutter the camera sees and rejects): no track at all; boxed once (a false
+    # 2-D detection on clutter), it is never confirmed by the frames it stays unboxed.
     assert run(["unboxed"] * 10).empty
+    assert run(["lidar", *["unboxed"] * 9]).empty
 
 
 def test_static_pedestrian_stays_static_in_the_world_while_ego_turns() -> None:

@@ -10,11 +10,11 @@ Detector choice (``ingest.detector``):
   camera-only otherwise. Boxes *confirm* LiDAR candidates and *rescue* partial ones (sparse,
   far or partly hidden clusters the LiDAR alone would not report); a candidate the camera sees
   without a box on it is *not confirmed* (source ``"unboxed"``) unless its LiDAR probability is
-  at least ``camera.confirm_above``: it may continue a pedestrian's track, never start one, so
-  clutter the camera never boxes (a trunk, a pillar) makes no track while a detector's missed
-  box in one frame does not break a pedestrian's; a single frame's detections
-  (:meth:`FramePerception.__call__`) leave it out. Candidates outside the camera's view are
-  kept as ``"lidar"``.
+  at least ``camera.confirm_above``: it may continue a pedestrian's track (without counting
+  towards its confirmation), never start one, so clutter the camera never boxes (a trunk, a
+  pillar) makes no track while a detector's missed box in one frame does not break a
+  pedestrian's; a single frame's detections (:meth:`FramePerception.__call__`) leave it out.
+  Candidates outside the camera's view are kept as ``"lidar"``.
 * ``fusion``: like the above with the 2D source chosen as topic → onnx → HOG.
 
 Each row's ``source`` says how that position was measured: ``"fusion"`` (box + LiDAR depth),

@@ -21,9 +21,11 @@ detections, the confirmed tracks still unmatched take the weak detections within
 starts a track, so it can only continue a pedestrian the detector already confirmed.
 
 Detections with source ``"unboxed"`` (LiDAR candidates a camera saw without putting a box on
-them, :mod:`prlp.perception.pipeline`) take part in the first association like any detection,
-but an unmatched one starts no track: the camera's veto applies to new objects, not to a
-pedestrian whose box the 2-D detector missed in one frame.
+them, :mod:`prlp.perception.pipeline`) take part in the first association like any detection
+and keep a tentative or confirmed track alive, but they do not count towards ``min_hits`` and
+an unmatched one starts no track: the camera's veto applies to new objects, not to a pedestrian
+whose box the 2-D detector missed in one frame, and an object boxed once by a false 2-D
+detection is not confirmed by the frames the camera leaves it unboxed.
 """
 
 from __future__ import annotations
@@ -152,7 +154,8 @@ class PedestrianTracker:
             track = self._tracks[ti]
             matched.add(ti)
             self._update(track, xy[di], WEAK_NOISE_SCALE if labels[di] == "partial" else 1.0)
-            track.hits += 1
+            if labels[di] != UNBOXED:
+                track.hits += 1
             track.misses = 0
             x, y = float(track.state[0]), float(track.state[1])
             row = TrackRow(track.number, frame, t, x, y, labels[di])
