@@ -54,6 +54,23 @@ def test_description_has_naming_verdict_and_stability(found) -> None:
     assert 0.0 <= stab["level_agreement"]["mean"] <= 1.0
 
 
+def test_a_collapsed_method_has_a_null_silhouette_and_the_description_is_json(found) -> None:
+    # Spectral clustering can collapse to one cluster on a night's data: its silhouette is NaN,
+    # which strict JSON cannot hold (the cluster stage wrote nothing and the nightly run failed).
+    from dataclasses import replace
+
+    nan = float("nan")
+    collapsed = replace(
+        found,
+        silhouettes={kind: {**v, "sc": nan} for kind, v in found.silhouettes.items()},
+        naming={**found.naming, "candidates": {"sc": {"silhouette": nan, "missing": []}}},
+    )
+    desc = json.loads(json.dumps(collapsed.describe(), allow_nan=False))
+    assert desc["silhouette"]["sc"] is None and desc["silhouette_standardised"]["sc"] is None
+    assert desc["naming"]["candidates"]["sc"]["silhouette"] is None
+    assert desc["silhouette"][desc["method"]] == found.silhouettes["own"][found.selection.method]
+
+
 def test_guard_failure_is_reported_not_hidden(features: pd.DataFrame) -> None:
     # with "low TTC" meaning below 0.1 s, no cluster can be Dangerous or Alert
     strict = NamingParams(ttc_low_s=0.1, ttc_high_s=0.1)

@@ -99,9 +99,9 @@ class LevelDiscovery:
         table = self.sweep.table
         sel = self.selection
 
-        def curve(col: str) -> dict[str, dict[str, float]]:
+        def curve(col: str) -> dict[str, dict[str, float | None]]:
             return {
-                m: {str(int(r.k)): float(r[col]) for _, r in g.iterrows()}
+                m: {str(int(r.k)): _json_number(r[col]) for _, r in g.iterrows()}
                 for m, g in table.groupby("method")
             }
 
@@ -128,10 +128,11 @@ class LevelDiscovery:
             "bic": curve("bic"),
             "aic_paper": curve("aic_paper"),
             "bic_paper": curve("bic_paper"),
-            "silhouette": self.silhouettes["own"],
-            "silhouette_standardised": self.silhouettes["standardised"],
+            # A method that collapsed to one cluster has no silhouette (NaN): null in JSON.
+            "silhouette": _json_numbers(self.silhouettes["own"]),
+            "silhouette_standardised": _json_numbers(self.silhouettes["standardised"]),
             "levels": level_centroids,
-            "naming": self.naming,
+            "naming": _json_numbers(self.naming),
             "stability": self.stability,
             "cluster_names": {k: v for k, v in self.names.items()},
             "centroids": {k: v.tolist() for k, v in self.centroids.items()},
@@ -331,3 +332,20 @@ def discover_levels(
         stability=stable,
         mirror_symmetric=params.mirror_symmetric,
     )
+
+
+def _json_number(value: Any) -> float | None:
+    """A float for JSON: NaN or infinite (no value, e.g. a degenerate partition) → None."""
+    number = float(value)
+    return number if np.isfinite(number) else None
+
+
+def _json_numbers(content: Any) -> Any:
+    """``content`` with every non-finite float replaced by None (nested dicts and lists)."""
+    if isinstance(content, dict):
+        return {k: _json_numbers(v) for k, v in content.items()}
+    if isinstance(content, list | tuple):
+        return [_json_numbers(v) for v in content]
+    if isinstance(content, float) and not np.isfinite(content):
+        return None
+    return content
