@@ -312,35 +312,33 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
                 + " (now = the observed state classified, no prediction)",
             )
         )
-    rows.append(
+    for key, label, meaning in (
         (
+            "false_warning",
             "false warnings",
-            f"safe states called Dangerous/Alert (gate < "
-            f"{_gate_limit(n, 'false-warning rate < threshold')}): "
-            + " · ".join(
-                f"{label} {_f(block.get('false_warning', float('nan')))}"
-                for label, block in (
-                    ("model", model),
-                    ("constant velocity", cv_r),
-                    ("persistence", pers),
-                )
-            ),
-        )
-    )
-    rows.append(
+            "safe states called Dangerous/Alert (gate < "
+            f"{_gate_limit(n, 'false-warning rate < threshold')}): ",
+        ),
         (
+            "missed_warning",
             "missed warnings",
-            "Dangerous/Alert states called safe (no warning at all): "
-            + " · ".join(
-                f"{label} {_f(block.get('missed_warning', float('nan')))}"
-                for label, block in (
-                    ("model", model),
-                    ("constant velocity", cv_r),
-                    ("persistence", pers),
-                )
-            ),
+            "Dangerous/Alert states called safe (no warning at all): ",
+        ),
+    ):
+        rows.append(
+            (
+                label,
+                meaning
+                + " · ".join(
+                    f"{name} {_f(block.get(key, float('nan')))}"
+                    for name, block in (
+                        ("model", model),
+                        ("constant velocity", cv_r),
+                        ("persistence", pers),
+                    )
+                ),
+            )
         )
-    )
     point = n.operating_point
     if point.get("enabled"):
         plain = n.plain_vote
