@@ -12,7 +12,7 @@ import numpy as np
 
 from prlp.config import LidarParams
 from prlp.perception import lidar
-from prlp.perception.scan_geometry import ceiling_slope
+from prlp.perception.scan_geometry import ceiling_slope, ring_index
 from prlp.sim import lidar as lidar_sim
 
 
@@ -68,3 +68,28 @@ def test_a_person_half_hidden_behind_another_is_found_and_a_free_thin_post_is_no
     for x, y in ((12.0, 0.0), (20.0, 0.3), (20.0, -6.0)):
         assert np.linalg.norm(found - [x, y], axis=1).min() < 0.3, (x, y)
     assert np.linalg.norm(found - [15.0, 5.0], axis=1).min() > 1.0
+
+
+def _ring_scan(rings: int, per_ring: int, sweep: float, width: float) -> np.ndarray:
+    azimuth = np.linspace(-width / 2, width / 2, per_ring)[:: int(sweep)]
+    az = np.tile(azimuth, rings)
+    return np.column_stack([10 * np.cos(az), 10 * np.sin(az), np.zeros_like(az)])
+
+
+def test_ring_index_follows_the_sweep_either_way_and_cropped_scans() -> None:
+    for sweep in (1.0, -1.0):
+        for width in (2 * np.pi - 0.01, np.radians(90)):  # a full turn, a camera-view crop
+            ring = ring_index(_ring_scan(5, 300, sweep, width))
+            assert np.bincount(ring).tolist() == [300] * 5
+    assert ring_index(np.zeros((0, 3))).shape == (0,)
+
+
+def test_ring_index_finds_the_64_beams_of_a_real_kitti_scan(shared_data) -> None:
+    scan = shared_data / "sensors/kitti-object-000000-000005/training/velodyne/000000.bin"
+    points = np.fromfile(scan, dtype=np.float32).reshape(-1, 4)
+    ring = ring_index(points)
+    # the scan starts mid-turn, so its first ring may be split between the start and the end
+    assert np.all(np.diff(ring) >= 0) and ring.max() + 1 in (64, 65)
+    elevation = np.degrees(np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1])))
+    spread = [np.median(elevation[ring == r]) for r in range(1, 60)]
+    assert np.all(np.abs(np.diff(spread)) < 2.0)  # neighbouring rings are neighbouring beams

@@ -84,3 +84,28 @@ def ceiling_slope(x: np.ndarray, y: np.ndarray, z: np.ndarray, sensor: np.ndarra
         if far.sum() >= 50:
             return float(np.percentile((z[far] - sensor[2]) / horiz[far], 99.9))
     return 1.0
+
+
+def ring_index(points: np.ndarray, wrap_rad: float = 1.0) -> np.ndarray:
+    """Beam (ring) of every return of a scan stored ring after ring, from its azimuth wraps.
+
+    A spinning LiDAR's scan stored in ring-major order (KITTI's ``.bin`` files) sweeps the
+    azimuth once per ring, so a new ring starts wherever the azimuth jumps back, against the
+    sweep's direction (the sign of most steps), by more than ``wrap_rad`` from one return to
+    the next (a full turn, or the width of a scan cropped to the camera's view). It lets a
+    benchmark thin a real 64-beam scan to a sparser sensor's (keep ``ring_index(p) % 2 == 0``
+    for 32 beams). Not meaningful for clouds stored column by column or deduplicated.
+
+    Args:
+        points: ``(N, >=2)`` returns in scan order, ``x, y`` in the sensor frame.
+        wrap_rad: Azimuth jump (rad) against the sweep that starts a new ring.
+
+    Returns:
+        ``(N,)`` ring index, 0 for the first ring, increasing along the scan.
+    """
+    points = np.asarray(points)
+    step = np.diff(np.arctan2(points[:, 1], points[:, 0])) if len(points) else np.zeros(0)
+    small = step[np.abs(step) < wrap_rad]
+    sweep = -1.0 if len(small) and np.median(small) < 0 else 1.0
+    starts = sweep * step < -wrap_rad
+    return np.concatenate([[0], np.cumsum(starts)])[: len(points)].astype(np.int64)

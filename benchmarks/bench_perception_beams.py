@@ -1,0 +1,94 @@
+"""LiDAR detection across sensors on real scans: KITTI's 64 beams thinned to 32 and 16.
+
+The shared data holds real scans of one sensor only (KITTI's HDL-64E). Keeping every 2nd or
+4th ring of them (:func:`prlp.perception.scan_geometry.ring_index`) gives real scans of a
+32- and a 16-beam sensor with the same scene, labels and mounting: what the detector loses
+on a sparser real sensor, measured against the full scans in the same run. Every frame, the
+training frames of its held-out classifier included, is thinned alike (the held-out
+protocol of ``prlp perception evaluate``: the classifier is refitted without the scored
+frame, on the simulator's scans plus the other real frames).
+
+Run: ``.venv/bin/python benchmarks/bench_perception_beams.py [--keep 1 2 4] [--shipped]``.
+Needs the shared data (``$PRLP_SHARED_DATA``, default ``../shared/data``).
+
+Measured 2026-12-22 (9 labelled frames, 17 pedestrians within 25 m in the camera's view,
+held out): 64 beams recall 0.941, precision 0.762; 32 beams 0.706 / 0.522; 16 beams
+0.765 / 0.448. With the shipped classifier (fitted on the full scans) 32 beams keep the
+recall (0.941) but precision falls from 0.800 to 0.593: sparser background objects look
+more like people. The detector does not yet hold across sensors on real scans.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from prlp.config import load_params
+from prlp.paths import shared_data_dir
+from prlp.perception import kitti_eval, kitti_object, train_classifier
+from prlp.perception.scan_geometry import ring_index
+
+_read_frame = kitti_object.read_frame
+
+
+def thinned_reader(keep: int) -> Callable[..., kitti_object.KittiFrame]:
+    """A drop-in for ``kitti_object.read_frame`` that keeps every ``keep``-th ring of a scan."""
+
+    def read(scan: Path, **kwargs: Any) -> kitti_object.KittiFrame:
+        frame = _read_frame(scan, **kwargs)
+        if keep == 1:
+            return frame
+        return dataclasses.replace(frame, points=frame.points[ring_index(frame.points) % keep == 0])
+
+    return read
+
+
+def main() -> int:
+    """Score the LiDAR detector on the real frames at each thinning; print and return 0."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--keep", type=int, nargs="+", default=[1, 2, 4])
+    parser.add_argument("--shipped", action="store_true", help="the shipped classifier")
+    args = parser.parse_args()
+    folder = shared_data_dir() / "sensors"
+    if not folder.is_dir():
+        print(f"shared data not found at {folder} (set PRLP_SHARED_DATA)", file=sys.stderr)
+        return 1
+    params = load_params()
+    results = {}
+    for keep in args.keep:
+        # both the scored frames and the held-out classifiers' real training frames are thinned
+        kitti_eval.read_frame = train_classifier.read_frame = thinned_reader(keep)
+        start = time.perf_counter()
+        out = kitti_eval.evaluate_kitti(
+            folder, params.ingest, seed=params.seed, modes=("lidar",), held_out=not args.shipped
+        )
+        pooled = out["lidar"]["pooled"]
+        results[keep] = pooled
+        print(
+            f"every {keep} ring(s) (~{64 // keep} beams): recall {pooled['recall']:.3f} "
+            f"precision {pooled['precision']:.3f} RMSE {pooled['rmse']:.3f} m "
+            f"(tp {pooled['tp']:g} fp {pooled['fp']:g} of {pooled['gt']:g}) "
+            f"in {time.perf_counter() - start:.0f} s",
+            flush=True,
+        )
+    kitti_eval.read_frame = train_classifier.read_frame = _read_frame
+    if 1 in results:
+        base = results[1]
+        for keep, pooled in results.items():
+            if keep != 1:
+                print(
+                    f"~{64 // keep} beams vs 64: recall x{pooled['recall'] / base['recall']:.2f}, "
+                    f"precision x{pooled['precision'] / base['precision']:.2f}"
+                )
+    print(json.dumps({str(k): v for k, v in results.items()}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
