@@ -339,7 +339,7 @@ stages:
         - prlp/config.py
         - prlp/errors.py
         - prlp/io.py
-        - prlp/metrics.py
+        - prlp/metrics
         - prlp/paths.py
         - prlp/pipeline/__init__.py
         - prlp/pipeline/merge.py
@@ -365,7 +365,7 @@ stages:
       - prlp/config.py
       - prlp/errors.py
       - prlp/io.py
-      - prlp/metrics.py
+      - prlp/metrics
       - prlp/paths.py
       - prlp/pipeline/__init__.py
       - prlp/pipeline/merge.py

@@ -27,8 +27,17 @@ from prlp.registry.models import (
     save_trajectory_model,
 )
 
-NOT_BUNDLED = ("cli.py", "demo.py", "dvcutil.py", "predict.py", "metrics.py")
-NOT_BUNDLED_DIRS = ("commands", "bags", "perception", "sim", "datasets", "report", "pipeline")
+NOT_BUNDLED = ("cli.py", "demo.py", "dvcutil.py", "predict.py")
+NOT_BUNDLED_DIRS = (
+    "commands",
+    "bags",
+    "perception",
+    "sim",
+    "datasets",
+    "report",
+    "pipeline",
+    "metrics",
+)
 
 
 def test_the_bundle_holds_exactly_the_listed_core_modules(tmp_path):
