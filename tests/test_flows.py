@@ -298,10 +298,14 @@ def test_ray_runner_without_prefect_ray_is_a_clear_config_error(monkeypatch):
 # ------------------------------------------------------------------ issue 15 / 17 ingest probes
 def _quiet_project(root: Path, bags: Path, names: tuple[str, ...]) -> Path:
     make_project(root, bags, names=names)
+    _quiet_project_params(root)
+    return root
+
+
+def _quiet_project_params(root: Path) -> None:
     (root / "params.yaml").write_text(
         "orchestration:\n  dvc_add: false\n  task_runner: sequential\n  retry_delay_s: 0.1\n"
     )
-    return root
 
 
 def test_a_code_bug_fails_the_run_and_leaves_the_bag_for_the_next_night(
@@ -458,3 +462,23 @@ def test_bags_given_by_path_are_copied_to_where_the_manifest_says(harness, bag_d
     for row in manifest.itertuples():
         assert (root / row.path).is_file(), row.path
     assert all(p.is_file() for p in given)
+
+
+def test_flow_nightly_exit_code_tells_quarantined_bags(harness, bag_dir, tmp_path):
+    """`prlp flow nightly` exits EXIT_PARTIAL (4) when a bag was quarantined, as `flow ingest`.
+
+    Only a broken bag lands and the DVC pipeline is empty, so the retrain is skipped; the
+    exit code must still say that the night's input was not all taken.
+    """
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    root = make_project(tmp_path / "proj", bag_dir, names=("broken.bag",))
+    git_dvc_repo(root)
+    _quiet_project_params(root)
+    result = CliRunner().invoke(app, ["flow", "nightly", "-C", str(root)])
+    assert result.exit_code == 4, result.output
+    assert "0 ingested, 1 quarantined" in result.output
+    assert "retrain: skipped (no new bags and the pipeline is up to date)" in result.output
+    assert "quarantined broken.bag" in result.output

@@ -98,7 +98,11 @@ export PREFECT_SERVER_ANALYTICS_ENABLED=false MLFLOW_DISABLE_TELEMETRY=true DVC_
 export PRLP_HOME=$PROJECT/.prlp
 
 log "prlp flow nightly --project $PROJECT"
-"$BIN/prlp" flow nightly --project "$PROJECT"
+# exit 3: the gate rejected the candidate, 4: a bag was quarantined; both are a night that ran
+rc=0
+"$BIN/prlp" flow nightly --project "$PROJECT" || rc=$?
+log "prlp flow nightly exited $rc"
+[ "$rc" -eq 0 ] || [ "$rc" -eq 3 ] || [ "$rc" -eq 4 ] || { log "nightly failed (exit $rc)"; exit "$rc"; }
 
 "$PY" - <<'PY'
 import os

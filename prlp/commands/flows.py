@@ -128,7 +128,11 @@ def flow_nightly(
     params: Path | None = _PARAMS,
     force_retrain: bool = typer.Option(False, "--force-retrain", help="Retrain even if unchanged."),
 ) -> None:
-    """Ingest new bags, then retrain if anything changed."""
+    """Ingest new bags, then retrain if anything changed.
+
+    Exits 3 when the gate rejected the retrain's candidate, else 4 when a bag was quarantined
+    (as ``flow retrain`` and ``flow ingest`` do), 0 when everything was done.
+    """
     _env()
     from flows.nightly import nightly
 
@@ -137,6 +141,8 @@ def flow_nightly(
     )
     result = _result(state, "nightly")
     typer.echo(f"ingest: {result.ingest.message}")
+    for name, error in result.ingest.quarantined.items():
+        typer.echo(f"  quarantined {name}: {error}", err=True)
     typer.echo(
         _retrain_line(result.retrain)
         if result.retrain
@@ -144,6 +150,12 @@ def flow_nightly(
     )
     if result.retrain and result.retrain.report:
         typer.echo(f"report: {result.retrain.report}")
+    from prlp.errors import EXIT_PARTIAL, EXIT_REJECTED
+
+    if result.retrain and not result.retrain.promoted:
+        raise SystemExit(EXIT_REJECTED)  # the night's candidate was not promoted
+    if result.ingest.quarantined:
+        raise SystemExit(EXIT_PARTIAL)  # done, but some of the night's bags were quarantined
 
 
 def _result(state: Any, what: str) -> Any:
