@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
 from prlp.paths import shared_data_dir
 
@@ -18,7 +18,16 @@ os.environ.setdefault("DO_NOT_TRACK", "1")
 # Property tests are derandomized by default (CI and `make test` alike): the same examples every
 # run, so a failure replays anywhere and the suite cannot flake. `HYPOTHESIS_PROFILE=explore`
 # draws fresh random examples (and keeps them in the local example database) when hunting bugs.
-settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+# Registered over Hypothesis's own "ci" profile, so its no-deadline and no-"too slow" settings are
+# restated: no property test asserts a wall time (a loaded 2-core runner would flake).
+settings.register_profile(
+    "ci",
+    derandomize=True,
+    database=None,
+    print_blob=True,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 settings.register_profile("explore", derandomize=False)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
@@ -37,8 +46,9 @@ def prefect_harness(tmp_path_factory: pytest.TempPathFactory):
     """One ephemeral Prefect API server for every in-process flow of the session.
 
     Its own ``PREFECT_HOME`` (cached results persist there across sessions) and
-    ``prefect_test_harness(server_startup_timeout=60)``; a server start costs 8-18 s, so the
-    flow tests (``tests/test_flows.py``) and the fault tests share this one.
+    ``prefect_test_harness(server_startup_timeout=600)``; a server start costs 8-18 s on an idle
+    machine (far more on a loaded 2-core one: the demo allows 600 s too), so the flow tests
+    (``tests/test_flows.py``) and the fault tests share this one.
     """
     from prefect.settings import PREFECT_HOME, temporary_settings
     from prefect.testing.utilities import prefect_test_harness
@@ -46,7 +56,7 @@ def prefect_harness(tmp_path_factory: pytest.TempPathFactory):
     home = tmp_path_factory.mktemp("prefect-home")
     with (
         temporary_settings(updates={PREFECT_HOME: str(home)}),
-        prefect_test_harness(server_startup_timeout=60),
+        prefect_test_harness(server_startup_timeout=600),
     ):
         _first_flow_run()
         yield
@@ -73,6 +83,31 @@ def shared_subdir(shared: Path, name: str) -> Path:
     if not path.exists():
         pytest.skip(f"{name} not found under {shared}")
     return path
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collectreport(report: pytest.CollectReport) -> None:
+    """Under ``PRLP_REQUIRE_ALL_TESTS=1`` a module skipped while collected fails too.
+
+    A module-level ``pytest.skip``/``importorskip`` never reaches :func:`pytest_runtest_makereport`
+    (its tests are never collected), so without this a whole module could vanish from CI.
+    """
+    if os.environ.get("PRLP_REQUIRE_ALL_TESTS") == "1" and report.skipped:
+        reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = (
+            f"module skipped where every test must run (PRLP_REQUIRE_ALL_TESTS=1): {reason}"
+        )
+        _SKIPPED_MODULES.append(report.nodeid)
+
+
+_SKIPPED_MODULES: list[str] = []
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """A module skipped at collection under ``PRLP_REQUIRE_ALL_TESTS=1`` fails the run."""
+    if _SKIPPED_MODULES and exitstatus == pytest.ExitCode.OK:
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
 
 
 @pytest.hookimpl(hookwrapper=True)

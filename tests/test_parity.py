@@ -23,8 +23,6 @@ from prlp.risk.synthetic import crossing_features
 from prlp.risk.training import fit_classifier
 from prlp.trajectory import ConstantVelocityPredictor
 
-pytest.importorskip("mlflow")
-
 
 @pytest.fixture(autouse=True, scope="module")
 def _one_thread() -> Iterator[None]:

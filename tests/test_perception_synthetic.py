@@ -6,14 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from prlp.bags.stream import iter_frames
 from prlp.config import IngestParams
 from prlp.perception.evaluate import evaluate_tracks
 from prlp.perception.pipeline import perceive
-
-sim = pytest.importorskip("prlp.sim.drive")
+from prlp.sim import drive as sim
 
 
 def _scene(duration: float = 3.0, fps: float = 10.0) -> pd.DataFrame:
