@@ -6,6 +6,7 @@ drives) plus one truncated copy that must be quarantined.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -482,3 +483,31 @@ def test_flow_nightly_exit_code_tells_quarantined_bags(harness, bag_dir, tmp_pat
     assert "0 ingested, 1 quarantined" in result.output
     assert "retrain: skipped (no new bags and the pipeline is up to date)" in result.output
     assert "quarantined broken.bag" in result.output
+
+
+def test_the_bags_source_marker_is_the_same_in_two_clones_with_a_quarantined_bag(
+    harness, bag_dir, tmp_path
+):
+    """dvc.lock must not depend on where the project lives: the ``sources@bags`` marker digests
+    what the import reads from the manifest, not its error messages (which name the bag's
+    absolute landing path) or its bag paths."""
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+    from prlp.config import load_params
+    from prlp.pipeline.sources import link_source
+
+    markers, manifests = [], []
+    for where in ("a/proj", "somewhere/else/proj"):
+        root = _quiet_project(tmp_path / where, bag_dir, ("broken.bag", "crossing.bag"))
+        result = CliRunner().invoke(app, ["flow", "ingest", "-C", str(root)])
+        assert result.exit_code == 4, result.output
+        marker = root / "data" / "external" / "bags.json"
+        params = load_params(root / "params.yaml", {"datasets": ["bags"]})
+        link_source("bags", params, root / "params.yaml", root, marker)
+        markers.append(marker.read_text())
+        manifests.append(pd.read_parquet(root / "data" / "interim" / "manifest.parquet"))
+    errors = [m.loc[m["status"] == "quarantined", "error"].item() for m in manifests]
+    assert errors[0] != errors[1]  # the messages name each project's own landing path ...
+    assert markers[0] == markers[1]  # ... and the marker (so dvc.lock) is the same
+    assert json.loads(markers[0])["manifest"].startswith("sha256:")

@@ -14,6 +14,7 @@ cheap) and resolves the folder anew.
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,7 @@ __all__ = [
     "Source",
     "check_datasets",
     "link_source",
+    "manifest_digest",
     "source_dir",
 ]
 
@@ -151,13 +153,33 @@ def link_source(dataset: str, params: Params, params_path: Path, root: Path, mar
         os.replace(tmp, link)
     content: dict[str, str] = {"dataset": dataset, "adapter": src.adapter, "source": src.folder}
     if src.adapter == "bags":  # which partitions are good is the manifest's word: track it
-        content["manifest"] = _digest(target.parent / MANIFEST)
+        content["manifest"] = manifest_digest(target.parent / MANIFEST)
     write_json(content, marker)
     return link
 
 
-def _digest(path: Path) -> str:
-    """``sha256:<hex>`` of a file (empty when it does not exist)."""
+MANIFEST_KEYS: tuple[str, ...] = ("bag_id", "scene", "status", "rows", "ingest_key", "partition")
+"""The manifest columns that decide what the import reads (which partitions, of which bags)."""
+
+
+def manifest_digest(path: Path) -> str:
+    """``sha256:<hex>`` of what the import reads from an ingest manifest (empty when absent).
+
+    Only :data:`MANIFEST_KEYS`, rows sorted by bag id, in canonical JSON: the error messages
+    and the bag paths (absolute where the bags were given so, and in a quarantine message)
+    differ from one clone to another, and must not change ``dvc.lock``.
+    """
     if not path.is_file():
         return ""
-    return "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
+    import pandas as pd
+
+    table = pd.read_parquet(path, columns=list(MANIFEST_KEYS)).sort_values("bag_id")
+    records = table.astype(object).where(table.notna(), None).to_dict(orient="records")
+    text = json.dumps(records, sort_keys=True, separators=(",", ":"), default=_plain)
+    return "sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _plain(value: object) -> object:
+    """A numpy scalar as the Python number it holds (for the canonical JSON)."""
+    item = getattr(value, "item", None)
+    return item() if callable(item) else str(value)
