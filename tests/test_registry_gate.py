@@ -100,6 +100,19 @@ def test_a_champion_whose_recorded_false_warnings_are_broken_is_invalid(recorded
     assert not d.promote and "champion 5 has invalid recorded numbers" in d.reason
 
 
+@pytest.mark.parametrize("entry", ['["accuracy", 0.95]', "null", '"0.95"', "7"])
+def test_a_champion_dataset_entry_that_is_not_an_object_makes_it_invalid(entry):
+    # Dropping the entry would leave the champion one dataset short, and the comparison on
+    # that dataset would be skipped without a word: a worse candidate was promoted.
+    tag = json.loads(metrics(0.01, 0.05, 0.95, datasets=("kitti", "vci-dut")).to_json())
+    tag["datasets"]["vci-dut"] = json.loads(entry)
+    champion = GateMetrics.from_json(json.dumps(tag))
+    assert set(champion.datasets) == {"kitti", "vci-dut"}
+    worse = metrics(0.01, 0.05, 0.70, datasets=("kitti", "vci-dut"))
+    d = decide(worse, champion, GATE, champion_version="5")
+    assert not d.promote and "champion 5 has invalid recorded numbers on vci-dut" in d.reason
+
+
 def test_the_numbers_tag_is_always_valid_json():
     many = tuple(f"dataset-{i}" for i in range(12))
     cand = metrics(0.01, 0.05, 0.9, datasets=many)

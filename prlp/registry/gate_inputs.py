@@ -162,19 +162,23 @@ class GateMetrics:
 
         A tag without ``naming_ok`` reads as None; one without ``false_warning`` (written before
         the gate read it) as not recorded, while a ``false_warning`` that is there but not a
-        number reads as NaN (an invalid champion).
+        number reads as NaN (an invalid champion). A dataset entry that is not an object is
+        kept with every number NaN (an invalid champion: dropping it would skip the champion
+        comparison on that dataset).
         """
         raw = json.loads(text)
-        datasets = {
-            str(ds): DatasetMetrics(
+        datasets = {}
+        entries = raw.get("datasets") if isinstance(raw, Mapping) else None
+        for ds, m in (entries if isinstance(entries, Mapping) else {}).items():
+            if not isinstance(m, Mapping):  # kept, all NaN: an invalid champion, not a gap
+                m = {"false_warning": None}
+            datasets[str(ds)] = DatasetMetrics(
                 **{k: _number(m.get(k)) for k in _RECORDED},
                 false_warning_recorded="false_warning" in m,
                 naming_ok=m.get("naming_ok") if isinstance(m.get("naming_ok"), bool) else None,
             )
-            for ds, m in raw.get("datasets", {}).items()
-            if isinstance(m, Mapping)
-        }
-        audit, recipe = raw.get("audit_id"), raw.get("recipe_id")
+        audit = raw.get("audit_id") if isinstance(raw, Mapping) else None
+        recipe = raw.get("recipe_id") if isinstance(raw, Mapping) else None
         return cls(
             datasets=datasets,
             audit_id=audit if isinstance(audit, str) else None,
