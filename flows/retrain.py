@@ -113,7 +113,11 @@ def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
         extra_tags={"prefect.flow_run_id": str(flow_run.id or ""), "prlp.registered": dataset},
     )
     decision = register_and_gate(
-        run.run_id, ModelParts.from_predictor_dir(predictor), root / "metrics", params
+        run.run_id,
+        ModelParts.from_predictor_dir(predictor),
+        root / "metrics",
+        params,
+        dataset=dataset,
     )
     metrics = {
         ds: {

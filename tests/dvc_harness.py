@@ -55,7 +55,7 @@ FAST: dict[str, Any] = {
     "trajectory.hidden_size": 16,
     "trajectory.t_pred_study": [1, 3, 5],
     "risk.folds": 2,
-    "risk.trajectory": "cv",
+    "risk.trajectory": "served",  # what the gate must judge (the registry checks it)
     "risk.clustering.k_max": 5,
     "risk.clustering.exact_max_states": 1500,
     "risk.clustering.silhouette_sample": 500,

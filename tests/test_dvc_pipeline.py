@@ -90,6 +90,17 @@ def test_second_repro_only_reruns_the_source_check(project: Project) -> None:
     assert project.git("status", "--porcelain").strip() == ""  # outputs byte-identical
 
 
+def test_forced_repro_rewrites_every_output_byte_identical(project: Project) -> None:
+    """Determinism end to end: every stage really runs again on the same inputs (``--force``:
+    a plain second repro skips them all, so it could not see a nondeterministic stage), and
+    the lock and every git-tracked output (metrics, plots data) come out the same."""
+    lock_before = (project.root / "dvc.lock").read_text()
+    out = project.dvc("repro", "--force").stdout
+    assert ran_stages(out) == ALL_STAGES
+    assert (project.root / "dvc.lock").read_text() == lock_before
+    assert project.git("status", "--porcelain").strip() == ""
+
+
 def test_metrics_show_and_plots_show_json(project: Project) -> None:
     table = project.dvc("metrics", "show").stdout
     header, *rows = [line for line in table.splitlines() if line.strip()]

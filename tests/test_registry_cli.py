@@ -179,6 +179,29 @@ def test_metrics_of_another_model_are_refused(project, tmp_path):
     assert "5-frame horizon" in done.stderr and "metrics of another model" in done.stderr
 
 
+@pytest.mark.parametrize(
+    ("key", "value", "served"), [("trajectory", "lstm", "'cv'"), ("kernel", "cubic", "'gaussian'")]
+)
+def test_metrics_that_scored_another_trajectory_model_or_kernel_are_refused(
+    project, tmp_path, key, value, served
+):
+    """`risk.trajectory: lstm` (or another kernel) evaluates a model the predictor does not
+    serve: the gate must not judge the served model on those numbers."""
+    other = write_metrics_dir(tmp_path / key, risk_metrics(0.01, 0.05, 0.95))
+    risk = json.loads((other / "risk.json").read_text())
+    risk["kitti"][key] = value  # the registered dataset (the first of params.datasets)
+    (other / "risk.json").write_text(json.dumps(risk))
+    args = ["log", "--metrics-dir", str(other), "--predictor-dir", str(project["predictor"])]
+    done = prlp(project, *args)
+    assert done.returncode == EXIT_ERROR, done.stdout + done.stderr
+    assert "kitti: the end-to-end evaluation scored" in done.stderr
+    assert f"{value!r} but" in done.stderr and f"serves {served}" in done.stderr
+    # registered as vci-dut's model, the kitti entry is another model's: no objection
+    from prlp.registry.candidate import check_same_model
+
+    check_same_model(other, project["predictor"], "vci-dut")
+
+
 def test_a_version_whose_run_was_deleted_is_refused_before_anything_moves(project):
     mlflow = client(project)
     champion = str(mlflow.get_model_version_by_alias("prlp-risk", "champion").version)

@@ -337,6 +337,26 @@ def test_candidate_beating_champion_is_promoted_and_tie_follows_rule(logged):
     assert champion(client) == tie
 
 
+def test_a_bundle_without_a_trajectory_model_leaves_no_stale_trajectory_alias(logged):
+    """A bundle serving constant velocity has no prlp-trajectory: promoting it must not leave
+    prlp-trajectory@champion on an older bundle's LSTM (served by alias, it would be stale)."""
+    client, run_id, models = logged
+    fresh(client)
+    first = candidate(logged, 0.03, 0.12, 0.90)
+    assert gate_version(client, first, GATE, FAST).promote
+    assert version_by_alias(client, TRAJECTORY, CHAMPION) is not None
+    without = {name: model for name, model in models.items() if name != TRAJECTORY}
+    tags = {METRICS_TAG: gate_metrics(0.01, 0.08, 0.93).to_json()}
+    versions = register_bundle(client, run_id, without, tags, FAST)
+    assert TRAJECTORY not in versions
+    assert gate_version(client, versions[RISK].version, GATE, FAST).promote
+    assert champion(client) == versions[RISK].version
+    assert version_by_alias(client, TRAJECTORY, CHAMPION) is None
+    assert version_by_alias(client, TRAJECTORY, CHALLENGER) is None
+    classifier = version_by_alias(client, CLASSIFIER, CHAMPION)
+    assert classifier is not None and classifier.version == versions[CLASSIFIER].version
+
+
 def test_concurrent_promotions_leave_exactly_one_champion_the_better_one(logged, sqlite_server):
     """Two gates race (separate clients, a widened critical section): no lost update."""
     client = logged[0]

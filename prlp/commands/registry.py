@@ -39,6 +39,13 @@ def log_command(
     bag: Annotated[
         list[str] | None, typer.Option("--bag", help="Id of a drive bag trained on (repeatable).")
     ] = None,
+    dataset: Annotated[
+        str | None,
+        typer.Option(
+            help="Dataset whose pipeline built --predictor-dir (default: "
+            "orchestration.register_dataset, else the first of datasets)."
+        ),
+    ] = None,
     params_path: ParamsOpt = None,
 ) -> None:
     """Log a retrain (parent run + one child per dataset); optionally register and gate it."""
@@ -55,7 +62,11 @@ def log_command(
         from prlp.registry.promotion import register_and_gate
 
         decision = register_and_gate(
-            run.run_id, ModelParts.from_predictor_dir(predictor_dir), metrics_dir, params
+            run.run_id,
+            ModelParts.from_predictor_dir(predictor_dir),
+            metrics_dir,
+            params,
+            dataset=dataset or params.orchestration.register_dataset or params.datasets[0],
         )
         typer.echo(f"prlp-risk version {decision.version}: {decision.verdict}: {decision.reason}")
         if not decision.promote:

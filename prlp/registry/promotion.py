@@ -21,7 +21,6 @@ takeover race) raises.
 
 from __future__ import annotations
 
-import json
 import tempfile
 import time
 from collections.abc import Callable, Collection, Mapping
@@ -31,9 +30,8 @@ from typing import TYPE_CHECKING, Any
 import pandas as pd
 
 from prlp.config import GateParams, MlflowParams, Params
-from prlp.errors import InputError, PRLPError, located
-from prlp.io import read_json
-from prlp.metrics import RiskMetrics, parse_risk, read_risk, read_trajectory
+from prlp.errors import InputError, PRLPError
+from prlp.registry.candidate import check_same_model, clustering_metrics, risk_metrics
 from prlp.registry.client import check_reachable, make_client, with_retries
 from prlp.registry.gate import GateDecision, GateMetrics, decide
 from prlp.registry.lock import RegistryLock
@@ -158,6 +156,7 @@ def gate_version(
                 )
             return early
         components = _components(candidate)
+        _clear_absent(client, components, CHALLENGER, retry)
         for name, ver in components.items():
             retry(
                 lambda n=name, v=ver: client.set_registered_model_alias(n, CHALLENGER, v),
@@ -207,6 +206,7 @@ def gate_version(
                 "tag the version",
             )
         if decision.promote:
+            _clear_absent(client, components, CHAMPION, retry)
             for name, ver in components.items():  # RISK last: serving reads prlp-risk@champion
                 retry(
                     lambda n=name, v=ver: client.set_registered_model_alias(n, CHAMPION, v),
@@ -256,6 +256,7 @@ def register_and_gate(
     evaluate_champion: Callable[[Path], Mapping[str, Any]] | None = None,
     client: MlflowClient | None = None,
     clustering: Mapping[str, Any] | None = None,
+    dataset: str | None = None,
 ) -> GateDecision:
     """Log the models of a retrain run, register them as one bundle, and gate the risk model.
 
@@ -273,6 +274,11 @@ def register_and_gate(
         client: MLflow client (default: :func:`prlp.registry.client.make_client`).
         clustering: Content of ``metrics/clustering.json`` (its ``naming.ok`` per dataset);
             default: read beside ``metrics`` when that is a path.
+        dataset: The dataset whose pipeline built ``parts`` (``models/<dataset>/predictor``):
+            its ``risk.json`` entry must have scored the trajectory model, kernel and operating
+            point the predictor serves, and the versions are tagged
+            ``prlp.registered_dataset``. The other datasets' entries are the same recipe's
+            models on their own data (the recipe must pass there too).
 
     Returns:
         The gate decision (``decision.version`` is the new ``prlp-risk`` version); the
@@ -284,13 +290,13 @@ def register_and_gate(
     """
     mp = params.mlflow
     client = client or make_client(mp)
-    risk = _risk_metrics(metrics)
+    risk = risk_metrics(metrics)
     if clustering is None and not isinstance(metrics, Mapping):
-        clustering = _clustering_metrics(Path(metrics))
+        clustering = clustering_metrics(Path(metrics))
     if not isinstance(parts, ModelParts):
         parts = ModelParts.from_predictor_dir(parts)
     if not isinstance(metrics, Mapping):
-        _check_same_model(Path(metrics), Path(parts.predictor))
+        check_same_model(Path(metrics), Path(parts.predictor), dataset)
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
@@ -308,6 +314,8 @@ def register_and_gate(
         tags[f"prlp.metric.{ds}.naming_ok"] = str(m.naming_ok).lower()
     if audit_id:
         tags["prlp.audit_id"] = audit_id
+    if dataset:
+        tags["prlp.registered_dataset"] = dataset
     versions = register_bundle(client, run_id, logged, tags, mp)
     overrides = _reevaluate_champion(client, cand, evaluate_champion, mp)
     return gate_version(
@@ -361,6 +369,25 @@ def _components(candidate: ModelVersion) -> dict[str, str]:
     out[RISK] = candidate.version
     assert list(out)[-1] == RISK and set(out) <= set(MODEL_NAMES)
     return out
+
+
+def _clear_absent(
+    client: MlflowClient,
+    components: Mapping[str, str],
+    alias: str,
+    retry: Callable[[Callable[[], Any], str], Any],
+) -> None:
+    """Remove ``alias`` from the models the bundle lacks.
+
+    A bundle serving constant velocity has no ``prlp-trajectory``: an alias left there would
+    name an older bundle's LSTM as this one's.
+    """
+    for name in (n for n in MODEL_NAMES if n not in components):
+        if version_by_alias(client, name, alias) is not None:
+            retry(
+                lambda n=name: client.delete_registered_model_alias(n, alias),
+                f"clear a stale {alias}",
+            )
 
 
 def _require_active_run(
@@ -451,50 +478,6 @@ def _record_on_run(
         mp,
         client.tracking_uri,
     )
-
-
-def _risk_metrics(metrics: Mapping[str, Any] | Path) -> dict[str, RiskMetrics]:
-    """The candidate's risk metrics, given or read (leniently: the gate rejects bad numbers)."""
-    if isinstance(metrics, Mapping):
-        return parse_risk(metrics, lenient=True)
-    path = Path(metrics)
-    return read_risk(path / "risk.json" if path.is_dir() else path, lenient=True)
-
-
-def _clustering_metrics(metrics: Path) -> Mapping[str, Any] | None:
-    """``clustering.json`` beside a risk metrics path (None when absent: naming unconfirmed)."""
-    path = (metrics if metrics.is_dir() else metrics.parent) / "clustering.json"
-    if not path.exists():
-        return None
-    try:
-        content = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(located(path, f"cannot read the clustering metrics ({exc})")) from exc
-    return content if isinstance(content, dict) else None
-
-
-def _check_same_model(metrics: Path, predictor: Path) -> None:
-    """Refuse metrics that describe another model than the predictor being registered.
-
-    The horizon is the one number both record (``trajectory.json[ds].t_pred`` beside the
-    metrics, ``predictor.json`` ``t_pred``): metrics of a run with another horizon are another
-    model's, whatever their values.
-    """
-    folder = metrics if metrics.is_dir() else metrics.parent
-    study = folder / "trajectory.json"
-    config = predictor / "predictor.json"
-    if not study.exists() or not config.exists():
-        return
-    t_pred = read_json(config).get("t_pred")
-    for ds, entry in read_trajectory(study, lenient=True).items():
-        if entry.t_pred != t_pred:
-            raise InputError(
-                located(
-                    study,
-                    f"{ds}: the metrics are for a {entry.t_pred}-frame horizon but {config} "
-                    f"predicts {t_pred} frames: metrics of another model",
-                )
-            )
 
 
 def _now() -> str:
