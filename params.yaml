@@ -60,7 +60,7 @@ risk:
   folds: 5                    # folds of the end-to-end evaluation (prlp.protocol; SVM CV: classifier.folds)
   repeats: 3                  # repeats of those folds with reshuffled groups; paper: 10
   group_by: scene             # fold groups: scene (KITTI sequence, VCI clip x ego, a bag) | track
-  trajectory: served          # trajectory model of the evaluation: served (the ADE study's choice, what the gate must judge) | lstm (fit per fold) | cv
+  trajectory: served          # trajectory model of the evaluation: served (the ADE study's choice, what the gate must judge) | lstm (fit per fold) | cv (ad hoc: registering a predictor that serves another is refused)
   bootstrap: 200              # bootstrap resamples of test scenes for confidence intervals
   min_states_per_cluster: 5   # clustering/training refuse fewer states than this per level (K x this)
   reference: null             # level definition (or clusters.json) every clustering aligns to; {dataset} is replaced; null = the naming rule
