@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from process_group import run_group
 
 from prlp.config import set_dotted
 from prlp.paths import REPO_ROOT
@@ -98,15 +99,12 @@ class Project:
         self, *args: str, check: bool = True, timeout: float = 900, merge: bool = True
     ) -> subprocess.CompletedProcess[str]:
         """Run a command in the project (text output; stderr merged into stdout if ``merge``)."""
-        proc = subprocess.run(
+        proc = run_group(
             list(args),
             cwd=self.root,
             env=self.env,
-            stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT if merge else subprocess.PIPE,
-            text=True,
             timeout=timeout,
-            check=False,
         )
         if check and proc.returncode != 0:
             output = proc.stdout + (proc.stderr or "")

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from process_group import run_group
 
 PRLP = Path(sys.executable).parent / "prlp"
 
@@ -106,10 +107,10 @@ def test_errors_are_one_line_and_debug_shows_the_traceback(tmp_path: Path) -> No
     assert (tmp_path / "mine" / "thesis.tex").read_text() == "precious"
 
 
-def test_workspace_is_recreated_cleanly(tmp_path: Path) -> None:
+def test_workspace_is_recreated_cleanly(tmp_path: Path, monkeypatch) -> None:
     from flows.demo.workspace import MARKER, prepare_workspace
 
-    os.environ.setdefault("DVC_SITE_CACHE_DIR", str(tmp_path / "dvc-site-cache"))
+    monkeypatch.setenv("DVC_SITE_CACHE_DIR", str(tmp_path / "dvc-site-cache"))
     root = prepare_workspace(tmp_path / "ws", {"datasets": ["bags"], "trajectory.epochs": 3})
     (root / "data" / "landing").mkdir(parents=True)
     (root / "data" / "landing" / "old.bag").write_bytes(b"stale")
@@ -137,7 +138,7 @@ def test_demo_two_nights_end_to_end(tmp_path: Path) -> None:
     for item in TINY:
         args += ["--set", item]
     env = {**_env(tmp_path), "COLUMNS": "250"}  # table cells on one line each
-    proc = subprocess.run([str(PRLP), *args], capture_output=True, text=True, env=env, timeout=1500)
+    proc = run_group([str(PRLP), *args], env=env, timeout=1500)
     out = proc.stdout
     assert proc.returncode == 0, out[-3000:] + proc.stderr[-3000:]
     assert "demo failed" not in out and "Traceback" not in out + proc.stderr

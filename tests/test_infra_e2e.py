@@ -11,6 +11,7 @@ import shutil
 import subprocess
 
 import pytest
+from process_group import run_group
 
 from prlp.paths import REPO_ROOT
 
@@ -26,9 +27,7 @@ def test_nightly_flow_against_mlflow_and_prefect_servers_on_postgres(shared_data
         ["pg_isready", "-h", "127.0.0.1", "-p", "5432", "-q"], check=False
     ).returncode:
         pytest.skip("PostgreSQL not reachable on 127.0.0.1:5432")
-    proc = subprocess.run(
-        ["bash", str(SCRIPT)], capture_output=True, text=True, timeout=1500, check=False
-    )
+    proc = run_group(["bash", str(SCRIPT)], timeout=1500)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "[e2e] OK" in proc.stdout
     assert "retrain: prlp-risk v1" in proc.stdout

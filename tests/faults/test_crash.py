@@ -394,6 +394,7 @@ def _register_kills(server, registry_setup, tmp_path, kills, n_random: int, key:
     _, predictor, good, better, worse = registry_setup
     uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
     env = {"PRLP_HOME": str(tmp_path / "home"), "MLFLOW_TRACKING_URI": uri}
+    old_home = os.environ.get("PRLP_HOME")
     os.environ["PRLP_HOME"] = str(tmp_path / "home")
     params = Params(mlflow=MlflowParams(tracking_uri=uri, retries=1, backoff_s=0.1))
     old_uri = os.environ.pop("MLFLOW_TRACKING_URI", None)
@@ -442,7 +443,10 @@ def _register_kills(server, registry_setup, tmp_path, kills, n_random: int, key:
             )
         assert sum(r["interrupted"] for r in results) >= len(kills) + 1
     finally:
-        os.environ.pop("PRLP_HOME", None)
+        if old_home is None:
+            os.environ.pop("PRLP_HOME", None)
+        else:
+            os.environ["PRLP_HOME"] = old_home
         if old_uri is not None:
             os.environ["MLFLOW_TRACKING_URI"] = old_uri
     _report(

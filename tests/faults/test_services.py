@@ -359,7 +359,8 @@ def test_a_server_that_accepts_but_never_answers_fails_fast_with_one_clear_line(
 def test_mlflow_requests_get_the_configured_timeout(monkeypatch):
     from prlp.registry.client import configure_environment
 
-    monkeypatch.delenv("MLFLOW_HTTP_REQUEST_TIMEOUT", raising=False)
+    monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "unset")  # records the original value
+    monkeypatch.delenv("MLFLOW_HTTP_REQUEST_TIMEOUT")  # ... so undo restores it
     configure_environment(MlflowParams(request_timeout_s=7.5))
     assert os.environ["MLFLOW_HTTP_REQUEST_TIMEOUT"] == "8"
     monkeypatch.setenv("MLFLOW_HTTP_REQUEST_TIMEOUT", "99")  # the user's value wins
