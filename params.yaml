@@ -104,6 +104,7 @@ gate:                         # challenger -> champion rule (prlp/registry/gate.
   max_dangerous_error: 0.05   # promote only if the Dangerous miss rate is strictly below this (share)
   max_alert_error: 0.15       # promote only if the Alert miss rate is strictly below this (share)
   max_false_warning: 0.15     # promote only if the share of truly safe states warned of (called Dangerous or Alert) is strictly below this
+  min_level_states: 60        # ... and each dataset scored at least this many true Dangerous and true Alert states: with fewer, even no miss would not show a 5 % miss rate ruled out (95 %: 0.95^59 < 0.05)
   error_tolerance: 0.005      # a miss rate may exceed the champion's by at most this; ties promote
   max_accuracy_drop: 0.01     # overall accuracy may fall below the champion's by at most this
   min_accuracy: 0.5           # absolute floor: promote only if overall accuracy >= this on every dataset

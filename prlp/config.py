@@ -262,6 +262,7 @@ class GateParams(Section):
     max_dangerous_error: float = Field(0.05, ge=0, le=1)
     max_alert_error: float = Field(0.15, ge=0, le=1)
     max_false_warning: float = Field(0.15, ge=0, le=1)
+    min_level_states: int = Field(60, ge=0)
     error_tolerance: float = Field(0.005, ge=0, le=1)
     max_accuracy_drop: float = Field(0.01, ge=0, le=1)
     min_accuracy: float = Field(0.5, ge=0, le=1)

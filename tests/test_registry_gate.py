@@ -46,10 +46,32 @@ def test_threshold_is_strict():
 def test_candidate_beating_champion_is_promoted():
     d = decide(metrics(0.01, 0.05, 0.93), metrics(0.03, 0.10, 0.90), GATE, champion_version="1")
     assert d.promote and "champion 1" in d.reason
-    # per dataset: three thresholds (two miss rates, false warnings) + accuracy floor, two miss
-    # rates and accuracy against the best baseline, two miss rates, false warnings and accuracy
-    # against the champion
-    assert len(d.checks) == 11 * len(DATASETS)
+    # per dataset: three thresholds (two miss rates, false warnings) + accuracy floor + two
+    # support minimums, two miss rates and accuracy against the best baseline, two miss rates,
+    # false warnings and accuracy against the champion
+    assert len(d.checks) == 13 * len(DATASETS)
+
+
+@pytest.mark.parametrize(
+    ("dangerous_row", "passes"),
+    [([0, 0, 2, 0], False), ([0, 0, 59, 0], False), ([1, 0, 59, 0], True), (None, False)],
+)
+def test_miss_rates_measured_on_too_few_true_states_are_not_evidence(dangerous_row, passes):
+    # Two true Dangerous states, both caught, give a miss rate of 0: no proof of a rate < 5 %.
+    risk = risk_metrics(0.0, 0.05, 0.95)
+    for entry in risk.values():
+        if dangerous_row is None:
+            del entry["confusion"]  # support unknown: refused, never assumed
+        else:
+            entry["confusion"][2] = dangerous_row
+    d = decide(GateMetrics.from_risk_metrics(risk, clustering=naming()), None, GATE)
+    assert d.promote is passes, d.reason
+    if not passes:
+        assert "true Dangerous states scored >= minimum" in d.reason
+    stored = GateMetrics.from_json(
+        GateMetrics.from_risk_metrics(risk, clustering=naming()).to_json()
+    )
+    assert decide(stored, None, GATE).promote is passes  # a re-check reads the recorded support
 
 
 def test_a_warning_that_cries_wolf_is_never_promoted():
@@ -346,7 +368,7 @@ def test_dataset_metrics_flattening(tmp_path):
     assert flat["trajectory.ade.lstm"][0] == (0.1, 1) and len(flat["trajectory.ade.lstm"]) == 8
     assert flat["trajectory.ade.lstm.at_t_pred"] == [(0.3, 0)]  # ADE at t_pred, 3 frames
     assert flat["risk.error.dangerous"] == [(0.02, 0)]
-    assert flat["risk.confusion.alert.alert"] == [(30.0, 0)]
+    assert flat["risk.confusion.alert.alert"] == [(300.0, 0)]
     assert flat["classifier.all.gaussian.obs_per_s"] == [(3e4, 0)]
     assert flat["classifier.operating_point.dangerous_bias"] == [(2.0, 0)]
     assert flat["classifier.operating_point.training_miss.dangerous"] == [(0.03, 0)]

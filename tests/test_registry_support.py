@@ -144,7 +144,7 @@ def risk_metrics(
             "accuracy": accuracy,
             "false_warning": false_warning,
             "labels": labels,
-            "confusion": [[10, 1, 0, 0], [1, 10, 1, 0], [0, 1, 20, 1], [0, 0, 1, 30]],
+            "confusion": [[100, 10, 0, 0], [10, 100, 10, 0], [0, 10, 200, 10], [0, 0, 10, 300]],
             "error": {
                 "Independently Safe": 0.09,
                 "Jointly Safe": 0.16,

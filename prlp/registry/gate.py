@@ -24,7 +24,10 @@ rejects the candidate with a one-sentence reason:
    false-warning limit is what stops a classifier biased towards the risky levels (a warning
    operating point pushed to the extreme, :mod:`prlp.risk.operating_point`) from buying low miss
    rates with a warning that cries wolf: the baselines are classified by the same biased
-   classifier, so the baseline checks alone would not see it.
+   classifier, so the baseline checks alone would not see it. Each dataset must also have
+   scored at least ``min_level_states`` true Dangerous and true Alert states (the miss rates'
+   support, from the confusion matrix; unknown fails): a perfect score on two Dangerous states
+   says nothing.
 5b. **Against the baselines** (``baselines`` of each dataset entry: constant velocity and
    persistence, scored on the same frames): accuracy ``>=`` the better baseline's, and each miss
    rate ``<=`` the better baseline's ``+ error_tolerance``. The platform never serves a model that
@@ -326,6 +329,16 @@ def _absolute_checks(ds: str, m: DatasetMetrics, params: GateParams) -> list[Che
             m.accuracy,
             params.min_accuracy,
             m.accuracy >= params.min_accuracy - _SLACK,
+        ),
+        *(
+            Check(
+                ds,
+                f"true {name} states scored >= minimum",
+                states,
+                params.min_level_states,
+                finite(states) and states >= params.min_level_states,
+            )
+            for name, states in ((DANGEROUS, m.dangerous_states), (ALERT, m.alert_states))
         ),
     ]
 

@@ -17,13 +17,15 @@ from typing import Any
 
 from prlp import LEVELS
 from prlp.errors import InputError
-from prlp.metrics import RiskMetrics, parse_clustering, parse_risk
+from prlp.metrics import ALERT, DANGEROUS, RiskMetrics, parse_clustering, parse_risk
 
 _NUMBERS = ("accuracy", "dangerous_error", "alert_error")
 _CANDIDATE_NUMBERS = (*_NUMBERS, "false_warning")
 """What a candidate must report; a champion recorded before the false-warning rule lacks it."""
 _BASELINE_NUMBERS = ("baseline_accuracy", "baseline_dangerous_error", "baseline_alert_error")
 _RECORDED = _CANDIDATE_NUMBERS + _BASELINE_NUMBERS
+_SUPPORT = ("dangerous_states", "alert_states")
+"""How many true Dangerous/Alert states the miss rates were measured on (recorded when known)."""
 _BASELINES = ("cv", "persistence")
 """The baselines of ``metrics/risk.json`` (constant velocity, persistence)."""
 
@@ -45,6 +47,9 @@ class DatasetMetrics:
         baseline_accuracy: Best accuracy of the baselines on the same frames (NaN: none).
         baseline_dangerous_error: Lowest Dangerous miss rate of the baselines (NaN: none).
         baseline_alert_error: Lowest Alert miss rate of the baselines (NaN: none).
+        dangerous_states: True Dangerous states scored (the miss rate's support, from the
+            confusion matrix; NaN when unknown).
+        alert_states: Same for Alert.
     """
 
     accuracy: float
@@ -56,6 +61,8 @@ class DatasetMetrics:
     baseline_accuracy: float = math.nan
     baseline_dangerous_error: float = math.nan
     baseline_alert_error: float = math.nan
+    dangerous_states: float = math.nan
+    alert_states: float = math.nan
 
     def missing(self, names: tuple[str, ...] = _CANDIDATE_NUMBERS) -> list[str]:
         """Names of the numbers that are absent, not numbers, or not finite."""
@@ -133,6 +140,8 @@ class GateMetrics:
                 false_warning=_number(m.false_warning),
                 naming_ok=naming_ok(clustering, str(ds)),
                 **_best_baselines(m),
+                dangerous_states=_support(m, DANGEROUS),
+                alert_states=_support(m, ALERT),
             )
             for ds, m in risk.items()
         }
@@ -148,6 +157,7 @@ class GateMetrics:
                     if k != "false_warning" or m.false_warning_recorded
                 },
                 "naming_ok": m.naming_ok,
+                **{k: getattr(m, k) for k in _SUPPORT if finite(getattr(m, k))},
             }
             for ds, m in sorted(self.datasets.items())
         }
@@ -176,6 +186,7 @@ class GateMetrics:
                 **{k: _number(m.get(k)) for k in _RECORDED},
                 false_warning_recorded="false_warning" in m,
                 naming_ok=m.get("naming_ok") if isinstance(m.get("naming_ok"), bool) else None,
+                **{k: _number(m.get(k)) for k in _SUPPORT},
             )
         audit = raw.get("audit_id") if isinstance(raw, Mapping) else None
         recipe = raw.get("recipe_id") if isinstance(raw, Mapping) else None
@@ -240,6 +251,20 @@ def _best_baselines(m: RiskMetrics) -> dict[str, float]:
         "baseline_dangerous_error": min(float(row[1]) for row in numbers),
         "baseline_alert_error": min(float(row[2]) for row in numbers),
     }
+
+
+def _support(m: RiskMetrics, level: str) -> float:
+    """True states of ``level`` scored (the row sum of the confusion matrix; NaN: unknown).
+
+    NaN when the labels or the confusion are absent, malformed or hold a non-finite or
+    negative count.
+    """
+    if level not in m.labels or len(m.confusion) != len(m.labels):
+        return math.nan
+    row = m.confusion[m.labels.index(level)]
+    if not row or not all(math.isfinite(v) and v >= 0 for v in row):
+        return math.nan
+    return float(sum(row))
 
 
 def _number(value: Any) -> float:
