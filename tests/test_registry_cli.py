@@ -119,6 +119,15 @@ def test_registry_commands_exit_codes_show_and_an_audited_regate(project, tmp_pa
     assert tags["prlp.gate.regate.champion_before"] == "1"
     assert "alice@" in mlflow.get_model_version("prlp-risk", "1").tags["prlp.gate.superseded_by"]
     assert "alice@" in mlflow.get_registered_model("prlp-risk").tags["prlp.gate.regate.last"]
+    # the replaced champion's numbers were untrusted: it is no longer served, even by number
+    from prlp.config import MlflowParams
+    from prlp.errors import UnsafeModelError
+    from prlp.registry.serving import promoted_version
+
+    with pytest.raises(UnsafeModelError, match="replaced by an audited re-gate"):
+        promoted_version(mlflow, "models:/prlp-risk/1", MlflowParams(retries=0), number="1")
+    served = promoted_version(mlflow, "models:/prlp-risk/4", MlflowParams(retries=0), number="4")
+    assert str(served.version) == "4"
     run_tags = mlflow.get_run(tags["prlp.run_id"]).data.tags
     assert run_tags["prlp.gate.regate.reason"] == "v1 accuracy 5.0 is a logging bug"
     # a re-gate keeps every absolute rule: the rejected version stays rejected

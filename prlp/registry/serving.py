@@ -147,6 +147,15 @@ def promoted_version(
                 f"(prlp.gate.decision={decision!r}); only promoted versions are loaded",
             )
         )
+    superseded = tags.get("prlp.gate.superseded_by")
+    if superseded:
+        raise UnsafeModelError(
+            located(
+                uri,
+                f"version {mv.version} was replaced by an audited re-gate because its numbers "
+                f"could not be trusted ({superseded}); it is no longer served",
+            )
+        )
     return mv
 
 
