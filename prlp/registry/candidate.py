@@ -70,7 +70,8 @@ def check_same_model(metrics: Path, predictor: Path, dataset: str | None = None)
     risk_file = folder / "risk.json" if metrics.is_dir() else metrics
     if dataset is None or not risk_file.is_file():
         return
-    scored = read_json(risk_file).get(dataset)
+    content = read_json(risk_file)
+    scored = content.get(dataset) if isinstance(content, Mapping) else None
     if not isinstance(scored, Mapping):
         raise InputError(located(risk_file, f"no entry for {dataset!r}, the registered model's"))
     phi_file = predictor / "phi_all.json"
