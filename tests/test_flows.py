@@ -256,7 +256,10 @@ def test_retrain_reproduces_registers_and_gates_a_model(
     client = MlflowClient(tracking_uri=uri, registry_uri=uri)
     alias = "champion" if result.promoted else "challenger"
     assert str(client.get_model_version_by_alias("prlp-risk", alias).version) == "1"
-    assert client.get_run(result.run_id).data.tags["prlp.registered"] == "kitti"
+    run_tags = client.get_run(result.run_id).data.tags
+    assert run_tags["prlp.registered"] == "kitti"
+    # the gated metrics were bound to the lock the run's lineage came from (check_lineage)
+    assert len(run_tags["prlp.dvc.metrics.out.metrics/risk.json"]) == 32
     artifact = Artifact.get("prlp-retrain")
     assert artifact is not None and "prlp-risk v1" in str(artifact.data)
     assert (project.root / "dvc.lock").exists()

@@ -8,6 +8,7 @@ made by another model than the one being registered.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -17,7 +18,7 @@ from prlp.errors import InputError, located
 from prlp.io import read_json
 from prlp.metrics import RiskMetrics, parse_risk, read_risk, read_trajectory
 
-__all__ = ["check_same_model", "clustering_metrics", "risk_metrics"]
+__all__ = ["check_lineage", "check_same_model", "clustering_metrics", "risk_metrics"]
 
 
 def risk_metrics(metrics: Mapping[str, Any] | Path) -> dict[str, RiskMetrics]:
@@ -93,5 +94,50 @@ def check_same_model(metrics: Path, predictor: Path, dataset: str | None = None)
                     risk_file,
                     f"{dataset}: the end-to-end evaluation scored {what} {evaluated!r} but "
                     f"{predictor} serves {registered!r}: the gate would judge another model",
+                )
+            )
+
+
+_LOCK_OUT = ".out."
+"""Infix of the run's ``prlp.dvc.<stage>.out.<path>`` tags (:mod:`prlp.registry.tracking`)."""
+
+
+def check_lineage(metrics: Path, run_tags: Mapping[str, str]) -> None:
+    """Refuse gated metrics files that are not the ones the run's ``dvc.lock`` recorded.
+
+    The run's audit and recipe ids (which decide whether, and how, the champion is compared)
+    come from the ``dvc.lock`` its lineage was read from; that lock also records the md5 of every
+    stage output (tags ``prlp.dvc.<stage>.out.<path>``). When it recorded the ``risk.json`` or
+    ``clustering.json`` being gated (a recorded path the file's path ends with), the file must
+    still be that one: otherwise the numbers are not what the lineage describes (a stale lock,
+    another workspace's metrics, a hand edit since ``dvc repro``). Files the lock does not know
+    (metrics outside a DVC project) are not checked.
+
+    Raises:
+        InputError: A gated file differs from what the run's lock recorded.
+    """
+    folder = metrics if metrics.is_dir() else metrics.parent
+    gated = [metrics] if metrics.is_file() else [folder / "risk.json"]
+    gated.append(folder / "clustering.json")
+    recorded = {
+        key.split(_LOCK_OUT, 1)[1]: value
+        for key, value in run_tags.items()
+        if key.startswith("prlp.dvc.") and _LOCK_OUT in key
+    }
+    for path in gated:
+        if not path.is_file():
+            continue
+        text = path.resolve().as_posix()
+        digests = {v for p, v in recorded.items() if text == p or text.endswith("/" + p)}
+        if not digests:
+            continue
+        actual = hashlib.md5(path.read_bytes(), usedforsecurity=False).hexdigest()
+        if actual not in digests:
+            raise InputError(
+                located(
+                    path,
+                    f"not the file the run's dvc.lock recorded (md5 {actual}, recorded "
+                    f"{', '.join(sorted(digests))}): the run's audit and recipe ids describe "
+                    "other numbers; run dvc repro and log the retrain again",
                 )
             )

@@ -31,7 +31,12 @@ import pandas as pd
 
 from prlp.config import GateParams, MlflowParams, Params
 from prlp.errors import InputError, PRLPError
-from prlp.registry.candidate import check_same_model, clustering_metrics, risk_metrics
+from prlp.registry.candidate import (
+    check_lineage,
+    check_same_model,
+    clustering_metrics,
+    risk_metrics,
+)
 from prlp.registry.client import check_reachable, make_client, with_retries
 from prlp.registry.gate import GateDecision, GateMetrics, decide
 from prlp.registry.lock import RegistryLock
@@ -299,6 +304,8 @@ def register_and_gate(
         check_same_model(Path(metrics), Path(parts.predictor), dataset)
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
+    if not isinstance(metrics, Mapping):
+        check_lineage(Path(metrics), run.data.tags)
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
     recipe_id = run.data.tags.get("prlp.recipe_id")
     cand = GateMetrics.from_risk(

@@ -1,0 +1,54 @@
+"""The files a candidate is gated on must be the ones its run's lineage describes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import pytest
+
+from prlp.errors import InputError
+from prlp.registry.candidate import check_lineage
+
+
+def _md5(path) -> str:
+    return hashlib.md5(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture
+def project(tmp_path):
+    metrics = tmp_path / "proj" / "metrics"
+    metrics.mkdir(parents=True)
+    (metrics / "risk.json").write_text(json.dumps({"kitti": {"accuracy": 0.9}}))
+    (metrics / "clustering.json").write_text(json.dumps({"kitti": {"k": 4}}))
+    tags = {  # as log_retrain records the dvc.lock it read (prlp.dvc.<stage>.out.<path>)
+        "prlp.dvc.metrics.out.metrics/risk.json": _md5(metrics / "risk.json"),
+        "prlp.dvc.metrics.out.metrics/clustering.json": _md5(metrics / "clustering.json"),
+        "prlp.dvc.evaluate_kitti.dep.data/processed/kitti/features.parquet": "abc",
+    }
+    return metrics, tags
+
+
+def test_metrics_the_lock_recorded_pass(project):
+    metrics, tags = project
+    check_lineage(metrics, tags)
+    check_lineage(metrics / "risk.json", tags)
+
+
+@pytest.mark.parametrize("name", ["risk.json", "clustering.json"])
+def test_metrics_changed_since_the_recorded_repro_are_refused(project, name):
+    # A stale dvc.lock (or another workspace's metrics): the run's audit and recipe ids, which
+    # decide the champion comparison, would describe other numbers.
+    metrics, tags = project
+    (metrics / name).write_text(json.dumps({"kitti": {"accuracy": 0.99, "k": 4}}))
+    with pytest.raises(InputError, match=rf"{name}.*not the file the run's dvc.lock recorded"):
+        check_lineage(metrics, tags)
+
+
+def test_metrics_the_lock_does_not_know_are_not_checked(project, tmp_path):
+    metrics, tags = project
+    elsewhere = tmp_path / "hand-made"
+    elsewhere.mkdir()
+    (elsewhere / "risk.json").write_text("{}")
+    check_lineage(elsewhere, tags)  # no recorded path matches: nothing to bind
+    check_lineage(metrics, {})  # a run without a lock
