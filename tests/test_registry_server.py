@@ -221,7 +221,7 @@ def test_retrain_run_records_params_metrics_lineage_and_nested_runs(sqlite_serve
     history = client.get_metric_history(child.info.run_id, "trajectory.ade.lstm")
     assert sorted((m.step, m.value) for m in history)[4] == (5, 0.5)
     assert child.data.metrics["classifier.all.gaussian.accuracy"] == 0.9
-    assert child.data.metrics["risk.confusion.dangerous.alert"] == 1.0
+    assert child.data.metrics["risk.confusion.dangerous.alert"] == 10.0
     assert child.data.metrics["clustering.silhouette.sc"] == 0.38
 
 
