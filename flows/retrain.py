@@ -96,7 +96,7 @@ def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
     ``orchestration.register_dataset`` (default: the first of ``datasets``).
     """
     from prlp.registry.models import ModelParts
-    from prlp.registry.promotion import register_and_gate
+    from prlp.registry.register import register_and_gate
     from prlp.registry.tracking import log_retrain
 
     # Embedded stores (MLflow sqlite, artifacts) live in the project's .prlp, as for the stages.

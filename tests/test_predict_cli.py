@@ -111,7 +111,7 @@ def store(tmp_path_factory: pytest.TempPathFactory, saved):
     from test_registry_support import REPO, risk_metrics, write_metrics_dir
 
     from prlp.config import MlflowParams, Params
-    from prlp.registry.promotion import register_and_gate
+    from prlp.registry.register import register_and_gate
     from prlp.registry.tracking import log_retrain
 
     root = tmp_path_factory.mktemp("store")

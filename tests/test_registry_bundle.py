@@ -49,7 +49,7 @@ def test_the_bundle_holds_exactly_the_listed_core_modules(tmp_path):
     assert {p.name for p in (target / "registry").glob("*.py")} == set(BUNDLED_REGISTRY)
     assert not set(NOT_BUNDLED) & top and not set(NOT_BUNDLED_DIRS) & dirs
     assert not list(target.rglob("__pycache__"))
-    for gate_side in ("gate.py", "promotion.py", "tracking.py", "client.py"):
+    for gate_side in ("gate.py", "promotion.py", "register.py", "tracking.py", "client.py"):
         assert not (target / "registry" / gate_side).exists()
 
 

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from prlp.errors import InputError
-from prlp.registry.candidate import check_lineage
+from prlp.registry.candidate import CandidateFiles, CandidateMetrics, check_lineage
 
 
 def _md5(path) -> str:
@@ -31,8 +31,8 @@ def project(tmp_path):
 
 def test_metrics_the_lock_recorded_pass(project):
     metrics, tags = project
-    check_lineage(metrics, tags)
-    check_lineage(metrics / "risk.json", tags)
+    check_lineage(CandidateFiles.locate(metrics), tags)
+    check_lineage(CandidateFiles.locate(metrics / "risk.json"), tags)
 
 
 @pytest.mark.parametrize("name", ["risk.json", "clustering.json"])
@@ -42,7 +42,7 @@ def test_metrics_changed_since_the_recorded_repro_are_refused(project, name):
     metrics, tags = project
     (metrics / name).write_text(json.dumps({"kitti": {"accuracy": 0.99, "k": 4}}))
     with pytest.raises(InputError, match=rf"{name}.*not the file the run's dvc.lock recorded"):
-        check_lineage(metrics, tags)
+        check_lineage(CandidateFiles.locate(metrics), tags)
 
 
 def test_metrics_the_lock_does_not_know_are_not_checked(project, tmp_path):
@@ -50,5 +50,24 @@ def test_metrics_the_lock_does_not_know_are_not_checked(project, tmp_path):
     elsewhere = tmp_path / "hand-made"
     elsewhere.mkdir()
     (elsewhere / "risk.json").write_text("{}")
-    check_lineage(elsewhere, tags)  # no recorded path matches: nothing to bind
-    check_lineage(metrics, {})  # a run without a lock
+    check_lineage(CandidateFiles.locate(elsewhere), tags)  # no recorded path matches
+    check_lineage(CandidateFiles.locate(metrics), {})  # a run without a lock
+
+
+def test_candidate_metrics_are_read_once_from_a_folder_or_its_risk_file(project):
+    metrics, _ = project
+    for where in (metrics, metrics / "risk.json"):
+        candidate = CandidateMetrics.load(where)
+        assert candidate.files == CandidateFiles.locate(metrics)
+        assert candidate.risk["kitti"].accuracy == 0.9
+        assert candidate.clustering == {"kitti": {"k": 4}}
+    given = CandidateMetrics.load({"kitti": {"accuracy": 0.5}})
+    assert given.files is None and given.clustering is None
+
+
+@pytest.mark.parametrize("content", ["[1, 2]", "not json"])
+def test_unreadable_candidate_metrics_name_the_file(project, content):
+    metrics, _ = project
+    (metrics / "risk.json").write_text(content)
+    with pytest.raises(InputError, match=r"risk\.json"):
+        CandidateMetrics.load(metrics)

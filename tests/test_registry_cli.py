@@ -206,9 +206,9 @@ def test_metrics_that_scored_another_trajectory_model_or_kernel_are_refused(
     assert "kitti: the end-to-end evaluation scored" in done.stderr
     assert f"{value!r} but" in done.stderr and f"serves {served}" in done.stderr
     # registered as vci-dut's model, the kitti entry is another model's: no objection
-    from prlp.registry.candidate import check_same_model
+    from prlp.registry.candidate import CandidateMetrics, check_same_model
 
-    check_same_model(other, project["predictor"], "vci-dut")
+    check_same_model(CandidateMetrics.load(other), project["predictor"], "vci-dut")
 
 
 def test_a_version_whose_run_was_deleted_is_refused_before_anything_moves(project):

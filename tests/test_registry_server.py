@@ -49,9 +49,9 @@ from prlp.registry.promotion import (
     CHAMPION,
     METRICS_TAG,
     gate_version,
-    register_and_gate,
     version_by_alias,
 )
+from prlp.registry.register import register_and_gate
 from prlp.registry.tracking import log_retrain
 
 pytestmark = pytest.mark.slow

@@ -59,7 +59,7 @@ def log_command(
     typer.echo(f"run {run.run_id} ({len(run.children)} dataset run(s))")
     if predictor_dir is not None:
         from prlp.registry.models import ModelParts
-        from prlp.registry.promotion import register_and_gate
+        from prlp.registry.register import register_and_gate
 
         decision = register_and_gate(
             run.run_id,

@@ -11,8 +11,11 @@ Modules (import them directly; this package imports nothing heavy):
 * :mod:`prlp.registry.gate`: the pure promotion rule (:func:`~prlp.registry.gate.decide`).
 * :mod:`prlp.registry.lock`: the registry mutex the gate runs under.
 * :mod:`prlp.registry.regate`: the audited re-gate (reason, who asked, records).
-* :mod:`prlp.registry.promotion`: aliases,
-  :func:`~prlp.registry.promotion.register_and_gate`.
+* :mod:`prlp.registry.candidate`: the candidate's metrics, read once, and the checks that they
+  describe its predictor and its run's ``dvc.lock``.
+* :mod:`prlp.registry.register`: :func:`~prlp.registry.register.register_and_gate` (log,
+  register the bundle, gate it).
+* :mod:`prlp.registry.promotion`: the gate applied to a version, the alias moves.
 * :mod:`prlp.registry.serving`: the one safe loader of the risk model
   (:func:`~prlp.registry.serving.load_risk_model`: promoted versions only, no pickle, no foreign
   code), used by ``prlp predict`` and by the served pyfunc.

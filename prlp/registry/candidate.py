@@ -1,47 +1,87 @@
 """The files a candidate is registered from: its metrics, and whether they describe its predictor.
 
 ``prlp registry log --predictor-dir`` and the retrain flow register ``models/<ds>/predictor``
-and gate it on the metrics folder beside it. These readers are the gate's view of that folder
-(lenient: the gate rejects bad numbers), and :func:`check_same_model` refuses metrics that were
-made by another model than the one being registered.
+and gate it on the metrics folder beside it. :meth:`CandidateMetrics.load` reads that folder
+once (leniently: the gate rejects bad numbers); :func:`check_same_model` refuses metrics made by
+another model than the one being registered, and :func:`check_lineage` metrics that are not the
+files the run's ``dvc.lock`` recorded.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from prlp.errors import InputError, located
 from prlp.io import read_json
-from prlp.metrics import RiskMetrics, parse_risk, read_risk, read_trajectory
+from prlp.metrics import RiskMetrics, parse_risk, read_trajectory
 
-__all__ = ["check_lineage", "check_same_model", "clustering_metrics", "risk_metrics"]
-
-
-def risk_metrics(metrics: Mapping[str, Any] | Path) -> dict[str, RiskMetrics]:
-    """The candidate's risk metrics, given or read (leniently: the gate rejects bad numbers)."""
-    if isinstance(metrics, Mapping):
-        return parse_risk(metrics, lenient=True)
-    path = Path(metrics)
-    return read_risk(path / "risk.json" if path.is_dir() else path, lenient=True)
+__all__ = ["CandidateFiles", "CandidateMetrics", "check_lineage", "check_same_model"]
 
 
-def clustering_metrics(metrics: Path) -> Mapping[str, Any] | None:
-    """``clustering.json`` beside a risk metrics path (None when absent: naming unconfirmed)."""
-    path = (metrics if metrics.is_dir() else metrics.parent) / "clustering.json"
-    if not path.exists():
-        return None
-    try:
-        content = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise InputError(located(path, f"cannot read the clustering metrics ({exc})")) from exc
-    return content if isinstance(content, dict) else None
+@dataclass(frozen=True)
+class CandidateFiles:
+    """Where a candidate's metrics live: ``risk.json`` and the step files beside it."""
+
+    risk: Path
+    clustering: Path
+    trajectory: Path
+
+    @classmethod
+    def locate(cls, metrics: Path) -> CandidateFiles:
+        """The files of a metrics folder, or of the folder of a ``risk.json`` path."""
+        metrics = Path(metrics)
+        folder = metrics if metrics.is_dir() else metrics.parent
+        risk = folder / "risk.json" if metrics.is_dir() else metrics
+        return cls(risk, folder / "clustering.json", folder / "trajectory.json")
 
 
-def check_same_model(metrics: Path, predictor: Path, dataset: str | None = None) -> None:
+@dataclass(frozen=True)
+class CandidateMetrics:
+    """A candidate's risk and clustering metrics, read once.
+
+    Attributes:
+        content: ``risk.json`` as read (what :func:`check_same_model` compares).
+        risk: The same, parsed leniently per dataset.
+        clustering: ``clustering.json`` content (None: absent, naming unconfirmed).
+        files: Where they were read from (None when given in memory: nothing to check).
+    """
+
+    content: Mapping[str, Any]
+    risk: dict[str, RiskMetrics]
+    clustering: Mapping[str, Any] | None
+    files: CandidateFiles | None
+
+    @classmethod
+    def load(
+        cls, metrics: Mapping[str, Any] | Path, clustering: Mapping[str, Any] | None = None
+    ) -> CandidateMetrics:
+        """Read ``metrics`` (``risk.json`` content, its path, or the metrics folder).
+
+        Args:
+            metrics: The risk metrics, or where they are.
+            clustering: ``clustering.json`` content (default: read beside a path).
+
+        Raises:
+            InputError: A file is missing, not JSON, or not an object.
+        """
+        if isinstance(metrics, Mapping):
+            return cls(metrics, parse_risk(metrics, lenient=True), clustering, None)
+        files = CandidateFiles.locate(Path(metrics))
+        content = read_json(files.risk)
+        risk = parse_risk(content, lenient=True) if isinstance(content, Mapping) else None
+        if risk is None:
+            raise InputError(located(files.risk, "not a JSON object of datasets"))
+        if clustering is None and files.clustering.exists():
+            read = read_json(files.clustering)
+            clustering = read if isinstance(read, Mapping) else None
+        return cls(content, risk, clustering, files)
+
+
+def check_same_model(candidate: CandidateMetrics, predictor: Path, dataset: str | None) -> None:
     """Refuse metrics that describe another model than the predictor being registered.
 
     The horizon both record (``trajectory.json[ds].t_pred`` beside the metrics, ``predictor.json``
@@ -50,31 +90,28 @@ def check_same_model(metrics: Path, predictor: Path, dataset: str | None = None)
     ``risk.json`` must also have scored what the predictor serves: the same trajectory model
     (``lstm``/``cv``: ``risk.trajectory: lstm|cv`` evaluates a model the study did not choose),
     the same Φ_all kernel and the same use of a warning operating point (what is recorded on
-    both sides is compared).
+    both sides is compared). Metrics given in memory are not checked.
     """
-    folder = metrics if metrics.is_dir() else metrics.parent
-    study = folder / "trajectory.json"
+    files = candidate.files
     config = predictor / "predictor.json"
-    if not config.exists():
+    if files is None or not config.exists():
         return
     served = read_json(config)
-    if study.exists():
-        for ds, entry in read_trajectory(study, lenient=True).items():
+    if files.trajectory.exists():
+        for ds, entry in read_trajectory(files.trajectory, lenient=True).items():
             if entry.t_pred != served.get("t_pred"):
                 raise InputError(
                     located(
-                        study,
+                        files.trajectory,
                         f"{ds}: the metrics are for a {entry.t_pred}-frame horizon but {config} "
                         f"predicts {served.get('t_pred')} frames: metrics of another model",
                     )
                 )
-    risk_file = folder / "risk.json" if metrics.is_dir() else metrics
-    if dataset is None or not risk_file.is_file():
+    if dataset is None:
         return
-    content = read_json(risk_file)
-    scored = content.get(dataset) if isinstance(content, Mapping) else None
+    scored = candidate.content.get(dataset)
     if not isinstance(scored, Mapping):
-        raise InputError(located(risk_file, f"no entry for {dataset!r}, the registered model's"))
+        raise InputError(located(files.risk, f"no entry for {dataset!r}, the registered model's"))
     phi_file = predictor / "phi_all.json"
     phi = read_json(phi_file) if phi_file.exists() else {}
     op = scored.get("operating_point")
@@ -91,7 +128,7 @@ def check_same_model(metrics: Path, predictor: Path, dataset: str | None = None)
         if evaluated is not None and registered is not None and evaluated != registered:
             raise InputError(
                 located(
-                    risk_file,
+                    files.risk,
                     f"{dataset}: the end-to-end evaluation scored {what} {evaluated!r} but "
                     f"{predictor} serves {registered!r}: the gate would judge another model",
                 )
@@ -102,7 +139,7 @@ _LOCK_OUT = ".out."
 """Infix of the run's ``prlp.dvc.<stage>.out.<path>`` tags (:mod:`prlp.registry.tracking`)."""
 
 
-def check_lineage(metrics: Path, run_tags: Mapping[str, str]) -> None:
+def check_lineage(files: CandidateFiles, run_tags: Mapping[str, str]) -> None:
     """Refuse gated metrics files that are not the ones the run's ``dvc.lock`` recorded.
 
     The run's audit and recipe ids (which decide whether, and how, the champion is compared)
@@ -116,9 +153,7 @@ def check_lineage(metrics: Path, run_tags: Mapping[str, str]) -> None:
     Raises:
         InputError: A gated file differs from what the run's lock recorded.
     """
-    folder = metrics if metrics.is_dir() else metrics.parent
-    gated = [metrics] if metrics.is_file() else [folder / "risk.json"]
-    gated.append(folder / "clustering.json")
+    gated = [files.risk, files.clustering]
     recorded = {
         key.split(_LOCK_OUT, 1)[1]: value
         for key, value in run_tags.items()

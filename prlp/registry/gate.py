@@ -51,7 +51,7 @@ absolute thresholds are strict (the accuracy floor is inclusive).
 the ids differ (one side without an id counts as different; both without one, e.g. metrics
 registered outside a DVC workspace, count as the same), the champion's numbers are not used:
 the caller must re-evaluate the champion on the candidate's audit set (see
-:func:`prlp.registry.promotion.register_and_gate`), otherwise the candidate is rejected —
+:func:`prlp.registry.register.register_and_gate`), otherwise the candidate is rejected —
 unless both carry the same *recipe id* (the code and params of the evaluation,
 :func:`prlp.registry.tracking.recipe_id_from_lock`): the evaluation is a deterministic function
 of recipe and audit set, so the champion's recipe evaluated on the candidate's audit set gives

@@ -112,7 +112,7 @@ def main(argv: list[str]) -> int:
         import flows.ingest as flow_module
     else:
         from prlp.config import MlflowParams, Params
-        from prlp.registry.promotion import register_and_gate
+        from prlp.registry.register import register_and_gate
         from prlp.registry.tracking import log_retrain
     spec = os.environ.get("PRLP_FAULT_KILL")
     if spec:

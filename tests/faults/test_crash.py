@@ -388,7 +388,7 @@ def test_registration_killed_anywhere_never_leaves_a_half_model_or_a_new_champio
 
 def _register_kills(server, registry_setup, tmp_path, kills, n_random: int, key: str) -> None:
     from prlp.config import MlflowParams, Params
-    from prlp.registry.promotion import register_and_gate
+    from prlp.registry.register import register_and_gate
     from prlp.registry.tracking import log_retrain
 
     _, predictor, good, better, worse = registry_setup

@@ -42,7 +42,7 @@ def no_env_uri(monkeypatch):
 def test_mlflow_unreachable_gives_bounded_retries_then_one_clear_error(
     no_env_uri, registry_setup, tmp_path, monkeypatch
 ):
-    from prlp.registry.promotion import register_and_gate
+    from prlp.registry.register import register_and_gate
     from prlp.registry.tracking import log_retrain
 
     _, predictor, good, _, _ = registry_setup
@@ -120,7 +120,8 @@ def test_mlflow_failing_mid_registration_leaves_no_half_model_and_no_champion_ch
 ):
     from prlp.registry.client import make_client
     from prlp.registry.models import RISK
-    from prlp.registry.promotion import CHAMPION, register_and_gate, version_by_alias
+    from prlp.registry.promotion import CHAMPION, version_by_alias
+    from prlp.registry.register import register_and_gate
     from prlp.registry.tracking import log_retrain
 
     _, predictor, good, better, _ = registry_setup
@@ -159,7 +160,8 @@ def test_gate_with_missing_alert_metric_never_promotes_end_to_end(
     no_env_uri, registry_setup, tmp_path, monkeypatch
 ):
     from prlp.registry.models import RISK
-    from prlp.registry.promotion import CHAMPION, register_and_gate, version_by_alias
+    from prlp.registry.promotion import CHAMPION, version_by_alias
+    from prlp.registry.register import register_and_gate
     from prlp.registry.tracking import log_retrain
 
     _, predictor, good, _, _ = registry_setup
