@@ -3,8 +3,9 @@
 The shared data holds real scans of one sensor only (KITTI's HDL-64E). Keeping every 2nd or
 4th ring of them (:func:`prlp.perception.scan_geometry.ring_index`) gives real scans of a
 32- and a 16-beam sensor with the same scene, labels and mounting: what the detector loses
-on a sparser real sensor, measured against the full scans in the same run. Every frame, the
-training frames of its held-out classifier included, is thinned alike (the held-out
+on a sparser real sensor, measured against the full scans in the same run. Every real frame, the
+held-out classifiers' real training frames (labelled and pedestrian-free) included, is
+thinned alike (the held-out
 protocol of ``prlp perception evaluate``: the classifier is refitted without the scored
 frame, on the simulator's scans plus the other real frames).
 
@@ -26,27 +27,23 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from pathlib import Path
-from typing import Any
 
 from prlp.config import load_params
 from prlp.paths import shared_data_dir
-from prlp.perception import kitti_eval, kitti_object, train_classifier
+from prlp.perception.kitti_eval import evaluate_kitti
+from prlp.perception.kitti_object import KittiFrame
 from prlp.perception.scan_geometry import ring_index
 
-_read_frame = kitti_object.read_frame
 
+def thinning(keep: int) -> Callable[[KittiFrame], KittiFrame] | None:
+    """A frame transform keeping every ``keep``-th ring of a scan (None: the full scan)."""
+    if keep == 1:
+        return None
 
-def thinned_reader(keep: int) -> Callable[..., kitti_object.KittiFrame]:
-    """A drop-in for ``kitti_object.read_frame`` that keeps every ``keep``-th ring of a scan."""
-
-    def read(scan: Path, **kwargs: Any) -> kitti_object.KittiFrame:
-        frame = _read_frame(scan, **kwargs)
-        if keep == 1:
-            return frame
+    def thin(frame: KittiFrame) -> KittiFrame:
         return dataclasses.replace(frame, points=frame.points[ring_index(frame.points) % keep == 0])
 
-    return read
+    return thin
 
 
 def main() -> int:
@@ -62,11 +59,15 @@ def main() -> int:
     params = load_params()
     results = {}
     for keep in args.keep:
-        # both the scored frames and the held-out classifiers' real training frames are thinned
-        kitti_eval.read_frame = train_classifier.read_frame = thinned_reader(keep)
+        # the scored frames and the held-out classifiers' real training frames are thinned alike
         start = time.perf_counter()
-        out = kitti_eval.evaluate_kitti(
-            folder, params.ingest, seed=params.seed, modes=("lidar",), held_out=not args.shipped
+        out = evaluate_kitti(
+            folder,
+            params.ingest,
+            seed=params.seed,
+            modes=("lidar",),
+            held_out=not args.shipped,
+            transform=thinning(keep),
         )
         pooled = out["lidar"]["pooled"]
         results[keep] = pooled
@@ -77,7 +78,6 @@ def main() -> int:
             f"in {time.perf_counter() - start:.0f} s",
             flush=True,
         )
-    kitti_eval.read_frame = train_classifier.read_frame = _read_frame
     if 1 in results:
         base = results[1]
         for keep, pooled in results.items():

@@ -85,6 +85,20 @@ def shared_subdir(shared: Path, name: str) -> Path:
     return path
 
 
+def _require_all_tests() -> bool:
+    """Whether every test must run (``PRLP_REQUIRE_ALL_TESTS=1``, set by ``.ci/run``)."""
+    return os.environ.get("PRLP_REQUIRE_ALL_TESTS") == "1"
+
+
+def _fail_skip(report: pytest.CollectReport | pytest.TestReport, what: str) -> None:
+    """Turn a skip report into a failure that keeps the skip's reason."""
+    reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else report.longrepr
+    report.outcome = "failed"
+    report.longrepr = (
+        f"{what} skipped where every test must run (PRLP_REQUIRE_ALL_TESTS=1): {reason}"
+    )
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collectreport(report: pytest.CollectReport) -> None:
     """Under ``PRLP_REQUIRE_ALL_TESTS=1`` a module skipped while collected fails too.
@@ -92,12 +106,8 @@ def pytest_collectreport(report: pytest.CollectReport) -> None:
     A module-level ``pytest.skip``/``importorskip`` never reaches :func:`pytest_runtest_makereport`
     (its tests are never collected), so without this a whole module could vanish from CI.
     """
-    if os.environ.get("PRLP_REQUIRE_ALL_TESTS") == "1" and report.skipped:
-        reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else report.longrepr
-        report.outcome = "failed"
-        report.longrepr = (
-            f"module skipped where every test must run (PRLP_REQUIRE_ALL_TESTS=1): {reason}"
-        )
+    if _require_all_tests() and report.skipped:
+        _fail_skip(report, "module")
         _SKIPPED_MODULES.append(report.nodeid)
 
 
@@ -118,8 +128,5 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]):
     """
     outcome = yield
     report = outcome.get_result()
-    strict = os.environ.get("PRLP_REQUIRE_ALL_TESTS") == "1"
-    if strict and report.skipped and not hasattr(report, "wasxfail"):
-        reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else report.longrepr
-        report.outcome = "failed"
-        report.longrepr = f"skipped where every test must run (PRLP_REQUIRE_ALL_TESTS=1): {reason}"
+    if _require_all_tests() and report.skipped and not hasattr(report, "wasxfail"):
+        _fail_skip(report, "test")

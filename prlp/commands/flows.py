@@ -82,11 +82,7 @@ def flow_ingest(
         return_state=True,
     )
     summary = _result(state, "ingest")
-    typer.echo(f"ingest: {summary.message}")
-    for name, error in summary.quarantined.items():
-        typer.echo(f"  quarantined {name}: {error}", err=True)
-    for warning in summary.version.get("warnings", []):
-        typer.echo(f"  warning: {warning}", err=True)
+    _echo_ingest(summary)
     if summary.quarantined:
         from prlp.errors import EXIT_PARTIAL
 
@@ -140,9 +136,7 @@ def flow_nightly(
         str(project), str(params) if params else None, None, force_retrain, return_state=True
     )
     result = _result(state, "nightly")
-    typer.echo(f"ingest: {result.ingest.message}")
-    for name, error in result.ingest.quarantined.items():
-        typer.echo(f"  quarantined {name}: {error}", err=True)
+    _echo_ingest(result.ingest)
     typer.echo(
         _retrain_line(result.retrain)
         if result.retrain
@@ -156,6 +150,15 @@ def flow_nightly(
         raise SystemExit(EXIT_REJECTED)  # the night's candidate was not promoted
     if result.ingest.quarantined:
         raise SystemExit(EXIT_PARTIAL)  # done, but some of the night's bags were quarantined
+
+
+def _echo_ingest(summary: Any) -> None:
+    """The ingest flow's summary line, its quarantined bags and its data-version warnings."""
+    typer.echo(f"ingest: {summary.message}")
+    for name, error in summary.quarantined.items():
+        typer.echo(f"  quarantined {name}: {error}", err=True)
+    for warning in summary.version.get("warnings", []):
+        typer.echo(f"  warning: {warning}", err=True)
 
 
 def _result(state: Any, what: str) -> Any:

@@ -17,12 +17,13 @@ training-set figure. Each frame is then perceived by
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from prlp.config import IngestParams
 from prlp.perception.evaluate import score_frame, summarise
-from prlp.perception.kitti_object import find_scans, read_frame
+from prlp.perception.kitti_object import KittiFrame, find_scans, read_frame
 from prlp.perception.pipeline import FramePerception
 
 
@@ -36,6 +37,7 @@ def evaluate_kitti(
     max_range: float = 25.0,
     max_distance: float = 1.0,
     ignore_cyclists: bool = False,
+    transform: Callable[[KittiFrame], KittiFrame] | None = None,
 ) -> dict[str, Any]:
     """Score detections on every labelled KITTI frame under ``folder``.
 
@@ -49,6 +51,9 @@ def evaluate_kitti(
         max_range: Counted pedestrians are within this of the LiDAR (m).
         max_distance: Largest distance of a match (m).
         ignore_cyclists: Count a detection on a cyclist neither way.
+        transform: Applied to every real frame as read, the scored ones and the held-out
+            classifiers' real training frames alike (``benchmarks/bench_perception_beams.py``
+            thins the scans to fewer beams with it).
 
     Returns:
         ``{mode: {"pooled": {...}, "with_negatives": {...}, "frames": [...]}}`` plus
@@ -61,6 +66,8 @@ def evaluate_kitti(
     scans = find_scans(folder)
     frames = [read_frame(s, image="fusion" in modes, root=folder) for s in scans]
     negatives = kitti_raw.negative_frames(folder, image="fusion" in modes)
+    if transform is not None:
+        frames, negatives = [transform(f) for f in frames], [transform(f) for f in negatives]
     lp = params.lidar
     out: dict[str, Any] = {
         "held_out": held_out,
