@@ -13,10 +13,12 @@ Run: ``.venv/bin/python benchmarks/bench_perception_beams.py [--keep 1 2 4] [--s
 Needs the shared data (``$PRLP_SHARED_DATA``, default ``../shared/data``).
 
 Measured 2026-12-22 (9 labelled frames, 17 pedestrians within 25 m in the camera's view,
-held out): 64 beams recall 0.941, precision 0.762; 32 beams 0.706 / 0.522; 16 beams
-0.765 / 0.448. With the shipped classifier (fitted on the full scans) 32 beams keep the
-recall (0.941) but precision falls from 0.800 to 0.593: sparser background objects look
-more like people. The detector does not yet hold across sensors on real scans.
+held out, every real frame thinned alike): 64 beams recall 0.941, precision 0.762 (tp 16, fp 5);
+32 beams 0.706 / 0.600 (recall x0.75, precision x0.79 of 64); 16 beams 0.588 / 0.435 (x0.62,
+x0.57). With the shipped classifier (fitted on the full scans, so the 64-beam row is in-sample)
+recall holds at 0.941 on 32 beams (0.882 on 16) but precision falls from 0.800 to 0.593 (0.385):
+sparser background objects look more like people. The detector does not yet hold across sensors
+on real scans.
 """
 
 from __future__ import annotations

@@ -167,7 +167,7 @@ class TrajectoryParams(Section):
 
 
 class ClusteringParams(Section):
-    """Risk-level discovery (paper section 2.3); rule documented in ``prlp.risk.clustering``."""
+    """Risk-level discovery (paper section 2.3); rule documented in ``prlp.risk.selection``."""
 
     features: list[str] = ["x", "y", "vx", "vy", "ttc"]
     mirror_symmetric: bool = False

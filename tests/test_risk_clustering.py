@@ -11,7 +11,8 @@ from sklearn.datasets import make_blobs
 from sklearn.metrics import adjusted_rand_score
 from threadpoolctl import threadpool_limits
 
-from prlp.risk.clustering import RiskClusterer, elbow, information_criteria, select, sweep
+from prlp.risk.clustering import RiskClusterer
+from prlp.risk.selection import elbow, information_criteria, select, sweep
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -92,7 +93,7 @@ def test_elbow_finds_the_knee() -> None:
 def test_degenerate_partition_loses_the_method_choice() -> None:
     import pandas as pd
 
-    from prlp.risk.clustering import SweepResult
+    from prlp.risk.selection import SweepResult
 
     rows = [
         {
@@ -115,7 +116,7 @@ def test_degenerate_partition_loses_the_method_choice() -> None:
 
 def test_per_point_silhouettes_of_a_collapsed_partition_are_nan(tmp_path) -> None:
     from prlp.report.risk_plots import plot_silhouettes
-    from prlp.risk.clustering import cluster_silhouettes
+    from prlp.risk.selection import cluster_silhouettes
 
     rng = np.random.default_rng(0)
     points = rng.normal(size=(50, 3))

@@ -11,10 +11,10 @@ from sklearn.base import clone
 from threadpoolctl import threadpool_limits
 
 from prlp.config import ClusteringParams, NamingParams
-from prlp.risk.clustering import Candidate, choose_method
 from prlp.risk.level_model import fit_level_model
 from prlp.risk.levels import discover_levels
 from prlp.risk.naming import check_names, name_clusters
+from prlp.risk.selection import Candidate, choose_method
 from prlp.risk.tiered import TieredClusterer, two_means_split
 
 

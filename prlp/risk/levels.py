@@ -23,19 +23,7 @@ import pandas as pd
 from sklearn.preprocessing import StandardScaler
 
 from prlp.config import ClusteringParams, NamingParams
-from prlp.risk.clustering import (
-    CANDIDATES,
-    METHODS,
-    Candidate,
-    Method,
-    Selection,
-    SweepResult,
-    cluster_means,
-    cluster_silhouettes,
-    select,
-    silhouette,
-    sweep,
-)
+from prlp.risk.clustering import CANDIDATES, METHODS, Method, cluster_means
 from prlp.risk.definition import align_to, level_definition, read_definition
 from prlp.risk.level_model import (
     Clusterer,
@@ -50,6 +38,15 @@ from prlp.risk.naming import (
     name_clusters,
     name_levels,
     rule_text,
+)
+from prlp.risk.selection import (
+    Candidate,
+    Selection,
+    SweepResult,
+    cluster_silhouettes,
+    select,
+    silhouette,
+    sweep,
 )
 from prlp.risk.stability import stability
 from prlp.risk.symmetry import embed_states
@@ -213,7 +210,7 @@ def discover_levels(
     (``tiered`` pinned: the KPCA-KMC sweep gives the K curves). With ``auto`` every candidate
     (``kpca_kmc``, ``sc``, ``tiered``) is fitted at the chosen K and judged (naming verdict,
     standardised silhouette, smallest share; ``naming.candidates`` of the description), and the
-    method rule of :func:`prlp.risk.clustering.choose_method` picks the one whose S_all clusters
+    method rule of :func:`prlp.risk.selection.choose_method` picks the one whose S_all clusters
     are used. S_p and S_v have no TTC column: with ``tiered`` they are KPCA-KMC. The S_all
     levels are named by the guarded rule of :mod:`prlp.risk.naming` (or aligned to
     ``reference``); ``naming`` in the description says whether every level's guard holds, and
