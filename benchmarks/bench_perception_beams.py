@@ -4,10 +4,10 @@ The shared data holds real scans of one sensor only (KITTI's HDL-64E). Keeping e
 4th ring of them (:func:`prlp.perception.scan_geometry.ring_index`) gives real scans of a
 32- and a 16-beam sensor with the same scene, labels and mounting: what the detector loses
 on a sparser real sensor, measured against the full scans in the same run. Every real frame, the
-held-out classifiers' real training frames (labelled and pedestrian-free) included, is
-thinned alike (the held-out
-protocol of ``prlp perception evaluate``: the classifier is refitted without the scored
-frame, on the simulator's scans plus the other real frames).
+held-out classifiers' real training frames (labelled and pedestrian-free) included, is thinned
+alike (the held-out protocol of ``prlp perception evaluate``: the classifier is refitted without
+the scored frame, on the simulator's scans plus the other real frames; the simulator's scans
+keep their own beam count).
 
 Run: ``.venv/bin/python benchmarks/bench_perception_beams.py [--keep 1 2 4] [--shipped]``.
 Needs the shared data (``$PRLP_SHARED_DATA``, default ``../shared/data``).
