@@ -95,7 +95,7 @@ def register(root: Path, params: Params, bag_ids: list[str]) -> RetrainResult:
     from the project's ``metrics/`` (and ``plots/``), the models from the saved predictor of
     ``orchestration.register_dataset`` (default: the first of ``datasets``).
     """
-    from prlp.registry.models import ModelParts
+    from prlp.registry.model_files import ModelParts
     from prlp.registry.register import register_and_gate
     from prlp.registry.tracking import log_retrain
 

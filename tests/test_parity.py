@@ -67,7 +67,7 @@ def _served(model_dir: Path) -> object:
 def test_served_risk_pyfunc_equals_risk_predictor(
     tmp_path: Path, tracks: pd.DataFrame, predictor: RiskPredictor
 ) -> None:
-    from prlp.registry.models import ModelParts, save_risk_model
+    from prlp.registry.model_files import ModelParts, save_risk_model
 
     parts = ModelParts(predictor=predictor.save(tmp_path / "predictor"))
     save_risk_model(parts, tmp_path / "risk-model")
@@ -91,7 +91,7 @@ def test_served_trajectory_pyfunc_equals_risk_predictor_positions(
 ) -> None:
     """Both served models predict from the same states, also with the predictor's own
     min_obs/max_obs (recorded as the trajectory pyfunc's model config)."""
-    from prlp.registry.models import save_trajectory_model
+    from prlp.registry.model_files import save_trajectory_model
     from prlp.trajectory import save_model
 
     served_by = None

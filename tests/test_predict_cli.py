@@ -244,7 +244,7 @@ def test_a_pyfunc_with_a_foreign_loader_or_layout_is_refused(saved, tmp_path, ed
     import yaml
 
     from prlp.errors import UnsafeModelError
-    from prlp.registry.models import ModelParts, save_risk_model
+    from prlp.registry.model_files import ModelParts, save_risk_model
     from prlp.registry.serving import load_risk_model
 
     directory, _ = saved

@@ -16,7 +16,7 @@ import pandas as pd
 import pytest
 from test_registry_support import make_predictor
 
-from prlp.registry.models import (
+from prlp.registry.model_files import (
     BUNDLED_MODULES,
     BUNDLED_REGISTRY,
     BUNDLED_SUBPACKAGES,

@@ -36,14 +36,8 @@ from test_registry_support import (
 from prlp.config import GateParams, MlflowParams, Params
 from prlp.errors import PRLPError
 from prlp.registry.client import RegistryUnavailableError, make_client
-from prlp.registry.models import (
-    CLASSIFIER,
-    RISK,
-    TRAJECTORY,
-    ModelParts,
-    log_models,
-    register_bundle,
-)
+from prlp.registry.model_files import ModelParts
+from prlp.registry.models import CLASSIFIER, RISK, TRAJECTORY, log_models, register_bundle
 from prlp.registry.promotion import (
     CHALLENGER,
     CHAMPION,

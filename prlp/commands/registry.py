@@ -58,7 +58,7 @@ def log_command(
     )
     typer.echo(f"run {run.run_id} ({len(run.children)} dataset run(s))")
     if predictor_dir is not None:
-        from prlp.registry.models import ModelParts
+        from prlp.registry.model_files import ModelParts
         from prlp.registry.register import register_and_gate
 
         decision = register_and_gate(

@@ -6,8 +6,9 @@ Modules (import them directly; this package imports nothing heavy):
   dir), retry policy, :class:`~prlp.registry.client.RegistryUnavailableError`.
 * :mod:`prlp.registry.tracking`: :func:`~prlp.registry.tracking.log_retrain` (parent run +
   child per dataset, params, metrics, figures, lineage).
-* :mod:`prlp.registry.models`: the three registered models and their all-or-nothing
-  registration.
+* :mod:`prlp.registry.model_files`: the three models saved as pyfunc folders (formats,
+  signature, the bundled prlp code).
+* :mod:`prlp.registry.models`: their names, logging and all-or-nothing registration.
 * :mod:`prlp.registry.gate`: the pure promotion rule (:func:`~prlp.registry.gate.decide`).
 * :mod:`prlp.registry.lock`: the registry mutex the gate runs under.
 * :mod:`prlp.registry.regate`: the audited re-gate (reason, who asked, records).

@@ -19,7 +19,8 @@ from prlp.config import MlflowParams, Params
 from prlp.registry.candidate import CandidateMetrics, check_lineage, check_same_model
 from prlp.registry.client import check_reachable, make_client, with_retries
 from prlp.registry.gate import GateDecision, GateMetrics
-from prlp.registry.models import RISK, ModelParts, log_models, register_bundle
+from prlp.registry.model_files import ModelParts
+from prlp.registry.models import RISK, log_models, register_bundle
 from prlp.registry.promotion import (
     CHAMPION,
     METRICS_TAG,

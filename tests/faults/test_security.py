@@ -140,7 +140,7 @@ def test_a_model_config_cannot_pick_the_code_that_runs():
 
 
 def test_registered_classifier_is_stored_as_skops(registry_setup, tmp_path):
-    from prlp.registry.models import save_classifier_model
+    from prlp.registry.model_files import save_classifier_model
     from prlp.risk.classifier import LevelClassifier
 
     _, predictor, _, _, _ = registry_setup
