@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -19,18 +18,13 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from test_registry_support import free_port, stop, up
 
 from prlp.paths import REPO_ROOT
 
 pytestmark = [pytest.mark.slow, pytest.mark.postgres]
 BIN = Path(sys.executable).parent
 PG = "postgres@127.0.0.1:5432"
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 @pytest.fixture(scope="module")
@@ -54,27 +48,10 @@ def postgres_db() -> Iterator[str]:
         conn.close()
 
 
-def wait_http(url: str, proc: subprocess.Popen, timeout: float, log: Path) -> None:
-    import httpx
-
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"server exited ({proc.returncode}): {log.read_text()[-2000:]}")
-        try:
-            if httpx.get(url, timeout=2).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.5)
-    raise TimeoutError(f"{url} not up after {timeout} s: {log.read_text()[-2000:]}")
-
-
 @pytest.fixture(scope="module")
 def prefect_server(postgres_db: str, tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict]:
     """``prefect server start`` on PostgreSQL; yields the environment that points at it."""
     home = tmp_path_factory.mktemp("prefect-server-home")
-    port = free_port()
     env = {
         **os.environ,
         "PREFECT_HOME": str(home),
@@ -85,25 +62,27 @@ def prefect_server(postgres_db: str, tmp_path_factory: pytest.TempPathFactory) -
     }
     env.pop("PREFECT_API_URL", None)
     log = home / "server.log"
-    with log.open("w") as out:
-        proc = subprocess.Popen(
-            [str(BIN / "prefect"), "server", "start", "--host", "127.0.0.1", "--port", str(port)],
-            env=env,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
-    api = f"http://127.0.0.1:{port}/api"
+
+    def start() -> tuple[subprocess.Popen, str]:
+        port = free_port()
+        with log.open("a") as out:
+            proc = subprocess.Popen(
+                [str(BIN / "prefect"), "server", "start", "--host", "127.0.0.1",
+                 "--port", str(port)],
+                env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+            )  # fmt: skip
+        return proc, f"http://127.0.0.1:{port}/api"
+
     try:
-        wait_http(f"{api}/health", proc, 120, log)
+        proc, api = up(start, "/health", timeout=120)
+    except (RuntimeError, TimeoutError) as exc:
+        raise RuntimeError(f"prefect server did not start: {log.read_text()[-2000:]}") from exc
+    try:
         client_env = {k: v for k, v in env.items() if k != "PREFECT_API_DATABASE_CONNECTION_URL"}
         client_env["PREFECT_API_URL"] = api
         yield {"api": api, "env": client_env, "db": postgres_db}
     finally:
-        proc.terminate()
-        try:
-            proc.wait(20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop(proc)
 
 
 def test_deployment_with_cron_runs_through_a_worker_on_postgres(prefect_server, tmp_path):

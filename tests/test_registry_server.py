@@ -29,7 +29,7 @@ from test_registry_support import (
     server_env,
     start_server,
     stop,
-    wait_http,
+    up,
     write_metrics_dir,
 )
 
@@ -80,7 +80,8 @@ def servers(tmp_path_factory):
     """
     root = tmp_path_factory.mktemp("mlflow")
     t0 = time.monotonic()
-    procs = {"sqlite": start_server(f"sqlite:///{root}/mlflow.db", root)}
+    starters = {"sqlite": lambda: start_server(f"sqlite:///{root}/mlflow.db", root)}
+    procs = {"sqlite": starters["sqlite"]()}
     admin, db, out = None, None, {}
     try:
         import psycopg2
@@ -91,13 +92,14 @@ def servers(tmp_path_factory):
         with admin.cursor() as cur:
             cur.execute(f'CREATE DATABASE "{db}"')
         (root / "pg").mkdir()
-        procs["postgres"] = start_server(f"{PG}/{db}", root / "pg")
+        starters["postgres"] = lambda: start_server(f"{PG}/{db}", root / "pg")
+        procs["postgres"] = starters["postgres"]()
     except Exception as exc:  # no driver or no server
         out["postgres"] = f"PostgreSQL not reachable at {PG_ADMIN} ({str(exc).strip()})"
     try:
-        for name, (proc, url) in procs.items():
-            wait_http(f"{url}/health", proc)
-            out[name] = url
+        for name in list(procs):
+            procs[name] = up(starters[name], started=procs[name])
+            out[name] = procs[name][1]
         print(f"mlflow servers {sorted(procs)} up in {time.monotonic() - t0:.1f} s")
         yield out
     finally:
@@ -470,43 +472,34 @@ def test_mlflow_models_serve_answers_invocations(logged, sqlite_server, predicto
     client = logged[0]
     if champion(client) is None:
         assert gate_version(client, candidate(logged, 0.01, 0.05, 0.95), GATE, FAST).promote
-    port = free_port()
     env = {**server_env(), "MLFLOW_TRACKING_URI": sqlite_server}
+    log = tmp_path / "serve.log"
+
+    def serve() -> tuple[subprocess.Popen, str]:
+        port = free_port()
+        with log.open("ab") as out:
+            proc = subprocess.Popen(
+                [str(Path(sys.executable).parent / "mlflow"), "models", "serve",
+                 "-m", f"models:/{RISK}@{CHAMPION}", "--env-manager", "local",
+                 "-p", str(port), "-h", "127.0.0.1", "-w", "1"],
+                cwd=tmp_path, env=env, stdout=out, stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )  # fmt: skip
+        return proc, f"http://127.0.0.1:{port}"
+
     t0 = time.monotonic()
-    proc = subprocess.Popen(
-        [
-            str(Path(sys.executable).parent / "mlflow"),
-            "models",
-            "serve",
-            "-m",
-            f"models:/{RISK}@{CHAMPION}",
-            "--env-manager",
-            "local",
-            "-p",
-            str(port),
-            "-h",
-            "127.0.0.1",
-            "-w",
-            "1",
-        ],
-        cwd=tmp_path,
-        env=env,
-        stdout=(tmp_path / "serve.log").open("wb"),
-        stderr=subprocess.STDOUT,
-        start_new_session=True,
-    )
     try:
-        try:
-            wait_http(f"http://127.0.0.1:{port}/ping", proc, timeout=120)
-        except (RuntimeError, TimeoutError) as exc:
-            raise AssertionError((tmp_path / "serve.log").read_text()[-3000:]) from exc
+        proc, url = up(serve, "/ping", timeout=120)
+    except (RuntimeError, TimeoutError) as exc:
+        raise AssertionError(log.read_text()[-3000:]) from exc
+    try:
         print(f"mlflow models serve up in {time.monotonic() - t0:.1f} s")
         track = features[features["track_id"] == features["track_id"].iloc[0]]
         body = json.dumps(
             {"dataframe_split": json.loads(track.to_json(orient="split", index=False))}
         )
         req = urllib.request.Request(
-            f"http://127.0.0.1:{port}/invocations",
+            f"{url}/invocations",
             data=body.encode(),
             headers={"Content-Type": "application/json"},
         )

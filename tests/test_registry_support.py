@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 import urllib.request
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +34,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+class ServerExitedError(RuntimeError):
+    """The server process ended before it answered (for example, its port was taken)."""
+
+
 def wait_http(url: str, proc: subprocess.Popen, timeout: float = 90.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise RuntimeError(f"process exited with {proc.returncode} before {url} answered")
+            raise ServerExitedError(f"process exited with {proc.returncode} before {url} answered")
         try:
             with urllib.request.urlopen(url, timeout=2) as resp:
                 if resp.status == 200:
@@ -86,12 +90,40 @@ def start_server(backend_uri: str, root: Path) -> tuple[subprocess.Popen, str]:
     return proc, f"http://127.0.0.1:{port}"
 
 
+def up(
+    start: Callable[[], tuple[subprocess.Popen, str]],
+    health: str = "/health",
+    timeout: float = 90.0,
+    attempts: int = 3,
+    started: tuple[subprocess.Popen, str] | None = None,
+) -> tuple[subprocess.Popen, str]:
+    """Start a server with ``start`` (or take the ``started`` one) and wait for ``health``.
+
+    A free port is chosen before the server binds it, so another process can take it in
+    between; the server then exits at start-up and is started again on a new port (at most
+    ``attempts`` starts; a server that keeps exiting fails with the last start's error).
+    """
+    proc, url = started if started is not None else start()
+    for attempt in range(1, attempts + 1):
+        try:
+            wait_http(f"{url}{health}", proc, timeout)
+            return proc, url
+        except ServerExitedError:
+            stop(proc)
+            if attempt == attempts:
+                raise
+            proc, url = start()
+        except BaseException:
+            stop(proc)
+            raise
+    raise AssertionError("unreachable")
+
+
 @contextlib.contextmanager
 def mlflow_server(backend_uri: str, root: Path) -> Iterator[str]:
     """An ``mlflow server`` on a free 127.0.0.1 port; yields its URL."""
-    proc, url = start_server(backend_uri, root)
+    proc, url = up(lambda: start_server(backend_uri, root))
     try:
-        wait_http(f"{url}/health", proc)
         yield url
     finally:
         stop(proc)
