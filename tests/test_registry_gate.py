@@ -445,6 +445,20 @@ def test_candidate_without_baseline_numbers_is_rejected(baselines):
     assert not d.promote and "best baseline" in d.reason
 
 
+@pytest.mark.parametrize("baselines", [{}, {"cv": {"accuracy": 0.9}}])
+def test_a_refusal_on_missing_numbers_is_written_as_strict_json(baselines, tmp_path):
+    from prlp.io import read_json, write_json
+
+    risk = _with_baselines(risk_metrics(0.01, 0.05, 0.93), **baselines)
+    d = decide(_gate_risk(risk), None, GATE)
+    assert not d.promote and any(not math.isfinite(c.limit) for c in d.checks)
+    write_json(d.numbers(), tmp_path / "gate.json")  # the run report's gate.json: no NaN
+    written = read_json(tmp_path / "gate.json")["checks"]
+    assert [c["limit"] for c in written] == [
+        c.limit if math.isfinite(c.limit) else None for c in d.checks
+    ]
+
+
 @pytest.mark.parametrize(
     "baselines",
     [

@@ -99,6 +99,13 @@ class Check:
             value, limit = f"{self.value:.10g}", f"{self.limit:.10g}"
         return f"{self.dataset} {self.name} {value} vs {limit}: {verdict}"
 
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data; a non-finite value or limit (a missing number) is None."""
+        out = asdict(self)
+        for key in ("value", "limit"):
+            out[key] = out[key] if finite(out[key]) else None
+        return out
+
 
 @dataclass(frozen=True)
 class GateDecision:
@@ -122,7 +129,7 @@ class GateDecision:
         return {
             "candidate": json.loads(self.candidate.to_json()),
             "champion": json.loads(self.champion.to_json()) if self.champion else None,
-            "checks": [asdict(c) for c in self.checks],
+            "checks": [c.to_dict() for c in self.checks],
         }
 
     def tags(self) -> dict[str, str]:
