@@ -221,3 +221,18 @@ def test_report_opens_with_the_safety_reviewers_section(
     page = build_report(metrics, plots, tmp_path / "report2.html").read_text()
     for text in ("Dangerous &lt; 0.04", "Alert &lt; 0.13", "false warnings &lt; 0.12", "0.078"):
         assert text in page, text
+
+
+def test_tables_name_the_horizons_and_the_classifier_study(tmp_path: Path) -> None:
+    metrics, plots = tmp_path / "metrics", tmp_path / "plots"
+    metrics.mkdir()
+    plots.mkdir()
+    ade = {"lstm": [0.1, 0.2, 0.3], "cv": [0.1, 0.25, 0.4]}
+    trajectory = {"kitti": {"t_pred": 5, "t_pred_study": [1, 3, 5], "ade": ade}}
+    (metrics / "trajectory.json").write_text(json.dumps(trajectory))
+    study = {"gaussian": {"accuracy": 0.91, "folds": [0.9, 0.92], "n_support": 120}}
+    classifier = {"kitti": {"all": study, "best": {"all": "gaussian"}, "mirror_symmetric": True}}
+    (metrics / "classifier.json").write_text(json.dumps(classifier))
+    page = build_report(metrics, plots, tmp_path / "report.html").read_text()
+    assert "T=5" in page and "T=2" not in page  # the study's horizons, not 1..n
+    assert "Φ_all / gaussian" in page and "support vectors" in page  # a table, not a JSON dump

@@ -19,14 +19,6 @@ from typing import Any
 
 __all__ = ["DemoSummary", "NightSummary", "collect_night", "describe_level", "print_summary"]
 
-LEVEL_WORDS: dict[str, str] = {
-    "Dangerous": "on a collision course soon and close: act now",
-    "Alert": "on a collision course soon but farther or approaching fast: be ready",
-    "Jointly Safe": "close but not on a collision course soon (slow, alongside)",
-    "Independently Safe": "far or moving away: no interaction",
-}
-"""The levels in plain words (the paper's section 3.2 descriptions)."""
-
 
 @dataclass
 class NightSummary:
@@ -41,7 +33,8 @@ class NightSummary:
         pedestrians: Pedestrian tracks in the tracks table.
         interacting: Tracks kept by the features stage (interacting with the ego vehicle).
         states: Feature states (6.5 fps) the models learned from.
-        perceived_states: Of those, states from bags perceived by the real pipeline.
+        perceived_states: Of those, states from bags perceived by the real pipeline (every
+            night's, not only tonight's).
         t_pred: Prediction horizon (frames).
         ade: ADE at ``t_pred`` per model (``lstm``, ``cv``, ``served``), runtime view (m).
         served: The trajectory model the predictor serves (``lstm`` or ``cv``).
@@ -54,7 +47,10 @@ class NightSummary:
         operating_point: The evaluation's ``operating_point`` block (how readily Φ_all warns).
         plain_vote: The model's numbers by the plain vote (``risk.json`` ``plain_vote``).
         levels: Level name → centroid (``x, y, vx, vy, ttc``).
-        naming_ok: Whether every level satisfied its semantic guard.
+        naming_ok: Whether the level names are confirmed by the gate's rule
+            (:meth:`prlp.metrics.ClusteringMetrics.names_confirmed`).
+        naming_problem: Why they are not ("" when they are).
+        unread: Metrics or tables that could not be read (file → error); the rest is shown.
         version: The new ``prlp-risk`` version.
         promoted: The gate's decision.
         reason: The gate's reason.
@@ -87,6 +83,8 @@ class NightSummary:
     plain_vote: dict[str, Any] = field(default_factory=dict)
     levels: dict[str, dict[str, float]] = field(default_factory=dict)
     naming_ok: bool | None = None
+    naming_problem: str = ""
+    unread: dict[str, str] = field(default_factory=dict)
     version: str | None = None
     promoted: bool = False
     reason: str = ""
@@ -170,51 +168,30 @@ def _risk_numbers(entry: Any) -> dict[str, float]:
 
 
 def collect_night(night: NightSummary, root: Path, dataset: str, result: Any) -> None:
-    """Fill ``night`` from the nightly flow's ``result`` and the project's tables and metrics."""
-    import pandas as pd
+    """Fill ``night`` from the nightly flow's ``result`` and the project's tables and metrics.
 
-    from prlp.metrics import read_clustering, read_risk, read_trajectory
+    The gate's decision is taken first, from the flow's result; every table and metrics file is
+    then read on its own, and one that cannot be read is recorded in ``night.unread`` (the
+    summary says so) while the others are still shown.
+    """
+    _collect_gate(night, result)
+    for what, read in (
+        ("the registry's champion", _collect_champion),
+        ("tables", _collect_tables),
+        ("metrics/trajectory.json", _collect_trajectory),
+        ("metrics/risk.json", _collect_risk),
+        ("metrics/clustering.json", _collect_clustering),
+    ):
+        try:
+            read(night, root, dataset)
+        except Exception as exc:
+            night.unread[what] = f"{type(exc).__name__}: {exc}"
 
+
+def _collect_gate(night: NightSummary, result: Any) -> None:
     ingest = result.ingest
     night.ingested = list(getattr(ingest, "ingested", []))
     night.quarantined = dict(getattr(ingest, "quarantined", {}))
-    tracks = pd.read_parquet(root / "data" / "interim" / dataset / "tracks.parquet")
-    features = pd.read_parquet(root / "data" / "processed" / dataset / "features.parquet")
-    night.pedestrians = int(tracks["track_id"].nunique())
-    night.interacting = int(features["track_id"].nunique())
-    night.states = len(features)
-    if dataset == "bags":
-        history = features["scene"].astype(str).str.startswith("history_")
-        night.perceived_states = int((~history).sum())
-    metrics = root / "metrics"
-    traj = read_trajectory(metrics / "trajectory.json").get(dataset)
-    if traj is not None:
-        night.t_pred = traj.t_pred
-        night.ade = {m: _num(traj.at("ade", m)) for m in traj.ade}
-        night.served = str(traj.raw.get("served", "lstm"))
-    risk = read_risk(metrics / "risk.json").get(dataset)
-    if risk is not None:
-        raw = dict(risk.raw)
-        night.risk = {"model": _risk_numbers(raw)}
-        for name, entry in (raw.get("baselines") or {}).items():
-            night.risk[str(name)] = _risk_numbers(entry)
-        lead = (raw.get("lead_time") or {}).get("model") or {}
-        night.lead_time = {k: _num(v) for k, v in lead.items() if not isinstance(v, dict)}
-        night.operating_point = dict(raw.get("operating_point") or {})
-        night.plain_vote = dict(raw.get("plain_vote") or {})
-        now = ((raw.get("now") or {}).get("error") or {}).get("Dangerous")
-        per_k = (raw.get("error_per_horizon") or {}).get("model") or {}
-        night.dangerous_by_horizon = [("now", _num(now))] + [
-            (f"k={k}", _num((rates or {}).get("Dangerous")))
-            for k, rates in sorted(per_k.items(), key=lambda kv: int(kv[0]))
-        ]
-    clus = read_clustering(metrics / "clustering.json").get(dataset)
-    if clus is not None:
-        night.levels = {
-            str(k): {c: _num(x) for c, x in v.items()} if isinstance(v, dict) else {}
-            for k, v in clus.levels.items()
-        }
-        night.naming_ok = None if clus.naming is None else clus.naming.ok
     retrain = result.retrain
     night.run_id, night.version = retrain.run_id, retrain.version
     night.promoted, night.reason = bool(retrain.promoted), retrain.reason
@@ -226,6 +203,9 @@ def collect_night(night: NightSummary, root: Path, dataset: str, result: Any) ->
             night.compared[role] = dict(block)
     report = getattr(retrain, "report", None)
     night.report = Path(report) if report else None
+
+
+def _collect_champion(night: NightSummary, root: Path, dataset: str) -> None:
     from prlp.registry.client import make_client
     from prlp.registry.promotion import version_by_alias
 
@@ -233,9 +213,71 @@ def collect_night(night: NightSummary, root: Path, dataset: str, result: Any) ->
     night.champion = champion.version if champion is not None else None
 
 
+def _collect_tables(night: NightSummary, root: Path, dataset: str) -> None:
+    import pandas as pd
+
+    tracks = pd.read_parquet(root / "data" / "interim" / dataset / "tracks.parquet")
+    features = pd.read_parquet(root / "data" / "processed" / dataset / "features.parquet")
+    night.pedestrians = int(tracks["track_id"].nunique())
+    night.interacting = int(features["track_id"].nunique())
+    night.states = len(features)
+    if dataset == "bags":
+        history = features["scene"].astype(str).str.startswith("history_")
+        night.perceived_states = int((~history).sum())
+
+
+def _collect_trajectory(night: NightSummary, root: Path, dataset: str) -> None:
+    from prlp.metrics import read_trajectory
+
+    traj = read_trajectory(root / "metrics" / "trajectory.json").get(dataset)
+    if traj is not None:
+        night.t_pred = traj.t_pred
+        night.ade = {m: _num(traj.at("ade", m)) for m in traj.ade}
+        night.served = str(traj.raw.get("served", "?"))
+
+
+def _collect_risk(night: NightSummary, root: Path, dataset: str) -> None:
+    from prlp.metrics import read_risk
+
+    risk = read_risk(root / "metrics" / "risk.json").get(dataset)
+    if risk is None:
+        return
+    raw = dict(risk.raw)
+    night.risk = {"model": _risk_numbers(raw)}
+    for name, entry in (raw.get("baselines") or {}).items():
+        night.risk[str(name)] = _risk_numbers(entry)
+    lead = (raw.get("lead_time") or {}).get("model") or {}
+    night.lead_time = {k: _num(v) for k, v in lead.items() if not isinstance(v, dict)}
+    night.operating_point = dict(raw.get("operating_point") or {})
+    night.plain_vote = dict(raw.get("plain_vote") or {})
+    now = ((raw.get("now") or {}).get("error") or {}).get("Dangerous")
+    per_k = (raw.get("error_per_horizon") or {}).get("model") or {}
+    night.dangerous_by_horizon = [("now", _num(now))] + [
+        (f"k={k}", _num((rates or {}).get("Dangerous")))
+        for k, rates in sorted(per_k.items(), key=lambda kv: int(kv[0]))
+    ]
+
+
+def _collect_clustering(night: NightSummary, root: Path, dataset: str) -> None:
+    from prlp.metrics import read_clustering
+    from prlp.report.safety import naming_problem
+
+    clus = read_clustering(root / "metrics" / "clustering.json").get(dataset)
+    if clus is None:
+        return
+    night.levels = {
+        str(k): {c: _num(x) for c, x in v.items()} if isinstance(v, dict) else {}
+        for k, v in clus.levels.items()
+    }
+    night.naming_ok = clus.names_confirmed()
+    night.naming_problem = naming_problem(dict(clus.raw))
+
+
 def describe_level(name: str, centroid: dict[str, float]) -> str:
     """One level in plain words with its centroid (range, TTC, closing speed)."""
-    words = LEVEL_WORDS.get(name, "a cluster no level's semantic guard claims")
+    from prlp.report.safety import level_words
+
+    words = level_words(name)
     x, y = centroid.get("x", float("nan")), centroid.get("y", float("nan"))
     ttc = centroid.get("ttc", float("nan"))
     rng = math.hypot(x, y)
@@ -260,7 +302,16 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
     if n.history_drives:
         bags += f"; fleet history: {n.history_drives} earlier drives already as tracks"
     rows.append(("data", bags))
-    share = f", {n.perceived_states} from tonight's perceived bags" if n.perceived_states else ""
+    if n.unread:
+        from rich.markup import escape
+
+        for what, error in n.unread.items():
+            rows.append(("not read", f"[red]{escape(what)}: {escape(error[:200])}[/]"))
+    share = (
+        f", {n.perceived_states} from bags perceived by the pipeline (all nights)"
+        if n.perceived_states
+        else ""
+    )
     rows.append(
         (
             "pedestrians",
@@ -427,8 +478,8 @@ def print_summary(summary: DemoSummary, console: Any) -> None:
         table.add_column()
         for name, centroid in last.levels.items():
             table.add_row(name, describe_level(name, centroid))
-        if last.naming_ok is False:
-            table.add_row("naming", "[red]a level's semantic guard is not satisfied[/]")
+        if last.naming_problem:
+            table.add_row("naming", f"[red]{last.naming_problem}[/]")
         console.print(table)
     if summary.figures:
         console.print(

@@ -140,6 +140,36 @@ class ClusteringMetrics:
             raw=entry,
         )
 
+    def names_confirmed(self) -> bool | None:
+        """Whether the entry confirms the four level names (None: no naming verdict).
+
+        True only when the verdict ``naming.ok`` is true, ``naming.missing`` is empty, ``k`` is
+        4 and ``levels`` names all four levels, each on its own cluster: a verdict that
+        contradicts its own entry does not pass. The gate refuses unless this is True, and the
+        reports say so with the same rule.
+        """
+        if self.naming is None:
+            return None
+        from prlp import LEVELS
+
+        clusters = [
+            level.get("cluster") if isinstance(level, Mapping) else None
+            for name, level in self.levels.items()
+            if name in LEVELS
+        ]
+        distinct = (
+            len(clusters) == len(LEVELS)
+            and all(isinstance(c, int) and not isinstance(c, bool) for c in clusters)
+            and len(set(clusters)) == len(LEVELS)
+        )
+        return (
+            self.naming.ok
+            and not self.naming.missing
+            and self.k == len(LEVELS)
+            and set(LEVELS) <= set(self.levels)
+            and distinct
+        )
+
 
 # --------------------------------------------------------------------------- classifier
 

@@ -15,7 +15,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from prlp import LEVELS
 from prlp.errors import InputError
 from prlp.metrics import ALERT, DANGEROUS, RiskMetrics, parse_clustering, parse_risk
 
@@ -212,25 +211,7 @@ def naming_ok(clustering: Mapping[str, Any] | None, dataset: str) -> bool | None
         entry = parse_clustering({dataset: clustering[dataset]}, lenient=True)[dataset]
     except InputError:
         return None
-    if entry.naming is None:
-        return None
-    clusters = [
-        level.get("cluster") if isinstance(level, Mapping) else None
-        for name, level in entry.levels.items()
-        if name in LEVELS
-    ]
-    distinct = (
-        len(clusters) == len(LEVELS)
-        and all(isinstance(c, int) and not isinstance(c, bool) for c in clusters)
-        and len(set(clusters)) == len(LEVELS)
-    )
-    return (
-        entry.naming.ok
-        and not entry.naming.missing
-        and entry.k == len(LEVELS)
-        and set(LEVELS) <= set(entry.levels)
-        and distinct
-    )
+    return entry.names_confirmed()
 
 
 def _best_baselines(m: RiskMetrics) -> dict[str, float]:

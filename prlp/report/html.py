@@ -349,7 +349,10 @@ def _table(header: list[str], rows: list[list[Any]]) -> str:
 def _trajectory_table(ds: str, entry: Any) -> str:
     try:
         ade, fde = entry["ade"], entry.get("fde", {})
-        horizons = list(range(1, len(next(iter(ade.values()))) + 1))
+        width = len(next(iter(ade.values())))
+        horizons = entry.get("t_pred_study") or list(range(1, width + 1))
+        if len(horizons) != width:  # the columns must be the horizons the values were taken at
+            raise KeyError("t_pred_study")
         rows = [[f"ADE {m}", *ade[m]] for m in ade] + [[f"FDE {m}", *fde[m]] for m in fde]
         return f"<h3>{html.escape(ds)}</h3>" + _table(
             ["metric (m)", *[f"T={h}" for h in horizons]], rows
@@ -361,17 +364,35 @@ def _trajectory_table(ds: str, entry: Any) -> str:
 def _classifier_table(ds: str, entry: Any) -> str:
     try:
         rows = [
-            [f"{inputs} / {kernel}", vals["accuracy"], vals["obs_per_s"]]
+            [
+                f"Φ_{inputs} / {kernel}",
+                vals["accuracy"],
+                _spread(vals.get("folds")),
+                len(vals["folds"]) if isinstance(vals.get("folds"), list) else "",
+                vals.get("n_support", ""),
+            ]
             for inputs, kernels in entry.items()
             if isinstance(kernels, dict)
             for kernel, vals in kernels.items()
             if isinstance(vals, dict) and "accuracy" in vals
         ]
+        if not rows:
+            raise KeyError("accuracy")
         return f"<h3>{html.escape(ds)}</h3>" + _table(
-            ["inputs / kernel", "CV accuracy", "observations/s"], rows
+            ["inputs / kernel", "CV accuracy", "fold std", "folds", "support vectors"], rows
         )
     except (KeyError, TypeError, AttributeError):
         return f"<h3>{html.escape(ds)}</h3>" + _generic(entry)
+
+
+def _spread(values: Any) -> Any:
+    """Standard deviation of a list of fold values ("" when not a list of two or more numbers)."""
+    if not isinstance(values, list) or len(values) < 2:
+        return ""
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        return ""
+    mean = sum(values) / len(values)
+    return (sum((v - mean) ** 2 for v in values) / (len(values) - 1)) ** 0.5
 
 
 def _risk_table(ds: str, entry: Any) -> str:

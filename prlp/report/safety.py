@@ -26,7 +26,14 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["LEVEL_WORDS", "level_sentence", "safety_html", "timeline_figures"]
+__all__ = [
+    "LEVEL_WORDS",
+    "level_sentence",
+    "level_words",
+    "naming_problem",
+    "safety_html",
+    "timeline_figures",
+]
 
 LEVEL_WORDS: dict[str, str] = {
     "Dangerous": "on a collision course soon and close: act now",
@@ -35,6 +42,19 @@ LEVEL_WORDS: dict[str, str] = {
     "Independently Safe": "far or moving away: no interaction",
 }
 """The four levels in plain words (the paper's section 3.2)."""
+
+
+def level_words(name: str) -> str:
+    """The plain words of a level name of ``clustering.json``.
+
+    A second cluster the naming rule gave the same level is written ``"Alert #4"``: it is that
+    level's (a second Alert cluster), not a cluster no level claims.
+    """
+    base, _, number = name.partition(" #")
+    if base in LEVEL_WORDS:
+        words = LEVEL_WORDS[base]
+        return f"{words} (a second {base} cluster)" if number else words
+    return "a cluster no level's semantic guard claims"
 
 
 def _load(path: Path) -> dict[str, Any]:
@@ -78,7 +98,7 @@ def level_sentence(name: str, centroid: dict[str, Any]) -> str:
     vx, vy, ttc = _num(centroid.get("vx")), _num(centroid.get("vy")), _num(centroid.get("ttc"))
     rng = math.hypot(x, y)
     closing = -(vx * x + vy * y) / rng if rng > 0 else float("nan")
-    words = LEVEL_WORDS.get(name, "a cluster no level's guard claims")
+    words = level_words(name)
     return (
         f"{words}. Typical state {rng:.1f} m away, TTC {ttc:.1f} s, closing at {closing:.1f} m/s."
     )
@@ -246,6 +266,31 @@ def _operating_point(point: dict[str, Any]) -> str:
     )
 
 
+def naming_problem(entry: Any) -> str:
+    """Why a ``clustering.json`` entry's level names are not confirmed ("" when they are).
+
+    The rule is the gate's (:meth:`prlp.metrics.ClusteringMetrics.names_confirmed`): a model
+    whose names are not confirmed is never promoted, and the reports say why.
+    """
+    from prlp.errors import InputError
+    from prlp.metrics import parse_clustering
+
+    try:
+        parsed = parse_clustering({"entry": entry}, lenient=True)["entry"]
+    except InputError as exc:
+        return f"The level names are not confirmed: the clustering entry is unreadable ({exc})"
+    if parsed.names_confirmed():
+        return ""
+    if parsed.naming is None:
+        return "The level names are not confirmed: the clustering entry has no naming verdict"
+    if parsed.naming.missing:
+        return f"No cluster satisfies the guard of: {', '.join(parsed.naming.missing)}"
+    return (
+        f"The level names are not confirmed (K={parsed.k}; the four levels must each name "
+        "their own cluster): the gate refuses this model"
+    )
+
+
 def _levels(entry: dict[str, Any]) -> str:
     levels = entry.get("levels") or {}
     if not isinstance(levels, dict) or not levels:
@@ -263,15 +308,13 @@ def _levels(entry: dict[str, Any]) -> str:
         for name, c in levels.items()
         if isinstance(c, dict)
     ]
-    naming = entry.get("naming") or {}
     note = ""
-    if naming.get("ok") is False:
-        missing = ", ".join(naming.get("missing") or [])
-        note = (
-            "<p class='decision-reject'>No cluster satisfies the guard of: "
-            f"{html.escape(missing)}</p>"
-        )
-    ari = ((entry.get("stability") or {}).get("ari") or {}).get("mean")
+    problem = naming_problem(entry)
+    if problem:
+        note = f"<p class='decision-reject'>{html.escape(problem)}</p>"
+    stability = entry.get("stability")
+    ari_block = stability.get("ari") if isinstance(stability, dict) else None
+    ari = ari_block.get("mean") if isinstance(ari_block, dict) else None
     stab = (
         f"<p class='meta'>Stability: mean bootstrap ARI {_f(ari, 2)}</p>" if ari is not None else ""
     )
