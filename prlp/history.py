@@ -73,6 +73,27 @@ def view_columns(columns: Sequence[str], view: str) -> tuple[str, ...]:
     return tuple(_CAUSAL.get(c, c) for c in columns)
 
 
+def _refuse_missing_inputs(df: pd.DataFrame, names: Sequence[str], values: np.ndarray) -> None:
+    """Refuse a NaN in a model input other than ego motion (``ego_*``, read as at rest).
+
+    A missing position or velocity would otherwise enter the model as 0 (the rear axle): a
+    wild state, served without a word.
+
+    Raises:
+        InputError: Names the column and the first track and time with the missing value.
+    """
+    for j, name in enumerate(names):
+        if name.startswith("ego_"):
+            continue
+        bad = np.flatnonzero(np.isnan(values[:, j]))
+        if len(bad):
+            row = df.iloc[int(bad[0])]
+            raise InputError(
+                f"model input {name!r} is missing (NaN) in {len(bad)} row(s), first at track "
+                f"{row['track_id']!r} t={float(row['t']):.3f} s"
+            )
+
+
 def infer_fps(table: pd.DataFrame) -> float:
     """Frame rate of a features table: the inverse median time step within tracks (Hz).
 
@@ -227,8 +248,9 @@ def build_histories(
     _require(table, ["track_id", "t", *names])
     fps = float(fps or infer_fps(table))
     df, seg = segments(table, fps)
-    values = df[list(names)].to_numpy(dtype=float, na_value=0.0)
-    values = np.where(np.isnan(values), 0.0, values)
+    values = df[list(names)].to_numpy(dtype=float, na_value=np.nan)
+    _refuse_missing_inputs(df, names, values)
+    values = np.where(np.isnan(values), 0.0, values)  # ego motion not recorded: at rest
     starts = np.r_[0, np.flatnonzero(np.diff(seg)) + 1] if len(df) else np.zeros(0, np.int64)
     ends = np.r_[starts[1:], len(df)]
     seg_start = starts[seg]

@@ -11,7 +11,7 @@ import functools
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -74,20 +74,51 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
             tmp.unlink()
 
 
-def write_parquet(df: pd.DataFrame, path: str | Path) -> Path:
+def write_parquet(
+    df: pd.DataFrame, path: str | Path, metadata: Mapping[str, str] | None = None
+) -> Path:
     """Write a DataFrame to Parquet atomically, deterministically (no index, no timestamps).
 
     Args:
         df: The table to write.
         path: Destination file.
+        metadata: Key/value pairs added to the file's schema metadata (read them back with
+            :func:`read_parquet_metadata`).
 
     Returns:
         The destination path.
     """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     path = Path(path)
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    if metadata:
+        merged = {
+            **(table.schema.metadata or {}),
+            **{k.encode(): v.encode() for k, v in metadata.items()},
+        }
+        table = table.replace_schema_metadata(merged)
     with atomic_path(path) as tmp:
-        df.to_parquet(tmp, index=False, engine="pyarrow", compression="zstd")
+        pq.write_table(table, tmp, compression="zstd")
     return path
+
+
+def read_parquet_metadata(path: str | Path) -> dict[str, str]:
+    """The key/value schema metadata of a Parquet file (pandas' own ``pandas`` key left out).
+
+    Raises:
+        InputError: The file is missing or not Parquet.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    try:
+        raw = pq.read_schema(path).metadata or {}
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise InputError(located(path, f"not a readable Parquet file ({exc})")) from exc
+    return {k.decode(): v.decode() for k, v in raw.items() if k != b"pandas"}
 
 
 def read_parquet(path: str | Path) -> pd.DataFrame:

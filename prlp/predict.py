@@ -33,8 +33,9 @@ def input_features(
     """Features of every pedestrian in a bag or a tracks/features table.
 
     Args:
-        source: A bag, a tracks Parquet file, or a features Parquet file (used as is; the
-            predictor refuses one at another frame rate).
+        source: A bag, a tracks Parquet file, or a features Parquet file written by
+            ``prlp features`` (used as is when the settings it records are the model's:
+            :mod:`prlp.features.settings`).
         params: Parameters (the ``ingest`` section perceives a bag; ``features`` when the
             ``features`` argument is None).
         sensors: Sensors file for a bag (None: topics found by type).
@@ -44,7 +45,8 @@ def input_features(
         The features table and the number of input tracks.
     """
     from prlp.features import compute_features
-    from prlp.io import read_parquet
+    from prlp.features.settings import check_recorded
+    from prlp.io import read_parquet, read_parquet_metadata
 
     if not source.exists():
         raise InputError(located(source, "no such file or bag"))
@@ -57,6 +59,7 @@ def input_features(
     else:
         table = read_parquet(source)
         if {"vx", "vy", "ttc"} <= set(table.columns):
+            check_recorded(read_parquet_metadata(source), features or params.features, source)
             features = validate(table, "features", source)
             return features, int(features["track_id"].nunique())
         tracks = validate(table, "tracks", source)
@@ -69,6 +72,26 @@ def input_features(
     )
     features = compute_features(tracks, every_track, source)
     return features, int(tracks["track_id"].nunique())
+
+
+def missing_inputs_warning(model: Any, features: pd.DataFrame) -> str | None:
+    """A warning when the model reads ego motion the input lacks (None when nothing is amiss).
+
+    A trajectory model with ego inputs (the ego frame, ``trajectory.extra_inputs``) takes an
+    unknown ego speed or yaw rate as 0, the vehicle at rest: its prediction is then not the
+    one it was trained to make.
+    """
+    columns = getattr(getattr(model, "trajectory", None), "input_columns", ()) or ()
+    ego = [c for c in columns if c.startswith("ego_") and c in features.columns]
+    if not ego:
+        return None
+    without = int(features[ego].isna().any(axis=1).sum())
+    if not without:
+        return None
+    return (
+        f"{without} of {len(features)} rows have no {' or '.join(ego)}; the model reads ego "
+        "motion and takes them as 0 (the vehicle at rest) there"
+    )
 
 
 def predict_risk(model: Any, features: pd.DataFrame) -> pd.DataFrame:

@@ -46,7 +46,7 @@ from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.history import Histories, build_histories, infer_fps, view_columns
 from prlp.io import read_json, write_json
 from prlp.risk.classifier import LevelClassifier
-from prlp.schema import probability_columns, validate
+from prlp.schema import empty, probability_columns, validate
 
 FORMAT = "prlp.predictor/1"
 STATE = ("x", "y", "vx", "vy", "ttc")  # canonical state columns (prlp.history.STATE)
@@ -151,6 +151,28 @@ def predict_positions(
     )
 
 
+def _check_histories(trajectory: Any, min_obs: int, max_obs: int) -> None:
+    """Refuse history lengths other than those the trajectory model was trained on.
+
+    A network reads its last ``max_obs`` rows and learned from histories of at least
+    ``min_obs`` rows (its recorded training ``config``); serving it other lengths is not the
+    model that was evaluated. The constant-velocity baseline records neither and takes any.
+
+    Raises:
+        InputError: Names both values of the length that differs.
+    """
+    trained = dict(getattr(trajectory, "config", None) or {})
+    recorded = {"max_obs": getattr(trajectory, "max_obs", None), "min_obs": trained.get("min_obs")}
+    asked = {"min_obs": min_obs, "max_obs": max_obs}
+    differ = [
+        f"{key} {asked[key]} (the model was trained with {value})"
+        for key, value in recorded.items()
+        if isinstance(value, int) and not isinstance(value, bool) and value != asked[key]
+    ]
+    if differ:
+        raise InputError("history lengths differ from the trajectory model's: " + ", ".join(differ))
+
+
 class RiskPredictor:
     """Trajectory predictor + risk-level classifiers → future risk-level sequences.
 
@@ -179,6 +201,13 @@ class RiskPredictor:
         features: FeatureParams | None = None,
     ) -> None:
         view_columns((), view)  # validates the view
+        _check_histories(trajectory, int(min_obs), int(max_obs))
+        for phi, columns in ((phi_all, STATE), (phi_ttc, ("ttc",))):
+            if phi is not None and tuple(phi.features) != columns:
+                raise InputError(
+                    f"a classifier of {', '.join(phi.features)} cannot classify the predicted "
+                    f"states: expected the columns {', '.join(columns)}"
+                )
         self.trajectory = trajectory
         self.phi_all = phi_all
         self.phi_ttc = phi_ttc
@@ -289,8 +318,11 @@ class RiskPredictor:
             out[column] = values
         if sp.levels_ttc is not None:
             out["level_ttc"] = sp.levels_ttc.reshape(-1).astype(str)
-        if n == 0:
-            return out
+        if n == 0:  # nothing observed long enough: an empty table of the risk schema's types
+            empty_table = empty("risk")
+            if self.phi_ttc is not None:
+                empty_table["level_ttc"] = pd.Series(dtype=str)
+            return empty_table
         return validate(out, "risk", source="risk predictor")
 
     def save(self, directory: str | Path) -> Path:

@@ -95,9 +95,14 @@ def test_served_trajectory_pyfunc_equals_risk_predictor_positions(
     from prlp.trajectory import save_model
 
     served_by = None
-    if own_obs is not None:
+    if own_obs is not None:  # a network trained on other history lengths (6..8 rows)
+        import copy
+
+        trajectory = copy.copy(predictor.trajectory)
+        trajectory.max_obs = own_obs[1]
+        trajectory.config = {**trajectory.config, "min_obs": own_obs[0], "max_obs": own_obs[1]}
         predictor = RiskPredictor(
-            predictor.trajectory, predictor.phi_all, min_obs=own_obs[0], max_obs=own_obs[1]
+            trajectory, predictor.phi_all, min_obs=own_obs[0], max_obs=own_obs[1]
         )
         served_by = {"min_obs": own_obs[0], "max_obs": own_obs[1], "view": predictor.view}
     model_file = save_model(predictor.trajectory, tmp_path / "trajectory.pt")

@@ -25,6 +25,49 @@ def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFrame]
     return predictor.save(root / "predictor"), features
 
 
+def features_file(features: pd.DataFrame, path: Path, **settings) -> Path:
+    """A features table as ``prlp features`` writes it (its feature settings recorded)."""
+    from prlp.config import FeatureParams
+    from prlp.features.settings import settings_metadata
+    from prlp.io import write_parquet
+
+    return write_parquet(features, path, metadata=settings_metadata(FeatureParams(**settings)))
+
+
+def _run_predict(table: Path, model: Path, out: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*PRLP, "predict", str(table), "--model", str(model), "-o", str(out)],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+
+
+def test_a_features_table_built_another_way_is_refused(saved, tmp_path: Path) -> None:
+    directory, features = saved
+    bare = tmp_path / "bare.parquet"
+    features.to_parquet(bare)  # not written by prlp features: its settings are unknown
+    other = features_file(features, tmp_path / "other.parquet", causal_window_s=0.2)
+    for table, why in ((bare, "records no feature settings"), (other, "causal_window_s 0.2")):
+        done = _run_predict(table, directory, tmp_path / "r.parquet")
+        assert done.returncode == 1 and why in done.stderr and str(table) in done.stderr
+        assert not (tmp_path / "r.parquet").exists()
+
+
+def test_nothing_to_predict_is_said_and_written_with_the_risk_types(saved, tmp_path) -> None:
+    import pyarrow.parquet as pq
+
+    directory, features = saved
+    short = features_file(features.groupby("track_id").head(2), tmp_path / "short.parquet")
+    done = _run_predict(short, directory, tmp_path / "r.parquet")
+    assert done.returncode == 0 and "nothing to predict" in done.stderr, done.stderr
+    import pyarrow as pa
+
+    schema = pq.read_schema(tmp_path / "r.parquet")  # typed columns, not null-typed ones
+    track_id, k = schema.field("track_id").type, schema.field("k").type
+    assert (
+        pa.types.is_string(track_id) or pa.types.is_large_string(track_id)
+    ) and pa.types.is_integer(k)
+
+
 def test_predict_tracks_table_gives_risk_sequences_and_timelines(saved, tmp_path: Path) -> None:
     directory, features = saved
     tracks = tmp_path / "tracks.parquet"
@@ -61,7 +104,7 @@ def test_predict_tracks_table_gives_risk_sequences_and_timelines(saved, tmp_path
 def test_predict_features_table_is_used_as_is(saved, tmp_path: Path) -> None:
     directory, features = saved
     table = tmp_path / "features.parquet"
-    features.to_parquet(table)
+    features_file(features, table)
     out = tmp_path / "risk.parquet"
     done = subprocess.run(
         [*PRLP, "predict", str(table), "--model", str(directory), "-o", str(out)],
@@ -150,7 +193,7 @@ def test_predict_loads_the_promoted_champion_from_its_safe_artifacts(saved, stor
     directory, features = saved
     uri, root, versions = store
     table = tmp_path / "features.parquet"
-    features.to_parquet(table)
+    features_file(features, table)
     for model in ("models:/prlp-risk@champion", f"models:/prlp-risk/{versions['good'][0]}"):
         out = tmp_path / "risk.parquet"
         done = _predict(uri, model, table, out, root / "home")
@@ -165,7 +208,7 @@ def test_predict_refuses_a_version_the_gate_did_not_promote(saved, store, tmp_pa
     _, features = saved
     uri, root, versions = store
     table = tmp_path / "features.parquet"
-    features.to_parquet(table)
+    features_file(features, table)
     rejected = versions["bad"][0]
     done = _predict(uri, f"models:/prlp-risk/{rejected}", table, tmp_path / "r.parquet", root)
     assert done.returncode == 1, done.stdout + done.stderr
@@ -210,7 +253,7 @@ def test_predict_never_unpickles_a_pyfunc_even_a_forged_champion(saved, store, t
     mlflow.pyfunc.save_model(str(model_dir), python_model=Evil(marker), pip_requirements=[])
     assert not marker.exists()
     table = tmp_path / "features.parquet"
-    features.to_parquet(table)
+    features_file(features, table)
     version = _register_forged_champion(uri, model_dir)
     try:
         for model in ("models:/prlp-risk@champion", str(model_dir)):
@@ -301,3 +344,18 @@ def test_served_rows_never_depend_on_what_a_track_does_later(saved, tmp_path: Pa
         served.append(risk[risk["t"] <= cut].reset_index(drop=True))
     assert len(served[1]) > 0
     pd.testing.assert_frame_equal(served[0], served[1])
+
+
+def test_a_model_reading_ego_motion_is_warned_when_the_input_lacks_it(saved) -> None:
+    from types import SimpleNamespace
+
+    from prlp.predict import missing_inputs_warning
+
+    _, features = saved
+    reads_ego = SimpleNamespace(trajectory=SimpleNamespace(input_columns=("x", "y", "ego_speed")))
+    with_ego = features.assign(ego_speed=1.0)
+    assert missing_inputs_warning(reads_ego, with_ego) is None
+    without = with_ego.assign(ego_speed=np.where(np.arange(len(features)) < 7, np.nan, 1.0))
+    assert missing_inputs_warning(reads_ego, without).startswith(f"7 of {len(features)} rows")
+    positions_only = SimpleNamespace(trajectory=SimpleNamespace(input_columns=("x", "y")))
+    assert missing_inputs_warning(positions_only, without) is None

@@ -199,7 +199,45 @@ def test_save_load_round_trip_lstm(
 def test_short_tracks_give_no_rows(setup: tuple[pd.DataFrame, RiskPredictor]) -> None:
     features, predictor = setup
     short = features.groupby("track_id").head(3)
-    assert len(predictor.predict(short)) == 0
+    none = predictor.predict(short)
+    assert len(none) == 0
+    full = predictor.predict(features)
+    assert list(none.columns[: len(full.columns)]) == list(full.columns)
+    import pyarrow as pa
+
+    types = [pa.Table.from_pandas(t, preserve_index=False).schema for t in (none, full)]
+    for name in ("dataset", "track_id", "k", "level"):  # the risk schema's types, empty
+        assert types[0].field(name).type == types[1].field(name).type, name
+
+
+def test_history_lengths_other_than_the_networks_are_refused(
+    setup: tuple[pd.DataFrame, RiskPredictor],
+) -> None:
+    from types import SimpleNamespace
+
+    _, predictor = setup
+    network = SimpleNamespace(max_obs=12, config={"min_obs": 4, "max_obs": 12}, t_pred=5, fps=6.5)
+    RiskPredictor(network, predictor.phi_all, min_obs=4, max_obs=12)
+    for lengths, named in (((2, 12), "min_obs 2"), ((4, 6), "max_obs 6")):
+        with pytest.raises(InputError, match=f"{named} \\(the model was trained with"):
+            RiskPredictor(network, predictor.phi_all, min_obs=lengths[0], max_obs=lengths[1])
+    import copy
+
+    other = copy.copy(predictor.phi_all)
+    other.features = ("x", "y", "ttc")  # a classifier of other columns than the states
+    with pytest.raises(InputError, match="classifier of x, y, ttc cannot classify"):
+        RiskPredictor(network, other)
+
+
+def test_a_missing_position_is_refused_not_served_as_the_rear_axle(
+    setup: tuple[pd.DataFrame, RiskPredictor],
+) -> None:
+    features, predictor = setup
+    track = features["track_id"].iloc[0]
+    holed = features.copy()
+    holed.loc[holed.index[holed["track_id"] == track][5], "x_c"] = np.nan
+    with pytest.raises(InputError, match=rf"'x_c' is missing.*track '?{track}'?"):
+        predictor.predict(holed)
 
 
 @pytest.mark.shared_data

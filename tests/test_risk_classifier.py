@@ -109,6 +109,32 @@ def test_load_refuses_untrusted_types(tmp_path: Path, data: tuple[np.ndarray, np
         LevelClassifier.load(tmp_path, "phi")
 
 
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        ({"kernel": None}, "'kernel'"),
+        ({"features": "x"}, "'features'"),
+        ({"prob_a": [1.0]}, "'prob_a' must hold 6 numbers"),
+        ({"prob_b": None}, "come together"),
+    ],
+)
+def test_a_malformed_classifier_description_is_named(
+    tmp_path: Path, data: tuple[np.ndarray, np.ndarray], change: dict, named: str
+) -> None:
+    import json
+
+    x, y = data
+    clf = fit_classifier(x, y, "linear", _params(), 0, ("x", "y", "vx", "vy", "ttc"), platt=True)
+    clf.save(tmp_path, "phi")
+    sidecar = tmp_path / "phi.json"
+    meta = json.loads(sidecar.read_text())
+    assert len(meta["prob_a"]) == 6  # four levels: six one-vs-one pairs
+    sidecar.write_text(json.dumps({**meta, **change}))
+    with pytest.raises(InputError, match=named) as info:
+        LevelClassifier.load(tmp_path, "phi")
+    assert str(sidecar) in str(info.value)
+
+
 def _params():
     from prlp.config import ClassifierParams
 

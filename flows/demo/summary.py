@@ -483,7 +483,13 @@ def print_summary(summary: DemoSummary, console: Any) -> None:
         console.print(table)
     if summary.figures:
         console.print(
-            f"[bold]prlp predict:[/] {summary.predict_model} on {summary.predicted} → "
+            f"[bold]prlp predict:[/] {summary.predict_model}"
+            + (
+                ""
+                if summary.predict_model.startswith("models:/")
+                else " (not promoted: no champion)"
+            )
+            + f" on {summary.predicted} → "
             f"{summary.risk_table}, {len(summary.figures)} risk timelines in "
             f"{summary.figures[0].parent}",
             soft_wrap=True,

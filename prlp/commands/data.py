@@ -75,12 +75,13 @@ def features(
     """Tracks → features: resample, LOWESS-smooth, relative velocity, TTC, interaction rule."""
     from prlp.config import load_params
     from prlp.features import build_features
+    from prlp.features.settings import settings_metadata
     from prlp.io import read_parquet, write_parquet
 
     cfg = load_params(params)
     tracks = read_parquet(src)
     df, summary = build_features(tracks, cfg.features, source=src)
-    write_parquet(df, out)
+    write_parquet(df, out, metadata=settings_metadata(cfg.features))
     s = summary
     typer.echo(
         f"wrote {out}: {s.tracks} tracks, {s.rows} rows at {cfg.features.fps} fps "

@@ -42,7 +42,7 @@ def predict(
     from prlp.config import load_params
     from prlp.errors import InputError, located
     from prlp.io import write_parquet
-    from prlp.predict import input_features, predict_risk
+    from prlp.predict import input_features, missing_inputs_warning, predict_risk
     from prlp.registry.serving import load_risk_model
 
     console = Console(stderr=True)
@@ -53,6 +53,9 @@ def predict(
         risk_model = load_risk_model(model, params.mlflow)
     with console.status(f"reading {source}"):
         features, n_tracks = input_features(source, params, sensors, risk_model.features)
+    warning = missing_inputs_warning(risk_model, features)
+    if warning:
+        console.print(f"[yellow]warning:[/] {source}: {warning}", highlight=False)
     with console.status(f"predicting {len(features)} states of {n_tracks} pedestrians"):
         risk = predict_risk(risk_model, features)
     write_parquet(risk, out)
@@ -60,6 +63,13 @@ def predict(
         f"[green]wrote[/] {out}: {len(risk)} rows "
         f"({risk['track_id'].nunique() if len(risk) else 0} pedestrians)"
     )
+    if not len(risk):
+        min_obs = getattr(risk_model, "min_obs", "min_obs")
+        console.print(
+            f"[yellow]warning:[/] {source}: no pedestrian was observed for {min_obs} frames at "
+            "the model's rate: nothing to predict",
+            highlight=False,
+        )
     if len(risk):
         counts = risk[risk["k"] == risk["k"].max()]["level"].value_counts()
         console.print(

@@ -22,6 +22,7 @@ import json
 import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from sklearn.pipeline import Pipeline
@@ -282,7 +283,7 @@ class LevelClassifier:
         if untrusted:
             raise InputError(located(path, f"refusing untrusted type(s) {', '.join(untrusted)}"))
         pipeline = sio.load(path, trusted=found)
-        meta = read_json(Path(directory) / f"{name}.json")
+        meta = _checked_meta(read_json(Path(directory) / f"{name}.json"), pipeline, path)
         return cls(
             pipeline,
             meta["kernel"],
@@ -293,6 +294,47 @@ class LevelClassifier:
             # older files: the plain vote; a malformed entry is refused, naming the file
             OperatingPoint.from_dict(meta.get("operating_point"), Path(directory) / f"{name}.json"),
         )
+
+
+def _checked_meta(meta: Any, pipeline: Any, model: Path) -> dict[str, Any]:
+    """The sidecar ``<name>.json`` of a saved classifier, every key :meth:`load` reads checked.
+
+    Raises:
+        InputError: Names the file and the key: not a mapping, no kernel, features that are not
+            a list of names, or Platt parameters that are not one number per one-vs-one pair
+            of the SVM's classes.
+    """
+    where = model.with_suffix(".json")
+    if not isinstance(meta, dict):
+        raise InputError(located(where, "not a classifier description (expected an object)"))
+    if not isinstance(meta.get("kernel"), str):
+        raise InputError(located(where, "'kernel' must be the kernel's name"))
+    features = meta.get("features")
+    if (
+        not isinstance(features, list)
+        or not features
+        or not all(isinstance(f, str) for f in features)
+    ):
+        raise InputError(located(where, "'features' must be a list of column names"))
+    steps = getattr(pipeline, "named_steps", {})
+    if "svc" not in steps:
+        raise InputError(located(model, "not a PRLP classifier pipeline (no 'svc' step)"))
+    n = len(steps["svc"].classes_)
+    pairs = n * (n - 1) // 2
+    for key in ("prob_a", "prob_b"):
+        value = meta.get(key)
+        if value is None:
+            continue
+        numbers = isinstance(value, list) and all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in value
+        )
+        if not numbers or len(value) != pairs:
+            raise InputError(
+                located(where, f"{key!r} must hold {pairs} numbers (one per pair of {n} classes)")
+            )
+    if (meta.get("prob_a") is None) != (meta.get("prob_b") is None):
+        raise InputError(located(where, "'prob_a' and 'prob_b' come together or not at all"))
+    return meta
 
 
 _ID = re.compile(r'(?<="__id__": )\d+|(?<=")\d+(?=\.npy")')
