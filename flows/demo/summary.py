@@ -419,8 +419,10 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
     verdict = "[green]promoted[/]" if n.promoted else "[red]not promoted[/]"
     rows.append(("gate", f"prlp-risk v{n.version} {verdict}: {n.reason}"))
     for role, block in n.compared.items():
-        numbers = (block.get("datasets") or {}).values()
-        for m in numbers:
+        numbers = block.get("datasets") or {}
+        for ds, m in numbers.items():
+            if not isinstance(m, dict):
+                continue
             text = ", ".join(
                 f"{k} {_f(_num(v))}"
                 for k, v in sorted(m.items())
@@ -429,7 +431,8 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
             audit = block.get("audit_id")
             naming = m.get("naming_ok")
             text += "" if naming is None else f", levels named {'ok' if naming else 'NOT ok'}"
-            rows.append((f"  {role}", text + (f" (audit set {audit})" if audit else "")))
+            label = f"  {role}" + (f" ({ds})" if len(numbers) > 1 else "")
+            rows.append((label, text + (f" (audit set {audit})" if audit else "")))
     for check in n.checks:
         rows.append(("  check", _check_text(check)))
     before = f"v{n.champion_before}" if n.champion_before else "none"

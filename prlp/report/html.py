@@ -283,12 +283,19 @@ def _stats_html(data: dict[str, Any]) -> str:
         return _generic(data)
 
 
-def _describe_level(name: str, c: dict[str, Any]) -> str:
-    """A sentence describing a level from its centroid (vehicle frame, x forward, y left)."""
-    x, y, vx, vy = (float(c.get(k, 0.0)) for k in ("x", "y", "vx", "vy"))
+def _describe_level(name: str, c: dict[str, Any], mirrored: bool = False) -> str:
+    """A sentence describing a level from its centroid (vehicle frame, x forward, y left).
+
+    With mirror-canonical states (``mirror_symmetric``: y is folded to one side) the side of
+    the road is not known, and the sentence says "to the side".
+    """
+    values = [c.get(k) for k in ("x", "y", "vx", "vy")]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+        return "no centroid recorded"
+    x, y, vx, vy = (float(v) for v in values)
     dist = (x * x + y * y) ** 0.5
     closing = -(vx * x + vy * y) / dist if dist > 0 else 0.0
-    side = "left" if y > 0 else "right"
+    side = "side" if mirrored else "left" if y > 0 else "right"
     where = f"{abs(x):.1f} m {'ahead' if x >= 0 else 'behind'}, {abs(y):.1f} m to the {side}"
     if closing > 0.1:
         motion = f"approaching at {closing:.1f} m/s"
@@ -320,9 +327,15 @@ def _clustering_html(ds: str, entry: Any) -> str:
     out = f"<h3>{html.escape(ds)}</h3>" + _table(["", ""], [f for f in facts if f[1] != ""])
     levels = entry.get("levels")
     if isinstance(levels, dict) and levels:
-        keys = [k for k in ("x", "y", "vx", "vy", "ttc") if k in next(iter(levels.values()))]
+        first = next((v for v in levels.values() if isinstance(v, dict)), {})
+        keys = [k for k in ("x", "y", "vx", "vy", "ttc") if k in first]
         rows = [
-            [name, c.get("share", ""), *[c.get(k, "") for k in keys], _describe_level(name, c)]
+            [
+                name,
+                c.get("share", ""),
+                *[c.get(k, "") for k in keys],
+                _describe_level(name, c, entry.get("mirror_symmetric") is True),
+            ]
             for name, c in levels.items()
             if isinstance(c, dict)
         ]
