@@ -359,3 +359,17 @@ def test_a_model_reading_ego_motion_is_warned_when_the_input_lacks_it(saved) -> 
     assert missing_inputs_warning(reads_ego, without).startswith(f"7 of {len(features)} rows")
     positions_only = SimpleNamespace(trajectory=SimpleNamespace(input_columns=("x", "y")))
     assert missing_inputs_warning(positions_only, without) is None
+
+
+def test_a_bag_is_read_with_the_sensors_file_beside_it_as_the_ingest_reads_it(tmp_path) -> None:
+    from prlp.commands.demo import _sensors_beside
+    from prlp.sim.drive import write_drive
+
+    bag = write_drive(tmp_path / "drive.mcap", "crossing", "mcap", seed=1, duration_s=1.0)
+    configured = tmp_path / "configured.yaml"
+    assert _sensors_beside(bag, str(configured)) is None  # topics then found by type
+    configured.write_text("{}")
+    assert _sensors_beside(bag, str(configured)) == configured
+    (tmp_path / "sensors.yaml").write_text("{}")
+    assert _sensors_beside(bag, str(configured)) == tmp_path / "sensors.yaml"
+    assert _sensors_beside(tmp_path / "tracks.parquet", str(configured)) is None
