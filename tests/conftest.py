@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,9 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 os.environ.setdefault("DVC_NO_ANALYTICS", "1")
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
+# Every Prefect of the session (in-process flows, CLI subprocesses) gets a throwaway home, never
+# the user's ~/.prefect; the flow harness and the server tests set their own on top.
+os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="prlp-prefect-home-"))
 
 # Property tests are derandomized by default (CI and `make test` alike): the same examples every
 # run, so a failure replays anywhere and the suite cannot flake. `HYPOTHESIS_PROFILE=explore`

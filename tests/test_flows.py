@@ -11,14 +11,10 @@ import os
 import shutil
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import pandas as pd
 import pytest
-
-os.environ.setdefault("PREFECT_HOME", tempfile.mkdtemp(prefix="prlp-prefect-home-"))
-os.environ["PREFECT_SERVER_ANALYTICS_ENABLED"] = "false"
 
 GOOD = (("crossing", 1), ("yielding", 2), ("mixed", 3))
 
