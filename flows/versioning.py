@@ -170,9 +170,32 @@ def _ignored(root: Path, path: Path) -> bool:
     return run_git(["check-ignore", "-q", str(path)], root, check=False).returncode == 0
 
 
+ALWAYS_CHANGED = ["always changed"]
+"""What ``dvc status`` says of an ``always_changed: true`` stage (the ``sources`` links)."""
+
+
 def pipeline_changed(root: Path) -> bool:
-    """Whether ``dvc status`` reports a stage whose inputs changed (True if it cannot tell)."""
+    """Whether a stage of the pipeline would rerun on ``dvc repro`` (True if it cannot tell).
+
+    An ``always_changed`` stage (``sources``: it links data outside the repository, which DVC
+    cannot watch) is always reported by ``dvc status``, so it says nothing by itself. When it is
+    all that is reported, those stages alone are reproduced (cheap: they write a marker of what
+    is behind the link) and the status asked again: a stage below them is then reported when
+    the data behind a link changed, and nothing is when the pipeline is up to date.
+    """
     try:
-        return bool(json.loads(dvc(["status", "--json"], root) or "{}"))
+        status = _status(root)
+        always = sorted(name for name, state in status.items() if state == ALWAYS_CHANGED)
+        if always and len(always) == len(status):
+            dvc(["repro", "--single-item", *always], root)
+            status = _status(root)
+        return any(state != ALWAYS_CHANGED for state in status.values())
     except (CommandError, ValueError):
         return True
+
+
+def _status(root: Path) -> dict:
+    status = json.loads(dvc(["status", "--json"], root) or "{}")
+    if not isinstance(status, dict):
+        raise ValueError(f"dvc status --json gave {type(status).__name__}, not an object")
+    return status

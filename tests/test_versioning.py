@@ -1,0 +1,65 @@
+"""The nightly's "is there anything to retrain?" question, asked of a real DVC pipeline.
+
+A scratch git + DVC project with the platform's shape: an ``always_changed`` stage that writes a
+marker of data outside the repository (as ``sources`` does) and a stage below it that reads the
+marker (as ``import`` does).
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from flows.versioning import pipeline_changed
+
+DVC_YAML = """\
+stages:
+  sources:
+    cmd: {python} -c "import shutil; shutil.copy('../outside.txt', 'marker.txt')"
+    always_changed: true
+    outs:
+      - marker.txt:
+          cache: false
+  imported:
+    cmd: {python} -c "import shutil; shutil.copy('marker.txt', 'table.txt')"
+    deps:
+      - marker.txt
+    outs:
+      - table.txt
+"""
+
+
+@pytest.fixture
+def project(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    root = tmp_path / "project"
+    root.mkdir()
+    (tmp_path / "outside.txt").write_text("drive 1\n")
+    monkeypatch.setenv("DVC_NO_ANALYTICS", "1")
+    monkeypatch.setenv("DVC_SITE_CACHE_DIR", str(tmp_path / "dvc-site"))
+    env = {**os.environ}
+    for args in (["git", "init", "-q"], [sys.executable, "-m", "dvc", "init", "-q"]):
+        subprocess.run(args, cwd=root, env=env, check=True, capture_output=True)
+    (root / "dvc.yaml").write_text(DVC_YAML.format(python=sys.executable))
+    subprocess.run(
+        [sys.executable, "-m", "dvc", "repro", "-q"], cwd=root, env=env, check=True,
+        capture_output=True,
+    )  # fmt: skip
+    return root
+
+
+def test_an_always_changed_source_alone_is_not_a_change(project: Path) -> None:
+    assert not pipeline_changed(project)  # nothing new: the nightly skips the retrain
+
+
+def test_new_data_behind_a_source_link_is_a_change(project: Path) -> None:
+    (project.parent / "outside.txt").write_text("drive 1\ndrive 2\n")
+    assert pipeline_changed(project)  # seen only once the source's marker is rewritten
+
+
+def test_a_changed_stage_is_a_change(project: Path) -> None:
+    (project / "table.txt").unlink()
+    assert pipeline_changed(project)
