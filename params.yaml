@@ -186,7 +186,7 @@ orchestration:
   landing: data/landing       # drop zone the ingest flow scans for new bags
   raw: data/raw               # ingested bags are moved here (DVC-tracked)
   quarantine: data/quarantine # bags that failed to ingest, each with <name>.error.json
-  store: data/interim         # tracks partitions <store>/tracks/<bag hex>.parquet + <store>/manifest.parquet
+  store: data/interim         # tracks partitions tracks/<bag hex>.parquet + manifest.parquet; fixed: the bags source reads it here
   dvc_add: true               # version the ingested data with `dvc add` (warns and continues outside a DVC repo)
   dvc_push: true              # push the data version to the DVC remote after an ingest
   dvc_remote: .prlp/dvc-remote  # folder made the default remote (.dvc/config.local) when the repo has none; null = warn

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -162,10 +163,13 @@ def stored_path(layout: Layout, status: str, recorded: str | None, name: str) ->
     return target
 
 
-def destination(folder: Path, name: str, bag: str) -> Path:
-    """Where a bag named ``name`` goes in ``folder``: its name, or ``<id8>-<name>`` if taken."""
+def destination(folder: Path, name: str, bag: str, claimed: Collection[Path] = ()) -> Path:
+    """Where a bag named ``name`` goes in ``folder``: its name, or ``<id8>-<name>`` if taken.
+
+    ``claimed`` are the targets already given to other bags of this run (not moved yet).
+    """
     target = inside(folder, Path(name).name)
-    if target.exists() and bag_id(target) != bag:
+    if (target.exists() and bag_id(target) != bag) or target in claimed:
         target = folder.resolve() / f"{short(bag)[:8]}-{Path(name).name}"
     return target
 

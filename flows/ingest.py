@@ -155,13 +155,26 @@ def ingest_one(
 
 
 def _sensors(root: Path, params: Params) -> Path | None:
-    """The bags' sensors file, as the DVC import stage finds it (None = autodetect topics)."""
+    """The bags' sensors file, as the DVC import stage finds it (None = autodetect topics).
+
+    Raises:
+        InputError: The landing zone's ``sensors.yaml`` differs from the one stored with the
+            bags in ``raw/``: the bags of one store share one sensors file, and taking either
+            would read some bags with another rig's topics (nothing is moved or deleted).
+    """
     orch = params.orchestration
-    for candidate in (
-        root / orch.raw / "sensors.yaml",
-        root / orch.landing / "sensors.yaml",
-        root / params.ingest.sensors,
-    ):
+    raw, landing = root / orch.raw / "sensors.yaml", root / orch.landing / "sensors.yaml"
+    if raw.is_file() and landing.is_file() and raw.read_bytes() != landing.read_bytes():
+        raise InputError(
+            located(
+                landing,
+                f"differs from {raw}, the sensors file of the stored bags; the bags of one "
+                "store share one sensors file: ingest bags of another rig into another project, "
+                f"or, if the new file describes every stored bag, replace {raw} with it (the "
+                "stored bags are then read again)",
+            )
+        )
+    for candidate in (raw, landing, root / params.ingest.sensors):
         if candidate.is_file():
             return candidate
     return None
@@ -172,18 +185,20 @@ def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int
     """Error files, the manifest commit, then the moves; return the track rows of the store."""
     by_id = {p.bag_id: p for p in plans if p.known != "duplicate"}
     committed, moves = [], []
+    claimed: set[Path] = set()  # two bags given by path may share a name
     for row in rows:
         plan = by_id[row.bag_id]
         source = Path(plan.path)
         if plan.stored:
             target = source
         elif row.status == INGESTED:
-            target = bagstore.destination(layout.raw, plan.name, row.bag_id)
+            target = bagstore.destination(layout.raw, plan.name, row.bag_id, claimed)
         else:
-            target = bagstore.destination(layout.quarantine, plan.name, row.bag_id)
+            target = bagstore.destination(layout.quarantine, plan.name, row.bag_id, claimed)
             bagstore.write_error(
                 layout.quarantine, target.name, row.bag_id, str(row.error), str(row.error_type)
             )
+        claimed.add(target)
         committed.append(replace(row, name=plan.name, path=layout.relative(target)).record())
         moves.append((source, target))
     manifest = layout.partitions().commit(committed)
@@ -328,7 +343,7 @@ def _process(
     )
     with runners.task_runner(choice, _api_url()) as runner:
         futures = {
-            p.name: runner.submit(
+            p.bag_id: runner.submit(
                 work,
                 parameters={
                     "path": p.path,
@@ -342,7 +357,9 @@ def _process(
             )
             for p in plans
         }
-        for name, future in futures.items():
+        names = {p.bag_id: p.name for p in plans}  # two bags may share a name, never an id
+        for bag, future in futures.items():
+            name = names[bag]
             future.wait()
             state = future.state
             if state.is_completed():

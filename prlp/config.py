@@ -350,6 +350,14 @@ class IngestParams(Section):
     tracker: TrackerParams = TrackerParams()
 
 
+TRACKS_STORE = "data/interim"
+"""The ingest's partition store (``tracks/``, ``manifest.parquet``), relative to the project.
+
+The pipeline's ``bags`` source reads it there (``prlp.pipeline.sources.PARTITIONS``), so
+``orchestration.store`` may only name it (a store elsewhere would be ingested, never trained on).
+"""
+
+
 class OrchestrationParams(Section):
     """Prefect flows: task runner, data layout of the ingest flow, schedule, retries."""
 
@@ -361,7 +369,7 @@ class OrchestrationParams(Section):
     landing: str = "data/landing"
     raw: str = "data/raw"
     quarantine: str = "data/quarantine"
-    store: str = "data/interim"
+    store: str = TRACKS_STORE
     dvc_add: bool = True
     dvc_push: bool = True
     dvc_remote: str | None = ".prlp/dvc-remote"
@@ -374,6 +382,16 @@ class OrchestrationParams(Section):
     lock_timeout_s: float = Field(3600.0, gt=0)
     retries: int = Field(2, ge=0)
     retry_delay_s: float = Field(2.0, ge=0)
+
+    @field_validator("store")
+    @classmethod
+    def _store(cls, value: str) -> str:
+        if Path(value) != Path(TRACKS_STORE):
+            raise ValueError(
+                f"must be {TRACKS_STORE}: the pipeline's bags source reads the partitions there "
+                f"(dvc.yaml, prlp.pipeline.sources), so {value} would never be trained on"
+            )
+        return value
 
 
 class MlflowParams(Section):

@@ -54,6 +54,20 @@ def test_wrong_type_and_range(tmp_path: Path) -> None:
     assert "trajectory.epochs" in str(info.value)
 
 
+def test_a_tracks_store_the_pipeline_does_not_read_is_refused(tmp_path: Path) -> None:
+    """The bags source reads data/interim: an ingest store elsewhere would never be trained on."""
+    from prlp.pipeline.sources import PARTITIONS
+
+    bad = tmp_path / "p.yaml"
+    bad.write_text("orchestration:\n  store: data/elsewhere\n")
+    with pytest.raises(ConfigError, match="must be data/interim") as info:
+        load_params(bad)
+    assert "orchestration.store" in str(info.value) and str(bad) in str(info.value)
+    good = tmp_path / "g.yaml"
+    good.write_text("orchestration:\n  store: data/interim/\n")
+    assert PARTITIONS.parent == Path(load_params(good).orchestration.store)
+
+
 def test_a_boolean_number_names_its_dotted_key(tmp_path: Path) -> None:
     cases = (("trajectory:\n  epochs: true\n", "trajectory.epochs"), ("seed: no\n", "seed"))
     for text, key in cases:

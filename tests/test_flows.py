@@ -464,6 +464,54 @@ def test_bags_given_by_path_are_copied_to_where_the_manifest_says(harness, bag_d
     assert all(p.is_file() for p in given)
 
 
+def test_two_bags_given_by_path_with_one_name_are_both_ingested(harness, bag_dir, tmp_path):
+    """Two drives both named x.bag (other folders): both rows, two raw copies, both tracked."""
+    from flows.ingest import ingest
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ())
+    given = []
+    for folder, drive in (("a", "crossing.bag"), ("b", "yielding.bag")):
+        (tmp_path / folder).mkdir()
+        given.append(shutil.copy2(bag_dir / drive, tmp_path / folder / "x.bag"))
+    summary = ingest(str(root), paths=[str(p) for p in given])
+    assert summary.ingested == ["x.bag", "x.bag"]
+    manifest = pd.read_parquet(root / "data" / "interim" / "manifest.parquet")
+    assert len(manifest) == 2 and manifest["path"].is_unique
+    for row in manifest.itertuples():
+        assert (root / row.path).read_bytes() in {p.read_bytes() for p in given}, row.path
+    assert set(tracks_of(root)["bag_id"]) == set(manifest["bag_id"])
+
+
+def test_a_landing_sensors_file_unlike_the_stored_one_is_refused_and_kept(
+    harness, bag_dir, tmp_path
+):
+    """A new rig's sensors.yaml in the landing zone: the run stops before reading a bag, and
+    neither sensors file nor the landed bag is moved or deleted."""
+    from flows.ingest import ingest
+    from prlp.bags.sensors import dump_sensors
+    from prlp.errors import InputError
+    from prlp.sim.drive import DriveOptions, synthetic_sensors
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ("crossing.bag",))
+    landing, raw = root / "data" / "landing", root / "data" / "raw"
+    raw.mkdir(parents=True)
+    dump_sensors(synthetic_sensors(DriveOptions(camera_hz=0)), raw / "sensors.yaml")
+    stored = (raw / "sensors.yaml").read_bytes()
+    (landing / "sensors.yaml").write_bytes(stored + b"# another rig\n")
+    with pytest.raises(InputError, match="sensors file of the stored bags") as info:
+        ingest(str(root))
+    assert str(landing / "sensors.yaml") in str(info.value)
+    assert (raw / "sensors.yaml").read_bytes() == stored
+    assert (landing / "sensors.yaml").is_file() and (landing / "crossing.bag").is_file()
+    assert not (root / "data" / "interim" / "manifest.parquet").exists()
+    # the same file again is no conflict: the bag is read with it, the landing copy retired
+    (landing / "sensors.yaml").write_bytes(stored)
+    summary = ingest(str(root))
+    assert summary.ingested == ["crossing.bag"], summary.quarantined
+    assert (raw / "sensors.yaml").read_bytes() == stored
+    assert not (landing / "sensors.yaml").exists()
+
+
 def test_flow_nightly_exit_code_tells_quarantined_bags(harness, bag_dir, tmp_path):
     """`prlp flow nightly` exits EXIT_PARTIAL (4) when a bag was quarantined, as `flow ingest`.
 

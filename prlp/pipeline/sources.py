@@ -19,7 +19,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from prlp.config import Params
+from prlp.config import TRACKS_STORE, Params
 from prlp.errors import ConfigError, InputError, located
 from prlp.io import write_json
 from prlp.paths import shared_data_dir
@@ -38,7 +38,7 @@ __all__ = [
 EXTERNAL = Path("data/external")
 """Folder of the source links, relative to the project directory."""
 
-PARTITIONS = Path("data/interim/tracks")
+PARTITIONS = Path(TRACKS_STORE) / "tracks"
 """The per-bag tracks partitions of the ingest (``<bag_id>.parquet``), relative to the project."""
 
 MANIFEST = "manifest.parquet"
