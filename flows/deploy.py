@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from flows.project import project_params
+from flows.project import retrain_params
 
 __all__ = ["apply", "serve"]
 
@@ -38,7 +38,7 @@ def serve(root: Path, params_file: str | None, *, name: str, cron: str | None) -
 
     from flows.nightly import nightly
 
-    orch = project_params(root, params_file).orchestration
+    orch = retrain_params(root, params_file).orchestration  # the nightly refuses another file
     nightly.serve(
         name=name,
         schedule=Cron(cron or orch.cron, timezone=orch.timezone),
@@ -60,7 +60,7 @@ def apply(root: Path, params_file: str | None, *, pool: str | None, cron: str | 
     from prefect.exceptions import ObjectAlreadyExists, ObjectNotFound
     from prefect.schedules import Cron
 
-    orch = project_params(root, params_file).orchestration
+    orch = retrain_params(root, params_file).orchestration  # the nightly refuses another file
     pool = pool or orch.work_pool
     lines = []
     with get_client(sync_client=True) as client:

@@ -17,6 +17,7 @@ from prefect import flow, get_run_logger
 
 from flows import versioning
 from flows.ingest import IngestSummary, ingest
+from flows.project import retrain_params
 from flows.retrain import RetrainResult, retrain
 
 __all__ = ["NightlyResult", "nightly"]
@@ -42,16 +43,19 @@ def nightly(
 
     Args:
         project_dir: Project directory.
-        params_file: Params file (default: ``<project_dir>/params.yaml``).
-        overrides: Dotted-key params overrides for the flows.
+        params_file: Params file: ``<project_dir>/params.yaml`` (the default; the retrain
+            refuses another, :func:`flows.project.retrain_params`).
+        overrides: Dotted-key overrides of ``ingest``, ``orchestration`` or ``mlflow``.
         force_retrain: Retrain even when nothing changed.
 
     Returns:
         The ingest summary and the retrain result.
     """
     logger = get_run_logger()
-    summary = cast(IngestSummary, ingest(project_dir, None, params_file, overrides))
     root = Path(project_dir).resolve()
+    if root.is_dir():  # refused before any bag moves (the ingest names a missing project)
+        retrain_params(root, params_file, overrides)
+    summary = cast(IngestSummary, ingest(project_dir, None, params_file, overrides))
     if not (force_retrain or summary.ingested or versioning.pipeline_changed(root)):
         reason = "no new bags and the pipeline is up to date"
         logger.info("retrain skipped: %s", reason)

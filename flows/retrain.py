@@ -24,9 +24,10 @@ from prefect.cache_policies import NO_CACHE
 from prefect.runtime import flow_run
 
 from flows import runners, versioning
-from flows.project import project_params
+from flows.project import retrain_params
 from flows.run_report import build_run_report
 from prlp.config import Params
+from prlp.errors import PRLPError
 from prlp.io import read_json
 
 __all__ = ["RetrainResult", "retrain"]
@@ -173,9 +174,10 @@ def retrain(
 
     Args:
         project_dir: Project directory (``dvc.yaml``, ``params.yaml``).
-        params_file: Params file (default: ``<project_dir>/params.yaml``).
-        overrides: Dotted-key overrides of the params the flow reads (not of ``dvc repro``,
-            which reads ``params.yaml`` itself: use ``dvc exp run -S`` for that).
+        params_file: Params file: ``<project_dir>/params.yaml`` (the default), the file
+            ``dvc repro`` reads; any other is refused (:func:`flows.project.retrain_params`).
+        overrides: Dotted-key overrides of ``ingest``, ``orchestration`` or ``mlflow`` only
+            (what no stage or gate reads: use ``dvc exp run -S`` for the rest).
         targets: DVC stages to reproduce (default: the whole pipeline).
         force: Re-run stages even if their inputs did not change.
 
@@ -184,10 +186,12 @@ def retrain(
     """
     logger = get_run_logger()
     root = Path(project_dir).resolve()
-    params = project_params(root, params_file, overrides)
+    params = retrain_params(root, params_file, overrides)
     with runners.retrain_lock(root, params.orchestration):
         output = repro(root, targets, force)
         logger.info("dvc repro: %s", output.splitlines()[-1] if output else "done")
+        if targets:
+            _refuse_stale(root, targets)
         result = register(root, params, _bag_ids(root, params))
         result.report = report(root, params, result)
     result.repro = output
@@ -204,6 +208,24 @@ def retrain(
     except Exception as exc:  # an artifact is a nicety, never a failure
         logging.getLogger("prlp.flows").warning("no retrain artifact: %s", exc)
     return result
+
+
+def _refuse_stale(root: Path, targets: list[str]) -> None:
+    """Refuse to register after a partial ``dvc repro`` that left stages out of date.
+
+    The gate reads ``metrics/`` and the registry the saved predictor: with a stage below the
+    targets not rerun, they would describe other models than the ones just built.
+
+    Raises:
+        PRLPError: Some stage is out of date (named), or ``dvc status`` cannot tell.
+    """
+    stale = versioning.stale_stages(root)
+    if stale:
+        raise PRLPError(
+            f"{root}: after dvc repro {' '.join(targets)}, stage(s) {', '.join(stale)} are out "
+            "of date, so the metrics and models would not be this run's; nothing registered: "
+            "retrain without --target (or with targets that cover them)"
+        )
 
 
 def _bag_ids(root: Path, params: Params) -> list[str]:

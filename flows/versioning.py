@@ -175,23 +175,32 @@ ALWAYS_CHANGED = ["always changed"]
 
 
 def pipeline_changed(root: Path) -> bool:
-    """Whether a stage of the pipeline would rerun on ``dvc repro`` (True if it cannot tell).
+    """Whether a stage of the pipeline would rerun on ``dvc repro`` (True if it cannot tell)."""
+    try:
+        return bool(stale_stages(root))
+    except (CommandError, ValueError):
+        return True
+
+
+def stale_stages(root: Path) -> list[str]:
+    """The stages ``dvc repro`` would rerun, leaving out the ``always_changed`` ones.
 
     An ``always_changed`` stage (``sources``: it links data outside the repository, which DVC
     cannot watch) is always reported by ``dvc status``, so it says nothing by itself. When it is
     all that is reported, those stages alone are reproduced (cheap: they write a marker of what
     is behind the link) and the status asked again: a stage below them is then reported when
     the data behind a link changed, and nothing is when the pipeline is up to date.
+
+    Raises:
+        CommandError: ``dvc status`` or ``dvc repro`` failed.
+        ValueError: ``dvc status --json`` gave no JSON object.
     """
-    try:
+    status = _status(root)
+    always = sorted(name for name, state in status.items() if state == ALWAYS_CHANGED)
+    if always and len(always) == len(status):
+        dvc(["repro", "--single-item", *always], root)
         status = _status(root)
-        always = sorted(name for name, state in status.items() if state == ALWAYS_CHANGED)
-        if always and len(always) == len(status):
-            dvc(["repro", "--single-item", *always], root)
-            status = _status(root)
-        return any(state != ALWAYS_CHANGED for state in status.values())
-    except (CommandError, ValueError):
-        return True
+    return sorted(name for name, state in status.items() if state != ALWAYS_CHANGED)
 
 
 def _status(root: Path) -> dict:

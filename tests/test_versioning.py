@@ -63,3 +63,33 @@ def test_new_data_behind_a_source_link_is_a_change(project: Path) -> None:
 def test_a_changed_stage_is_a_change(project: Path) -> None:
     (project / "table.txt").unlink()
     assert pipeline_changed(project)
+
+
+def test_a_targeted_retrain_that_leaves_a_stage_stale_registers_nothing(
+    project: Path, prefect_harness
+) -> None:
+    """``--target sources`` after new data: the import below is stale, so the metrics and the
+    predictor would be the old run's; the flow fails naming it instead of registering."""
+    from flows.retrain import retrain
+    from prlp.errors import PRLPError
+
+    (project.parent / "outside.txt").write_text("drive 1\ndrive 2\n")
+    with pytest.raises(PRLPError, match="stage\\(s\\) imported are out of date"):
+        retrain(str(project), targets=["sources"])
+
+
+def test_a_retrain_refuses_params_the_pipeline_does_not_read(tmp_path: Path) -> None:
+    """Another params file, or an override of what the stages or the gate read, would be
+    logged and gated as if it had built the models."""
+    from flows.project import retrain_params
+    from prlp.errors import ConfigError
+
+    (tmp_path / "params.yaml").write_text("seed: 1\n")
+    (tmp_path / "other.yaml").write_text("seed: 2\n")
+    with pytest.raises(ConfigError, match="dvc exp run") as info:
+        retrain_params(tmp_path, str(tmp_path / "other.yaml"))
+    assert "other.yaml" in str(info.value)
+    with pytest.raises(ConfigError, match=r"gate\.max_dangerous_error, seed"):
+        retrain_params(tmp_path, None, {"seed": 3, "gate.max_dangerous_error": 1.0})
+    ok = retrain_params(tmp_path, str(tmp_path / "params.yaml"), {"mlflow.experiment": "x"})
+    assert ok.seed == 1 and ok.mlflow.experiment == "x"

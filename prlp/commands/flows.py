@@ -22,7 +22,9 @@ flow_app = typer.Typer(
 deploy_app = typer.Typer(help="Deploy the nightly flow on a schedule.", no_args_is_help=True)
 
 _PROJECT = typer.Option(Path("."), "--project", "-C", help="Project directory.")
-_PARAMS = typer.Option(None, "--params", help="Params file (default: <project>/params.yaml).")
+_PARAMS = typer.Option(
+    None, "--params", help="Params file (default: <project>/params.yaml; retrains read only it)."
+)
 _PATHS = typer.Argument(None, help="Bags to ingest (default: the landing zone).")
 _TARGETS = typer.Option(None, "--target", help="DVC stage(s) to reproduce (repeatable).")
 
