@@ -189,7 +189,7 @@ def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int
     for row in rows:
         plan = by_id[row.bag_id]
         source = Path(plan.path)
-        if plan.stored:
+        if plan.stored and row.status == INGESTED:
             target = source
         elif row.status == INGESTED:
             target = bagstore.destination(layout.raw, plan.name, row.bag_id, claimed)
@@ -217,11 +217,14 @@ def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int
     for source, target in list(moves):  # companions (``<bag>.truth.parquet``) go along
         for extra in bagstore.companions(source):
             moves.append((extra, target.with_name(target.name + extra.name[len(source.name) :])))
-    landing = layout.landing.resolve()
+    landing, raw = layout.landing.resolve(), layout.raw.resolve()
+    quarantine = layout.quarantine.resolve()
     for source, target in moves:
         if source == target:
             continue
-        if landing in source.resolve().parents:
+        held = source.resolve().parents
+        # landed bags move; a stored bag moves from raw/ only when its re-read quarantined it
+        if landing in held or (raw in held and target.parent.resolve() == quarantine):
             bagstore.move(source, target)
         elif target.parent.resolve() in (layout.raw.resolve(), layout.quarantine.resolve()):
             bagstore.copy(source, target)  # a bag given by path is copied, never moved

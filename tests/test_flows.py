@@ -424,6 +424,30 @@ def test_a_new_bag_is_the_only_one_perceived_and_a_params_change_rereads(
     assert read == []
 
 
+def test_a_stored_bag_that_fails_its_re_read_is_quarantined_with_its_error(
+    harness, bag_dir, tmp_path
+):
+    """A stored bag damaged on disk, read again for a params change: moved from raw/ to
+    quarantine/ with an error file, its manifest row says so, the others stay trained on."""
+    from flows.ingest import ingest
+    from prlp.bags.partitions import collect_tracks
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ("crossing.bag", "yielding.bag"))
+    ingest(str(root))
+    raw, quarantine = root / "data" / "raw", root / "data" / "quarantine"
+    damaged = (raw / "crossing.bag").read_bytes()
+    (raw / "crossing.bag").write_bytes(damaged[: len(damaged) // 3])
+    summary = ingest(str(root), overrides={"ingest.max_range_m": 20.0})
+    assert list(summary.quarantined) == ["crossing.bag"] and summary.reread == ["yielding.bag"]
+    assert not (raw / "crossing.bag").exists() and (quarantine / "crossing.bag").is_file()
+    assert (quarantine / "crossing.bag.error.json").is_file()
+    manifest = pd.read_parquet(root / "data" / "interim" / "manifest.parquet").set_index("name")
+    assert manifest.loc["crossing.bag", "status"] == "quarantined"
+    assert (root / manifest.loc["crossing.bag", "path"]).is_file()
+    tracks = collect_tracks(root / "data" / "interim")
+    assert set(tracks["bag_id"]) == {manifest.loc["yielding.bag", "bag_id"]}
+
+
 def test_flow_ingest_of_a_missing_project_fails(harness, tmp_path):
     """#17.3: `prlp flow ingest -C /nonexistent` exits non-zero, and creates nothing."""
     from typer.testing import CliRunner
