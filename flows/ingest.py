@@ -308,13 +308,13 @@ def ingest(
                 summary.quarantined[plan.name] = str(row.error)
                 logger.warning("quarantined %s: %s", plan.name, row.error)
         summary.tracks = record(layout, rows, plans)
+        if params.orchestration.dvc_add and not crashed:  # under the lock: no half-moved raw/
+            report = version(layout, params, f"data: ingest ({summary.message})")
+            summary.version = asdict(report)
     if crashed:
         name, exc = crashed[0]
         logger.error("ingest of %s failed (not a bad bag, left in place): %r", name, exc)
         raise exc
-    if params.orchestration.dvc_add:
-        report = version(layout, params, f"data: ingest ({summary.message})")
-        summary.version = asdict(report)
     _artifact(summary)
     logger.info(summary.message)
     name = "Quarantined" if summary.quarantined else "Completed"

@@ -50,12 +50,15 @@ class VersionReport:
 
 
 def dvc(args: list[str], cwd: Path, timeout: float | None = None) -> str:
-    """Run ``dvc <args>`` in ``cwd``; return its stdout.
+    """Run ``dvc --wait-for-lock <args>`` in ``cwd``; return its stdout.
+
+    A flow waits for the repository lock of another DVC command (an ingest's ``dvc add`` while a
+    retrain runs ``dvc repro``) instead of failing on it.
 
     Raises:
         CommandError: Non-zero exit; the message ends with the last lines of its output.
     """
-    return run_dvc(args, cwd, timeout=timeout).stdout
+    return run_dvc(["--wait-for-lock", *args], cwd, timeout=timeout).stdout
 
 
 def git(args: list[str], cwd: Path, timeout: float | None = None) -> str:

@@ -93,3 +93,27 @@ def test_a_retrain_refuses_params_the_pipeline_does_not_read(tmp_path: Path) -> 
         retrain_params(tmp_path, None, {"seed": 3, "gate.max_dangerous_error": 1.0})
     ok = retrain_params(tmp_path, str(tmp_path / "params.yaml"), {"mlflow.experiment": "x"})
     assert ok.seed == 1 and ok.mlflow.experiment == "x"
+
+
+def test_a_flow_waits_for_the_lock_of_another_dvc_command(project: Path) -> None:
+    """An ingest's ``dvc add`` while a retrain holds the repository lock: it waits, not fails."""
+    import threading
+
+    import zc.lockfile
+
+    from flows.versioning import dvc
+    from prlp.pipeline.runner import CommandError, run_dvc
+
+    held = zc.lockfile.LockFile(str(project / ".dvc" / "tmp" / "lock"))
+    try:
+        with pytest.raises(CommandError, match="Unable to acquire lock"):
+            run_dvc(["status"], project)  # plain dvc gives up at once
+        done: list[str] = []
+        waiting = threading.Thread(target=lambda: done.append(dvc(["status", "--json"], project)))
+        waiting.start()
+        waiting.join(timeout=3)
+        assert waiting.is_alive() and not done  # still waiting while the lock is held
+    finally:
+        held.close()
+    waiting.join()
+    assert done and "imported" not in done[0]
