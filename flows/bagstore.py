@@ -228,18 +228,47 @@ def clean_partial(*folders: Path) -> list[Path]:
     return removed
 
 
-def write_error(quarantine: Path, name: str, bag: str, error: str, error_type: str) -> Path:
-    """Write ``<name>.error.json`` beside a quarantined bag."""
-    return write_json(
-        {
-            "bag_id": bag,
-            "name": name,
-            "error": error,
-            "error_type": error_type,
-            "at": datetime.now(UTC).isoformat(timespec="seconds"),
-        },
-        inside(quarantine, f"{Path(name).name}.error.json"),
-    )
+def write_error(
+    quarantine: Path, name: str, bag: str, error: str, error_type: str, moved_from: str = ""
+) -> Path:
+    """Write ``<name>.error.json`` beside a quarantined bag.
+
+    ``moved_from`` is the bag's name in ``raw/`` when a stored bag failed its re-read: a run
+    interrupted before that move finishes it from there (:func:`unfinished_quarantine`).
+    """
+    record = {
+        "bag_id": bag,
+        "name": name,
+        "error": error,
+        "error_type": error_type,
+        "at": datetime.now(UTC).isoformat(timespec="seconds"),
+    }
+    if moved_from:
+        record["moved_from"] = moved_from
+    return write_json(record, inside(quarantine, f"{Path(name).name}.error.json"))
+
+
+def unfinished_quarantine(layout: Layout, manifest: pd.DataFrame) -> list[tuple[Path, Path]]:
+    """``(raw bag, quarantine target)`` of stored bags quarantined but not moved yet.
+
+    A stored bag whose re-read failed is committed as quarantined before it leaves ``raw/``;
+    its error file names where it was (``moved_from``), so the next run finishes the move.
+    """
+    moves = []
+    for rec in manifest[manifest["status"] == QUARANTINED].to_dict("records"):
+        target = stored_path(layout, QUARANTINED, rec["path"], rec["name"])
+        if target.exists():
+            continue
+        error_file = target.with_name(f"{target.name}.error.json")
+        try:
+            origin = str(json.loads(error_file.read_text()).get("moved_from", ""))
+        except (OSError, ValueError):
+            continue
+        if origin:
+            source = inside(layout.raw, Path(origin).name)
+            if source.exists():
+                moves.append((source, target))
+    return moves
 
 
 def error_text(path: Path) -> str:

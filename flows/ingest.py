@@ -154,6 +154,15 @@ def ingest_one(
     return store_bag(PartitionStore(store), Path(path), key, mapping, params.ingest, bag_id=bag_id)
 
 
+def _detector_at_root(root: Path, params: Params) -> Params:
+    """``params`` with a relative ``ingest.onnx_model`` read from the project, not the cwd."""
+    model = params.ingest.onnx_model
+    if not model or Path(model).is_absolute():
+        return params
+    ingest = params.ingest.model_copy(update={"onnx_model": str(root / model)})
+    return params.model_copy(update={"ingest": ingest})
+
+
 def _sensors(root: Path, params: Params) -> Path | None:
     """The bags' sensors file, as the DVC import stage finds it (None = autodetect topics).
 
@@ -168,8 +177,9 @@ def _sensors(root: Path, params: Params) -> Path | None:
         raise InputError(
             located(
                 landing,
-                f"differs from {raw}, the sensors file of the stored bags; the bags of one "
-                "store share one sensors file: ingest bags of another rig into another project, "
+                f"differs (byte for byte) from {raw}, the sensors file of the stored bags; "
+                "the bags of one store share one sensors file: ingest bags of another rig into "
+                "another project, "
                 f"or, if the new file describes every stored bag, replace {raw} with it (the "
                 "stored bags are then read again)",
             )
@@ -196,7 +206,12 @@ def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int
         else:
             target = bagstore.destination(layout.quarantine, plan.name, row.bag_id, claimed)
             bagstore.write_error(
-                layout.quarantine, target.name, row.bag_id, str(row.error), str(row.error_type)
+                layout.quarantine,
+                target.name,
+                row.bag_id,
+                str(row.error),
+                str(row.error_type),
+                moved_from=source.name if plan.stored else "",
             )
         claimed.add(target)
         committed.append(replace(row, name=plan.name, path=layout.relative(target)).record())
@@ -210,6 +225,7 @@ def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int
             rec = places[plan.bag_id]
             target = bagstore.stored_path(layout, rec["status"], rec["path"], rec["name"])
             moves.append((Path(plan.path), target))
+    moves += bagstore.unfinished_quarantine(layout, manifest)  # stored bags, interrupted
     sensors = layout.landing / "sensors.yaml"  # versioned with the bags (as `prlp synth` writes it)
     # also on the rerun of an interrupted run, whose bags are all known (``rows`` is empty)
     if sensors.is_file() and (rows or (manifest["status"] == INGESTED).any()):
@@ -248,6 +264,7 @@ def version(layout: Layout, params: Params, message: str) -> versioning.VersionR
         git_commit=orch.git_commit,
         message=message,
         fallback_remote=layout.root / orch.dvc_remote if orch.dvc_remote else None,
+        timeout=orch.lock_timeout_s,
     )
 
 
@@ -277,7 +294,9 @@ def ingest(
         some bag was quarantined (calling the flow returns the summary).
 
     Raises:
-        InputError: The project directory or a given bag does not exist.
+        InputError: The project directory or a given bag does not exist, or the landing zone's
+            ``sensors.yaml`` differs from the stored bags' (nothing is moved).
+        ConfigError: ``ingest.onnx_model`` names no file (relative: to the project).
         Exception: A bag failed for a reason that is not the bag's (after the others were
             committed); that bag stays where it was.
     """
@@ -285,7 +304,7 @@ def ingest(
     root = Path(project_dir).resolve()
     if not root.is_dir():
         raise InputError(located(project_dir, "no such project directory"))
-    params = project_params(root, params_file, overrides)
+    params = _detector_at_root(root, project_params(root, params_file, overrides))
     choice = runners.resolve(params.orchestration)
     layout = Layout.from_params(root, params.orchestration)
     sensors = _sensors(root, params)

@@ -213,17 +213,20 @@ def retrain(
 def _refuse_stale(root: Path, targets: list[str]) -> None:
     """Refuse to register after a partial ``dvc repro`` that left stages out of date.
 
-    The gate reads ``metrics/`` and the registry the saved predictor: with a stage below the
-    targets not rerun, they would describe other models than the ones just built.
+    The gate reads ``metrics/`` and the registry the saved predictor: with any stage of the
+    pipeline not rerun, they could describe other models than the ones just built.
 
     Raises:
         PRLPError: Some stage is out of date (named), or ``dvc status`` cannot tell.
     """
-    stale = versioning.stale_stages(root)
+    try:
+        stale = versioning.stale_stages(root)
+    except ValueError as exc:
+        raise PRLPError(f"{root}: cannot tell which stages are out of date: {exc}") from exc
     if stale:
         raise PRLPError(
             f"{root}: after dvc repro {' '.join(targets)}, stage(s) {', '.join(stale)} are out "
-            "of date, so the metrics and models would not be this run's; nothing registered: "
+            "of date, so the metrics and models may not be this run's; nothing registered: "
             "retrain without --target (or with targets that cover them)"
         )
 

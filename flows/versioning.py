@@ -101,6 +101,7 @@ def version_data(
     git_commit: bool,
     message: str,
     fallback_remote: Path | None = None,
+    timeout: float | None = None,
 ) -> VersionReport:
     """``dvc add`` the targets, optionally commit the ``.dvc`` files to git, and push.
 
@@ -112,12 +113,14 @@ def version_data(
         message: Git commit message.
         fallback_remote: Folder made the default remote (in ``.dvc/config.local``, so the
             shared config is untouched) when the repository has none: the embedded default.
+        timeout: Seconds each ``dvc`` command may take, its wait for the repository lock
+            included (None: no limit).
 
     Returns:
         A report; every skipped step has a warning (no DVC repo, no git, no remote).
 
     Raises:
-        CommandError: ``dvc add``, ``git commit`` or ``dvc push`` failed.
+        CommandError: ``dvc add``, ``git commit`` or ``dvc push`` failed or timed out.
     """
     report = VersionReport()
     if not is_dvc_repo(root):
@@ -127,17 +130,18 @@ def version_data(
     if not existing:
         return report
     report.added = [t.relative_to(root).as_posix() for t in existing]
-    dvc(["add", "--quiet", *report.added], root)
+    dvc(["add", "--quiet", *report.added], root, timeout)
     if git_commit:
         report.commit = _git_commit(root, existing, message, report)
     if push:
         if not has_remote(root) and fallback_remote is not None:
             fallback_remote.mkdir(parents=True, exist_ok=True)
-            dvc(["remote", "add", "--local", "--default", "embedded", str(fallback_remote)], root)
+            remote = ["remote", "add", "--local", "--default", "embedded", str(fallback_remote)]
+            dvc(remote, root, timeout)
         if has_remote(root):
             # push by .dvc file: DVC does not resolve an output path under a folder that a
             # pipeline stage also writes into (data/interim/tracks beside data/interim/<ds>)
-            dvc(["push", "--quiet", *(f"{a}.dvc" for a in report.added)], root)
+            dvc(["push", "--quiet", *(f"{a}.dvc" for a in report.added)], root, timeout)
             report.pushed = True
         else:
             report.warnings.append("no default DVC remote: data version not pushed")
@@ -188,7 +192,8 @@ def pipeline_changed(root: Path) -> bool:
 def stale_stages(root: Path) -> list[str]:
     """The stages ``dvc repro`` would rerun, leaving out the ``always_changed`` ones.
 
-    An ``always_changed`` stage (``sources``: it links data outside the repository, which DVC
+    ``.dvc`` files (``data/raw.dvc``: data the ingest versions) are not stages and are left
+    out. An ``always_changed`` stage (``sources``: it links data outside the repository, which DVC
     cannot watch) is always reported by ``dvc status``, so it says nothing by itself. When it is
     all that is reported, those stages alone are reproduced (cheap: they write a marker of what
     is behind the link) and the status asked again: a stage below them is then reported when
@@ -207,7 +212,8 @@ def stale_stages(root: Path) -> list[str]:
 
 
 def _status(root: Path) -> dict:
+    """``dvc status --json`` of the pipeline's stages (``.dvc`` data files left out)."""
     status = json.loads(dvc(["status", "--json"], root) or "{}")
     if not isinstance(status, dict):
         raise ValueError(f"dvc status --json gave {type(status).__name__}, not an object")
-    return status
+    return {name: state for name, state in status.items() if not name.endswith(".dvc")}

@@ -448,6 +448,60 @@ def test_a_stored_bag_that_fails_its_re_read_is_quarantined_with_its_error(
     assert set(tracks["bag_id"]) == {manifest.loc["yielding.bag", "bag_id"]}
 
 
+def test_an_interrupted_quarantine_of_a_stored_bag_is_finished_by_the_next_run(
+    harness, bag_dir, tmp_path, monkeypatch
+):
+    """The run dies after committing the failed re-read, before the bag leaves raw/: the next
+    run (nothing to read) moves it, so raw/ never versions the damaged bag as good."""
+    import flows.bagstore as bagstore
+    from flows.ingest import ingest
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ("crossing.bag",))
+    ingest(str(root))
+    raw, quarantine = root / "data" / "raw", root / "data" / "quarantine"
+    damaged = (raw / "crossing.bag").read_bytes()
+    (raw / "crossing.bag").write_bytes(damaged[: len(damaged) // 3])
+    real_move = bagstore.move
+
+    def dies(source, target):
+        raise OSError("power cut")
+
+    monkeypatch.setattr(bagstore, "move", dies)
+    with pytest.raises(OSError, match="power cut"):
+        ingest(str(root), overrides={"ingest.max_range_m": 20.0})
+    assert (raw / "crossing.bag").is_file() and not (quarantine / "crossing.bag").exists()
+    monkeypatch.setattr(bagstore, "move", real_move)
+    summary = ingest(str(root), overrides={"ingest.max_range_m": 20.0})
+    assert summary.skipped == [] and summary.quarantined == {}
+    assert not (raw / "crossing.bag").exists() and (quarantine / "crossing.bag").is_file()
+
+
+def test_a_relative_detector_path_is_read_from_the_project_not_the_cwd(
+    harness, bag_dir, tmp_path, monkeypatch
+):
+    """``ingest.onnx_model: models/det.onnx`` with the flow started elsewhere (``-C``): the key
+    counts that file; without it the run stops before any bag moves."""
+    from flows.ingest import ingest
+    from prlp.bags.partitions import ingest_key
+    from prlp.config import IngestParams
+    from prlp.errors import ConfigError
+
+    root = make_project(tmp_path / "proj", bag_dir, names=("crossing.bag",))
+    (root / "params.yaml").write_text(
+        "ingest:\n  onnx_model: models/det.onnx\n"
+        "orchestration:\n  dvc_add: false\n  task_runner: sequential\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError, match="no such ONNX detector file"):
+        ingest(str(root))
+    assert (root / "data" / "landing" / "crossing.bag").is_file()
+    (root / "models").mkdir()
+    (root / "models" / "det.onnx").write_bytes(b"a detector (LiDAR-only bags never run it)")
+    assert ingest(str(root)).ingested == ["crossing.bag"]
+    key = pd.read_parquet(root / "data" / "interim" / "manifest.parquet")["ingest_key"].iloc[0]
+    assert key == ingest_key(IngestParams(onnx_model=str(root / "models" / "det.onnx")))
+
+
 def test_flow_ingest_of_a_missing_project_fails(harness, tmp_path):
     """#17.3: `prlp flow ingest -C /nonexistent` exits non-zero, and creates nothing."""
     from typer.testing import CliRunner

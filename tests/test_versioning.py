@@ -60,6 +60,18 @@ def test_new_data_behind_a_source_link_is_a_change(project: Path) -> None:
     assert pipeline_changed(project)  # seen only once the source's marker is rewritten
 
 
+def test_a_data_file_out_of_date_is_no_stage(project: Path) -> None:
+    """``data.dvc`` changed (bags moved, not yet ``dvc add``-ed): not a pipeline stage."""
+    from flows.versioning import stale_stages
+    from prlp.pipeline.runner import run_dvc
+
+    (project / "data.txt").write_text("v1\n")
+    run_dvc(["add", "-q", "data.txt"], project)
+    (project / "data.txt").write_text("v2\n")
+    assert "data.txt.dvc" in run_dvc(["status", "--json"], project).stdout
+    assert stale_stages(project) == [] and not pipeline_changed(project)
+
+
 def test_a_changed_stage_is_a_change(project: Path) -> None:
     (project / "table.txt").unlink()
     assert pipeline_changed(project)
@@ -111,7 +123,7 @@ def test_a_flow_waits_for_the_lock_of_another_dvc_command(project: Path) -> None
         done: list[str] = []
         waiting = threading.Thread(target=lambda: done.append(dvc(["status", "--json"], project)))
         waiting.start()
-        waiting.join(timeout=3)
+        waiting.join(timeout=12)  # plain dvc retries for about 3 s, then fails
         assert waiting.is_alive() and not done  # still waiting while the lock is held
     finally:
         held.close()

@@ -31,7 +31,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from prlp.errors import InputError, PRLPError, SchemaError, located
+from prlp.errors import ConfigError, InputError, PRLPError, SchemaError, located
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -115,16 +115,25 @@ def ingest_key(params: IngestParams, sensors: str | Path | None = None) -> str:
 
     Returns:
         ``"<16 hex>"``; equal keys mean equal tracks for the same bag (see :func:`code_version`).
+        The detector counts by its bytes, not its path (the key is the same in every clone).
+
+    Raises:
+        ConfigError: ``onnx_model`` is set but no such file (its bags would all fail).
     """
     dump = params.model_dump(mode="json")
     for name in _KEY_EXCLUDED:
         dump.pop(name, None)
+    if params.onnx_model:
+        dump["onnx_model"] = "<file bytes>"
     digest = hashlib.sha256(json.dumps(dump, sort_keys=True).encode())
     digest.update(b"\0code\0" + code_version().encode())
     if sensors is not None:
         digest.update(b"\0sensors\0" + Path(sensors).read_bytes())
-    if params.onnx_model and Path(params.onnx_model).is_file():
-        digest.update(b"\0onnx\0" + hashlib.sha256(Path(params.onnx_model).read_bytes()).digest())
+    if params.onnx_model:
+        model = Path(params.onnx_model)
+        if not model.is_file():
+            raise ConfigError(located(model, "ingest.onnx_model: no such ONNX detector file"))
+        digest.update(b"\0onnx\0" + hashlib.sha256(model.read_bytes()).digest())
     return digest.hexdigest()[:16]
 
 

@@ -309,3 +309,22 @@ def test_paths_from_data_are_resolved_inside_their_folder(tmp_path):
     assert target == (tmp_path / "data" / "raw" / "evil.bag").resolve()
     target = stored_path(layout, "quarantined", "data/raw/x.bag", "../../../x.bag")
     assert target == (tmp_path / "data" / "quarantine" / "x.bag").resolve()
+
+
+def test_the_ingest_key_counts_the_detector_by_its_bytes_not_its_path(tmp_path):
+    """The same ONNX file in two clones gives one key; other bytes another; none is refused."""
+    from prlp.bags.partitions import ingest_key
+    from prlp.config import IngestParams
+    from prlp.errors import ConfigError
+
+    one, two = tmp_path / "a" / "det.onnx", tmp_path / "b" / "det.onnx"
+    for path in (one, two):
+        path.parent.mkdir()
+        path.write_bytes(b"detector v1")
+    key = ingest_key(IngestParams(onnx_model=str(one)))
+    assert key == ingest_key(IngestParams(onnx_model=str(two))) != ingest_key(IngestParams())
+    two.write_bytes(b"detector v2")
+    assert ingest_key(IngestParams(onnx_model=str(two))) != key
+    with pytest.raises(ConfigError, match="no such ONNX detector file") as info:
+        ingest_key(IngestParams(onnx_model=str(tmp_path / "missing.onnx")))
+    assert "missing.onnx" in str(info.value)
