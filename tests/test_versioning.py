@@ -111,12 +111,13 @@ def test_a_flow_waits_for_the_lock_of_another_dvc_command(project: Path) -> None
     """An ingest's ``dvc add`` while a retrain holds the repository lock: it waits, not fails."""
     import threading
 
-    import zc.lockfile
+    from dvc.lock import Lock
 
     from flows.versioning import dvc
     from prlp.pipeline.runner import CommandError, run_dvc
 
-    held = zc.lockfile.LockFile(str(project / ".dvc" / "tmp" / "lock"))
+    held = Lock(str(project / ".dvc" / "tmp" / "lock"))  # DVC's own repository lock
+    held.lock()
     try:
         with pytest.raises(CommandError, match="Unable to acquire lock"):
             run_dvc(["status"], project)  # plain dvc gives up at once
@@ -126,6 +127,6 @@ def test_a_flow_waits_for_the_lock_of_another_dvc_command(project: Path) -> None
         waiting.join(timeout=12)  # plain dvc retries for about 3 s, then fails
         assert waiting.is_alive() and not done  # still waiting while the lock is held
     finally:
-        held.close()
+        held.unlock()
     waiting.join()
     assert done and "imported" not in done[0]
