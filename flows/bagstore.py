@@ -259,21 +259,21 @@ def unfinished_quarantine(layout: Layout, manifest: pd.DataFrame) -> list[tuple[
         target = stored_path(layout, QUARANTINED, rec["path"], rec["name"])
         if target.exists():
             continue
-        error_file = target.with_name(f"{target.name}.error.json")
-        try:
-            origin = str(json.loads(error_file.read_text()).get("moved_from", ""))
-        except (OSError, ValueError):
-            continue
-        if origin:
-            source = inside(layout.raw, Path(origin).name)
-            if source.exists():
-                moves.append((source, target))
+        origin = _error_field(target.with_name(f"{target.name}.error.json"), "moved_from")
+        source = inside(layout.raw, Path(origin).name) if origin else None
+        if source is not None and source.exists():
+            moves.append((source, target))
     return moves
 
 
 def error_text(path: Path) -> str:
     """The error recorded for a quarantined bag (empty when none)."""
+    return _error_field(path, "error")
+
+
+def _error_field(path: Path, key: str) -> str:
+    """One field of an error file (empty when the file or the field is missing or unreadable)."""
     try:
-        return str(json.loads(path.read_text()).get("error", ""))
-    except (OSError, ValueError):
+        return str(json.loads(path.read_text()).get(key, ""))
+    except (OSError, ValueError, AttributeError):
         return ""

@@ -225,7 +225,12 @@ def record(layout: Layout, rows: list[ManifestRow], plans: list[BagPlan]) -> int
             rec = places[plan.bag_id]
             target = bagstore.stored_path(layout, rec["status"], rec["path"], rec["name"])
             moves.append((Path(plan.path), target))
-    moves += bagstore.unfinished_quarantine(layout, manifest)  # stored bags, interrupted
+    planned = {target for _, target in moves}
+    moves += [  # stored bags quarantined by an interrupted run (this run's are planned above)
+        (source, target)
+        for source, target in bagstore.unfinished_quarantine(layout, manifest)
+        if target not in planned
+    ]
     sensors = layout.landing / "sensors.yaml"  # versioned with the bags (as `prlp synth` writes it)
     # also on the rerun of an interrupted run, whose bags are all known (``rows`` is empty)
     if sensors.is_file() and (rows or (manifest["status"] == INGESTED).any()):

@@ -15,7 +15,8 @@ import pytest
 from rich.console import Console
 from test_registry_support import naming, risk_metrics, write_metrics_dir
 
-from flows.demo.summary import DemoSummary, NightSummary, collect_night, describe_level
+from flows.demo.collect import collect_night
+from flows.demo.summary import DemoSummary, NightSummary, describe_level
 from flows.demo.summary import print_summary as print_demo_summary
 from flows.retrain import RetrainResult
 from prlp.report.safety import naming_problem

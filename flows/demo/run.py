@@ -31,10 +31,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from flows.demo.collect import collect_night
 from flows.demo.inputs import synthesize_bags, write_history
 from flows.demo.nights import predict_with_champion, run_night
 from flows.demo.progress import StageBoard
-from flows.demo.summary import DemoSummary, NightSummary, collect_night, print_summary
+from flows.demo.summary import DemoSummary, NightSummary, print_summary
 from flows.demo.workspace import embedded_environment, prepare_workspace, public_source
 from prlp.errors import ConfigError, PRLPError
 
