@@ -185,6 +185,7 @@ stages:
         --plots-dir plots/clustering --params params.yaml
       deps:
         - data/processed/${item}/features.parquet
+        - data/reference  # risk.reference lives here (prlp.config.REFERENCE_DIR)
         - prlp/__init__.py
         - prlp/cli.py
         - prlp/commands

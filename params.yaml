@@ -63,7 +63,7 @@ risk:
   trajectory: served          # trajectory model of the evaluation: served (the ADE study's choice, what the gate must judge) | lstm (fit per fold) | cv (ad hoc: registering a predictor that serves another is refused)
   bootstrap: 200              # bootstrap resamples of test scenes for confidence intervals
   min_states_per_cluster: 5   # clustering/training refuse fewer states than this per level (K x this)
-  reference: null             # level definition (or clusters.json) every clustering aligns to; {dataset} is replaced; null = the naming rule
+  reference: null             # level definition (or clusters.json) every clustering aligns to, a file under data/reference/ (a dep of the cluster stage); {dataset} is replaced; null = the naming rule
   naming:                     # absolute guards of the level names (prlp.risk.naming; paper section 3.2)
     ttc_low_s: 6.0            # "low TTC": centroid mean TTC at most this (s)
     ttc_high_s: 6.0           # "high TTC": centroid mean TTC at least this (s)

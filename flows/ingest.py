@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import logging
+from collections import Counter
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -64,7 +65,8 @@ class IngestSummary:
 
     Attributes:
         ingested: Names of bags ingested by this run.
-        quarantined: Name → error of bags quarantined by this run.
+        quarantined: Name → error of bags quarantined by this run (the bag's path where two
+            bags of the run share a name).
         skipped: Names of bags already in the manifest (only moved if still in the landing zone).
         reread: Names of stored bags read again because the ingest key changed.
         tracks: Track rows of every ingested bag after the run.
@@ -324,13 +326,15 @@ def ingest(
             "%d bags found, %d to read; task runner %s", len(plans), len(todo), summary.runner
         )
         rows, crashed = _process(todo, params, root, key, layout, choice)
+        names = Counter(p.name for p in todo)
         for row in rows:
             plan = next(p for p in todo if p.bag_id == row.bag_id)
             if row.status == INGESTED:
                 (summary.reread if plan.stored else summary.ingested).append(plan.name)
-            else:
-                summary.quarantined[plan.name] = str(row.error)
-                logger.warning("quarantined %s: %s", plan.name, row.error)
+            else:  # two bags of one name (given by path) are told apart by their path
+                label = plan.name if names[plan.name] == 1 else plan.path
+                summary.quarantined[label] = str(row.error)
+                logger.warning("quarantined %s: %s", label, row.error)
         summary.tracks = record(layout, rows, plans)
         if params.orchestration.dvc_add and not crashed:  # under the lock: no half-moved raw/
             report = version(layout, params, f"data: ingest ({summary.message})")

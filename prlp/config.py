@@ -240,6 +240,15 @@ class OperatingPointParams(Section):
     max_false_warning: float = Field(0.12, gt=0, le=1)
 
 
+REFERENCE_DIR = "data/reference"
+"""Where ``risk.reference`` may point, relative to the project (git-tracked).
+
+The ``cluster`` stage of ``dvc.yaml`` lists this folder as a dependency, so a changed reference
+level definition makes the stage stale and ``dvc repro`` re-runs it: the audit sees the file's
+content, not only the params key naming it.
+"""
+
+
 class RiskParams(Section):
     """Risk identification: clustering, classifiers, end-to-end evaluation."""
 
@@ -254,6 +263,21 @@ class RiskParams(Section):
     bootstrap: int = Field(200, ge=10)
     min_states_per_cluster: int = Field(5, ge=1)
     reference: str | None = None
+
+    @field_validator("reference")
+    @classmethod
+    def _reference(cls, value: str | None) -> str | None:
+        if value is None:
+            return value
+        path = Path(value)
+        inside = not path.is_absolute() and ".." not in path.parts
+        if not inside or path.parts[:2] != Path(REFERENCE_DIR).parts or len(path.parts) < 3:
+            raise ValueError(
+                f"must be a file under {REFERENCE_DIR}/ (got {value}): the cluster stage of "
+                f"dvc.yaml depends on that folder, so a reference elsewhere could change "
+                f"without `dvc repro` noticing (`prlp risk cluster --reference` reads any file)"
+            )
+        return value
 
 
 class GateParams(Section):

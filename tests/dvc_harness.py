@@ -38,6 +38,7 @@ PROJECT_FILES = (
     ".dvc/plots/ade.json",
     "data/.gitignore",
     "data/README.md",
+    "data/reference/README.md",
     "data/sensors.yaml",
 )
 """Files of the repository a pipeline run needs (missing optional ones are skipped)."""

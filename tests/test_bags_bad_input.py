@@ -247,6 +247,27 @@ def test_cli_ingest_reports_failed_bags_and_goes_on(
     assert list(manifest["status"]) == ["quarantined", "ingested"]
 
 
+def test_cli_ingest_reads_the_sensors_file_beside_the_bags(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As the ingest flow does: a bad sensors.yaml beside the bag is read and named."""
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    monkeypatch.chdir(tmp_path)
+    good = make_bag(tmp_path / "g.bag", "ros1", sweeps=3)
+    (tmp_path / "sensors.yaml").write_text("lidar_topic: /velodyne_points\n")  # unknown key
+    result = CliRunner().invoke(app, ["ingest", str(good), "-o", "o", "--no-progress"])
+    said = f"{result.output} {result.exception}"  # the console script prints the exception
+    assert result.exit_code == 1, said
+    assert f"{tmp_path / 'sensors.yaml'}: unknown key 'lidar_topic'" in said
+    assert not (tmp_path / "o").exists()  # nothing written
+    (tmp_path / "sensors.yaml").unlink()
+    result = CliRunner().invoke(app, ["ingest", str(good), "-o", "o", "--no-progress"])
+    assert result.exit_code == 0, result.output  # no file: topics found by message type
+
+
 def test_duplicate_sweep_stamps(tmp_path: Path) -> None:
     stamps = [START_NS + k * 100_000_000 for k in range(5)]
     stamps[2] = stamps[1]

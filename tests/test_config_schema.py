@@ -68,6 +68,37 @@ def test_a_tracks_store_the_pipeline_does_not_read_is_refused(tmp_path: Path) ->
     assert PARTITIONS.parent == Path(load_params(good).orchestration.store)
 
 
+@pytest.mark.parametrize(
+    "where",
+    [
+        "models/kitti/clusters.json",
+        "/tmp/levels.json",
+        "data/reference/../x.json",
+        "data/reference",
+    ],
+)
+def test_a_reference_outside_the_tracked_folder_is_refused(tmp_path: Path, where: str) -> None:
+    """The cluster stage depends on data/reference: a reference elsewhere escapes dvc repro."""
+    bad = tmp_path / "p.yaml"
+    bad.write_text(f"risk:\n  reference: {where}\n")
+    with pytest.raises(ConfigError, match="must be a file under data/reference/") as info:
+        load_params(bad)
+    assert "risk.reference" in str(info.value)
+    good = tmp_path / "g.yaml"
+    good.write_text("risk:\n  reference: data/reference/{dataset}.json\n")
+    assert load_params(good).risk.reference == "data/reference/{dataset}.json"
+
+
+def test_the_reference_folder_is_a_dependency_of_the_cluster_stage() -> None:
+    import yaml
+
+    from prlp.config import REFERENCE_DIR
+
+    stage = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]["cluster"]["do"]
+    assert REFERENCE_DIR in stage["deps"]
+    assert (REPO / REFERENCE_DIR / "README.md").is_file()  # git-tracked, so it always exists
+
+
 def test_a_boolean_number_names_its_dotted_key(tmp_path: Path) -> None:
     cases = (("trajectory:\n  epochs: true\n", "trajectory.epochs"), ("seed: no\n", "seed"))
     for text, key in cases:

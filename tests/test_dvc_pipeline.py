@@ -90,6 +90,21 @@ def test_second_repro_only_reruns_the_source_check(project: Project) -> None:
     assert project.git("status", "--porcelain").strip() == ""  # outputs byte-identical
 
 
+def test_a_changed_reference_definition_makes_the_cluster_stages_stale(project: Project) -> None:
+    """risk.reference names a file under data/reference, a dep of every cluster stage."""
+    note = project.root / "data" / "reference" / "kitti.json"
+    note.write_text("{}\n")
+    try:
+        changed = json.loads(project.dvc("status", "--json", merge=False).stdout)
+        stale = {key for key, why in changed.items() if key not in SOURCES}
+        assert {f"cluster@{ds}" for ds in DATASETS} <= stale
+        assert "data/reference" in json.dumps(changed[f"cluster@{DATASETS[0]}"])
+    finally:
+        note.unlink()
+    changed = json.loads(project.dvc("status", "--json", merge=False).stdout)
+    assert set(changed) <= SOURCES
+
+
 def test_forced_repro_rewrites_every_output_byte_identical(project: Project) -> None:
     """Determinism end to end: every stage really runs again on the same inputs (``--force``:
     a plain second repro skips them all, so it could not see a nondeterministic stage), and

@@ -560,6 +560,22 @@ def test_two_bags_given_by_path_with_one_name_are_both_ingested(harness, bag_dir
     assert set(tracks_of(root)["bag_id"]) == set(manifest["bag_id"])
 
 
+def test_two_corrupt_bags_with_one_name_are_both_reported(harness, bag_dir, tmp_path):
+    """Two bad drives both named x.bag: the summary names each by its path, none is lost."""
+    from flows.ingest import ingest
+
+    root = _quiet_project(tmp_path / "proj", bag_dir, ())
+    given = []
+    for folder, cut in (("a", 4000), ("b", 6000)):
+        (tmp_path / folder).mkdir()
+        given.append(tmp_path / folder / "x.bag")
+        given[-1].write_bytes((bag_dir / "crossing.bag").read_bytes()[:cut])
+    summary = ingest(str(root), paths=[str(p) for p in given])
+    assert summary.ingested == [] and sorted(summary.quarantined) == sorted(map(str, given))
+    assert summary.message.startswith("0 ingested, 2 quarantined")
+    assert len(list((root / "data" / "quarantine").glob("*x.bag"))) == 2
+
+
 def test_a_landing_sensors_file_unlike_the_stored_one_is_refused_and_kept(
     harness, bag_dir, tmp_path
 ):

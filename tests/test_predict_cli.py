@@ -362,14 +362,32 @@ def test_a_model_reading_ego_motion_is_warned_when_the_input_lacks_it(saved) -> 
 
 
 def test_a_bag_is_read_with_the_sensors_file_beside_it_as_the_ingest_reads_it(tmp_path) -> None:
-    from prlp.commands.demo import _sensors_beside
+    from prlp.bags.sensors import sensors_beside
     from prlp.sim.drive import write_drive
 
     bag = write_drive(tmp_path / "drive.mcap", "crossing", "mcap", seed=1, duration_s=1.0)
     configured = tmp_path / "configured.yaml"
-    assert _sensors_beside(bag, str(configured)) is None  # topics then found by type
+    assert sensors_beside([bag], str(configured)) is None  # topics then found by type
     configured.write_text("{}")
-    assert _sensors_beside(bag, str(configured)) == configured
+    assert sensors_beside([bag], str(configured)) == configured
     (tmp_path / "sensors.yaml").write_text("{}")
-    assert _sensors_beside(bag, str(configured)) == tmp_path / "sensors.yaml"
-    assert _sensors_beside(tmp_path / "tracks.parquet", str(configured)) is None
+    assert sensors_beside([bag], str(configured)) == tmp_path / "sensors.yaml"
+
+
+def test_bags_of_folders_with_different_sensors_files_are_refused(tmp_path) -> None:
+    """One sensors file is read for all the bags of a run: it must be right for every one."""
+    from prlp.bags.sensors import sensors_beside
+    from prlp.errors import ConfigError
+
+    rigs = [tmp_path / "a", tmp_path / "b", tmp_path / "c"]
+    for rig in rigs:
+        rig.mkdir()
+    (rigs[0] / "sensors.yaml").write_text("base_frame: base_link\n")
+    (rigs[1] / "sensors.yaml").write_text("base_frame: base_link\n")
+    same = sensors_beside([rigs[0] / "1.bag", rigs[1] / "2.bag"], "absent.yaml")
+    assert same == (rigs[0] / "sensors.yaml").absolute()  # identical bytes: either is right
+    (rigs[1] / "sensors.yaml").write_text("base_frame: chassis\n")
+    with pytest.raises(ConfigError, match="differs from"):
+        sensors_beside([rigs[0] / "1.bag", rigs[1] / "2.bag"], "absent.yaml")
+    with pytest.raises(ConfigError, match=r"c has no sensors.yaml"):
+        sensors_beside([rigs[0] / "1.bag", rigs[2] / "3.bag"], "absent.yaml")

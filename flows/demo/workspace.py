@@ -38,6 +38,7 @@ PROJECT_FILES: tuple[str, ...] = (
     ".dvc/plots/ade.json",
     "data/.gitignore",
     "data/README.md",
+    "data/reference/README.md",
     "data/sensors.yaml",
 )
 """Repository files the workspace's pipeline needs (missing optional ones are skipped)."""

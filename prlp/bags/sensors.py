@@ -8,7 +8,7 @@ odometry or GPS (+ IMU). With no sensors file, :func:`autodetect` picks topics b
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -114,6 +114,51 @@ def load_sensors(path: str | Path) -> Sensors:
             else:
                 problems.append(f"key '{key}': {err['msg']}")
         raise ConfigError(located(path, "; ".join(problems))) from exc
+
+
+def sensors_beside(bags: Iterable[str | Path], configured: str | Path) -> Path | None:
+    """The sensors file of some bags as the ingest flow finds it: beside them, else configured.
+
+    The rule of the ingest flow and of the DVC import stage, for the CLI (``prlp ingest``,
+    ``prlp predict BAG``): the ``sensors.yaml`` in the bags' folder, else ``configured``
+    (``ingest.sensors``) when that file exists, else None (topics found by message type).
+
+    Args:
+        bags: The bags read together with one sensors file.
+        configured: ``ingest.sensors`` of the params.
+
+    Returns:
+        The sensors file, or None.
+
+    Raises:
+        ConfigError: The bags lie in folders with different ``sensors.yaml`` files, or some
+            in a folder with one and some in a folder without: one sensors file cannot be
+            right for both (give ``--sensors``).
+    """
+    folders = sorted({Path(b).absolute().parent for b in bags})
+    beside = {folder: folder / "sensors.yaml" for folder in folders}
+    found = [f for f in beside.values() if f.is_file()]
+    if found and len(found) < len(folders):
+        lacking = next(folder for folder, f in beside.items() if not f.is_file())
+        raise ConfigError(
+            located(
+                found[0],
+                f"is beside some bags but {lacking} has no sensors.yaml: one "
+                "sensors file is read for all the bags, give --sensors",
+            )
+        )
+    contents = {f.read_bytes() for f in found}
+    if len(contents) > 1:
+        raise ConfigError(
+            located(
+                found[0],
+                f"differs from {found[1]}: the bags come from rigs with "
+                "different sensors files, ingest them separately or give --sensors",
+            )
+        )
+    if found:
+        return found[0]
+    return Path(configured) if Path(configured).is_file() else None
 
 
 DERIVED_TOPIC = re.compile(

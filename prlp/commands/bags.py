@@ -21,7 +21,10 @@ SensorsOpt = Annotated[
     Path | None,
     typer.Option(
         "--sensors",
-        help="Sensors file (roles → topics); default: find topics by message type.",
+        help=(
+            "Sensors file (roles → topics); default: sensors.yaml beside the bags, else "
+            "ingest.sensors, else topics found by message type."
+        ),
         dir_okay=False,
     ),
 ]
@@ -48,10 +51,15 @@ def ingest(
     1: an error (missing path, bad params, a crash): nothing is committed.
     """
     from prlp.bags.ingest import ingest_bags
+    from prlp.bags.sensors import sensors_beside
     from prlp.config import load_params
     from prlp.errors import EXIT_PARTIAL
 
     cfg = load_params(params)
+    if sensors is None:
+        sensors = sensors_beside(bags, cfg.ingest.sensors)
+        if sensors is not None:
+            typer.echo(f"sensors: {sensors} (give --sensors to choose)", err=True)
     run = ingest_bags(bags, outdir, sensors, cfg.ingest, progress=progress)
     new = [r for r in run.rows if r.status == "ingested" and r.bag_id not in run.reused]
     reused = sum(r.bag_id in run.reused for r in run.rows)

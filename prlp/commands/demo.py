@@ -39,9 +39,11 @@ def predict(
     """Predict the future risk-level sequence of every pedestrian and frame of SOURCE."""
     from rich.console import Console
 
+    from prlp.bags.sensors import sensors_beside
     from prlp.config import load_params
     from prlp.errors import InputError, located
     from prlp.io import write_parquet
+    from prlp.paths import is_bag
     from prlp.predict import input_features, missing_inputs_warning, predict_risk
     from prlp.registry.serving import load_risk_model
 
@@ -49,8 +51,8 @@ def predict(
     if figures is not None and figures.exists() and not figures.is_dir():
         raise InputError(located(figures, "is a file, not a folder for the figures (--figures)"))
     params = load_params(params_file)
-    if sensors is None:
-        sensors = _sensors_beside(source, params.ingest.sensors)
+    if sensors is None and is_bag(source):
+        sensors = sensors_beside([source], params.ingest.sensors)
         if sensors is not None:
             console.print(f"sensors: {sensors} (give --sensors to choose)", highlight=False)
     with console.status(f"loading {model}"):
@@ -88,21 +90,6 @@ def predict(
             safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(track_id))
             plot_prediction_timeline(risk, str(track_id), figures / f"timeline_{safe}.png")
         console.print(f"[green]wrote[/] {len(tracks)} timeline figures to {figures}")
-
-
-def _sensors_beside(source: Path, configured: str) -> Path | None:
-    """The sensors file of a bag as the ingest finds it: beside the bag, else ``ingest.sensors``.
-
-    None for a table, or when neither exists (the topics are then found by message type).
-    """
-    from prlp.paths import is_bag
-
-    if not is_bag(source):
-        return None
-    for candidate in (source.parent / "sensors.yaml", Path(configured)):
-        if candidate.is_file():
-            return candidate
-    return None
 
 
 def demo(
