@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from pathlib import Path
 
 import pytest
 
@@ -52,6 +53,50 @@ def test_metrics_the_lock_does_not_know_are_not_checked(project, tmp_path):
     (elsewhere / "risk.json").write_text("{}")
     check_lineage(CandidateFiles.locate(elsewhere), tags)  # no recorded path matches
     check_lineage(CandidateFiles.locate(metrics), {})  # a run without a lock
+
+
+def _predictor(root):
+    folder = root / "models" / "kitti" / "predictor"
+    (folder / "classifier").mkdir(parents=True)
+    (folder / "predictor.json").write_text('{"t_pred": 5}')
+    (folder / "classifier" / "phi_all.json").write_text('{"kernel": "rbf"}')
+    return folder
+
+
+def test_dvc_dir_md5_is_the_hash_dvc_records(tmp_path):
+    """The predictor check hashes a folder as DVC 3 does: compared with a real `dvc add`."""
+    import subprocess
+    import sys
+
+    import yaml
+
+    from prlp.registry.candidate import dvc_dir_md5
+
+    root = tmp_path / "repo"
+    folder = _predictor(root)
+    (folder / "a b.bin").write_bytes(bytes(range(256)))  # a space, binary content
+    dvc = [str(Path(sys.executable).parent / "dvc")]
+    subprocess.run(["git", "init", "-q"], cwd=root, check=True)
+    subprocess.run([*dvc, "init", "-q"], cwd=root, check=True)
+    subprocess.run([*dvc, "add", "-q", "models/kitti/predictor"], cwd=root, check=True)
+    recorded = yaml.safe_load((root / "models" / "kitti" / "predictor.dvc").read_text())
+    assert dvc_dir_md5(folder) == recorded["outs"][0]["md5"]
+
+
+def test_a_predictor_swapped_since_the_recorded_repro_is_refused(project):
+    """The metrics are the lock's, the model beside them is not: the gate would judge another."""
+    from prlp.registry.candidate import dvc_dir_md5
+
+    metrics, tags = project
+    folder = _predictor(metrics.parent)
+    tags = {**tags, "prlp.dvc.assemble@kitti.out.models/kitti/predictor": dvc_dir_md5(folder)}
+    check_lineage(CandidateFiles.locate(metrics), tags, folder)
+    (folder / "classifier" / "phi_all.json").write_text('{"kernel": "linear"}')
+    with pytest.raises(InputError, match=r"predictor: not the folder the run's dvc.lock recorded"):
+        check_lineage(CandidateFiles.locate(metrics), tags, folder)
+    with pytest.raises(InputError, match="measured another model"):
+        check_lineage(None, tags, folder)  # metrics given in memory: the model is still checked
+    check_lineage(None, {}, folder)  # a run without a lock: nothing to compare
 
 
 def test_candidate_metrics_are_read_once_from_a_folder_or_its_risk_file(project):

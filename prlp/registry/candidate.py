@@ -3,13 +3,14 @@
 ``prlp registry log --predictor-dir`` and the retrain flow register ``models/<ds>/predictor``
 and gate it on the metrics folder beside it. :meth:`CandidateMetrics.load` reads that folder
 once (leniently: the gate rejects bad numbers); :func:`check_same_model` refuses metrics made by
-another model than the one being registered, and :func:`check_lineage` metrics that are not the
-files the run's ``dvc.lock`` recorded.
+another model than the one being registered, and :func:`check_lineage` metrics (and a predictor
+folder) that are not the files the run's ``dvc.lock`` recorded.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +20,13 @@ from prlp.errors import InputError, located
 from prlp.io import read_json
 from prlp.metrics import RiskMetrics, parse_risk, read_trajectory
 
-__all__ = ["CandidateFiles", "CandidateMetrics", "check_lineage", "check_same_model"]
+__all__ = [
+    "CandidateFiles",
+    "CandidateMetrics",
+    "check_lineage",
+    "check_same_model",
+    "dvc_dir_md5",
+]
 
 
 @dataclass(frozen=True)
@@ -139,40 +146,73 @@ _LOCK_OUT = ".out."
 """Infix of the run's ``prlp.dvc.<stage>.out.<path>`` tags (:mod:`prlp.registry.tracking`)."""
 
 
-def check_lineage(files: CandidateFiles, run_tags: Mapping[str, str]) -> None:
-    """Refuse gated metrics files that are not the ones the run's ``dvc.lock`` recorded.
+def dvc_dir_md5(folder: Path) -> str:
+    """The hash DVC 3 records for a directory output (``<md5>.dir`` in ``dvc.lock``).
+
+    DVC hashes a directory as the md5 of the JSON list of its files (``{"md5", "relpath"}``,
+    sorted by path, keys sorted), each file by the md5 of its bytes; computed here without
+    importing DVC (``tests/test_registry_candidate.py`` checks it against ``dvc``'s own).
+    """
+    entries = [
+        {
+            "md5": hashlib.md5(path.read_bytes(), usedforsecurity=False).hexdigest(),
+            "relpath": path.relative_to(folder).as_posix(),
+        }
+        for path in folder.rglob("*")
+        if path.is_file()
+    ]
+    entries.sort(key=lambda entry: entry["relpath"])
+    listing = json.dumps(entries, sort_keys=True).encode("utf-8")
+    return hashlib.md5(listing, usedforsecurity=False).hexdigest() + ".dir"
+
+
+def check_lineage(
+    files: CandidateFiles | None, run_tags: Mapping[str, str], predictor: Path | None = None
+) -> None:
+    """Refuse gated files that are not the ones the run's ``dvc.lock`` recorded.
 
     The run's audit and recipe ids (which decide whether, and how, the champion is compared)
     come from the ``dvc.lock`` its lineage was read from; that lock also records the md5 of every
     stage output (tags ``prlp.dvc.<stage>.out.<path>``). When it recorded the ``risk.json`` or
-    ``clustering.json`` being gated (a recorded path the file's path ends with), the file must
-    still be that one: otherwise the numbers are not what the lineage describes (a stale lock,
-    another workspace's metrics, a hand edit since ``dvc repro``). Files the lock does not know
-    (metrics outside a DVC project) are not checked.
+    ``clustering.json`` being gated, or the ``predictor`` folder being registered (a recorded
+    path the file's path ends with), it must still be that one: otherwise the numbers are not
+    what the lineage describes, or the model registered is not the one they measured (a stale
+    lock, another workspace's files, a hand edit or a swapped model since ``dvc repro``).
+    Files the lock does not know (outside a DVC project) are not checked.
 
     Raises:
-        InputError: A gated file differs from what the run's lock recorded.
+        InputError: A gated file or the predictor differs from what the run's lock recorded.
     """
-    gated = [files.risk, files.clustering]
     recorded = {
         key.split(_LOCK_OUT, 1)[1]: value
         for key, value in run_tags.items()
         if key.startswith("prlp.dvc.") and _LOCK_OUT in key
     }
-    for path in gated:
-        if not path.is_file():
+    checked = [(path, "file") for path in (files.risk, files.clustering)] if files else []
+    if predictor is not None:
+        checked.append((Path(predictor), "folder"))
+    for path, kind in checked:
+        if not (path.is_file() if kind == "file" else path.is_dir()):
             continue
         text = path.resolve().as_posix()
         digests = {v for p, v in recorded.items() if text == p or text.endswith("/" + p)}
         if not digests:
             continue
-        actual = hashlib.md5(path.read_bytes(), usedforsecurity=False).hexdigest()
+        if kind == "file":
+            actual = hashlib.md5(path.read_bytes(), usedforsecurity=False).hexdigest()
+        else:
+            actual = dvc_dir_md5(path)
         if actual not in digests:
+            why = (
+                "the run's audit and recipe ids describe other numbers"
+                if kind == "file"
+                else "the gated numbers measured another model"
+            )
             raise InputError(
                 located(
                     path,
-                    f"not the file the run's dvc.lock recorded (md5 {actual}, recorded "
-                    f"{', '.join(sorted(digests))}): the run's audit and recipe ids describe "
-                    "other numbers; run dvc repro and log the retrain again",
+                    f"not the {kind} the run's dvc.lock recorded (md5 {actual}, recorded "
+                    f"{', '.join(sorted(digests))}): {why}; run dvc repro and log the retrain "
+                    "again",
                 )
             )

@@ -86,8 +86,7 @@ def register_and_gate(
     check_same_model(candidate, Path(parts.predictor), dataset)
     check_reachable(client, mp)
     run = with_retries(lambda: client.get_run(run_id), "read the run", mp, client.tracking_uri)
-    if candidate.files is not None:
-        check_lineage(candidate.files, run.data.tags)
+    check_lineage(candidate.files, run.data.tags, Path(parts.predictor))
     audit_id = audit_id or run.data.tags.get("prlp.audit_id")
     recipe_id = run.data.tags.get("prlp.recipe_id")
     cand = GateMetrics.from_risk(
