@@ -95,3 +95,15 @@ def test_a_second_cluster_of_a_level_is_described_as_that_level() -> None:
     words = describe_level("Alert #4", centroid)
     assert "a second Alert cluster" in words and "collision course" in words
     assert "no level" in describe_level("Cluster 7", centroid)
+
+
+def test_the_summary_says_which_pedestrians_the_risk_numbers_score(project: Path) -> None:
+    risk_file = project / "metrics" / "risk.json"
+    content = json.loads(risk_file.read_text())
+    content[DATASET]["protocol"] = {"population": {"kept_share": 0.587, "rule": "r"}}
+    risk_file.write_text(json.dumps(content))
+    night = night_of(project)
+    assert night.scored_share == 0.587
+    assert "chosen with their whole track as in the paper: 59% of the states" in printed(
+        night, project
+    )

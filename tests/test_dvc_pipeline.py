@@ -74,6 +74,9 @@ def test_metrics_files_have_one_key_per_dataset(project: Project) -> None:
     assert len(traj["ade"]["lstm"]) == len(FAST["trajectory.t_pred_study"])
     risk = metrics(project, "risk")["vci-dut"]
     assert 0.0 <= risk["accuracy"] <= 1.0
+    # the scored population: the features stage's hindsight selection, with its share
+    population = risk["protocol"]["population"]
+    assert 0.0 < population["kept_share"] < 1.0 and "whole track" in population["rule"]
 
 
 def test_lock_names_machine_independent_paths(project: Project) -> None:

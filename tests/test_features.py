@@ -108,6 +108,9 @@ def test_tracks_split_at_gaps_and_short_segments_are_dropped() -> None:
     out, summary = build_features(tracks, NO_RULE)
     assert sorted(out["track_id"].unique()) == ["g", "g#1"]  # the 0.5 s tail is too short
     assert summary.segments == 3 and summary.short_segments == 1
+    # every grid row before the selection: the two kept segments and the dropped 0.5 s tail
+    tail = len(resample_times(10.0, t[-1], NO_RULE.fps))
+    assert summary.rows_before_selection == len(out) + tail and tail > 0
     assert out.groupby("track_id")["frame"].min().tolist() == [0, 0]
     assert out.loc[out["track_id"] == "g#1", "t"].iloc[0] == pytest.approx(5.0)
 
@@ -149,6 +152,8 @@ def test_interaction_rule_drops_a_sidewalk_walker_and_keeps_crossings() -> None:
     out, summary = build_features(tracks, FeatureParams())
     assert sorted(out["track_id"].unique()) == ["crossing", "stopped"]
     assert summary.no_interaction == 2
+    everyone = compute_features(tracks, NO_RULE)
+    assert summary.rows_before_selection == len(everyone) > summary.rows == len(out)
     features = compute_features(tracks, NO_RULE)
     keep = interacting_tracks(features, InteractionRule(path_half_width_m=7.0))
     assert keep["sidewalk"] and not keep["far"]
@@ -293,3 +298,26 @@ def test_online_filter_equals_the_batch_filter() -> None:
         for j, p in enumerate(peds):
             want = causal_positions(t[p], xy[p], grid[i : i + 1], 1.0)[0]
             np.testing.assert_allclose(got[j], want, rtol=0, atol=1e-9)
+
+
+def test_the_features_table_records_which_population_it_kept(tmp_path) -> None:
+    """`prlp features` writes what its selection kept; the evaluation reads it back."""
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+    from prlp.features.settings import population
+    from prlp.io import read_parquet_metadata
+
+    t = np.arange(0, 4, 0.1)
+    sidewalk = track("sidewalk", t, 25 - 8 * t, np.full(len(t), 6.0), ego_speed=8.0)
+    crossing = track("crossing", t, 25 - 5 * t, 6.0 - 1.5 * t, ego_speed=5.0)
+    pd.concat([sidewalk, crossing], ignore_index=True).to_parquet(tmp_path / "tracks.parquet")
+    out = tmp_path / "features.parquet"
+    result = CliRunner().invoke(app, ["features", str(tmp_path / "tracks.parquet"), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    found = population(read_parquet_metadata(out))
+    assert found["rows"] == len(pd.read_parquet(out))
+    assert found["no_interaction_tracks"] == 1 and found["short_segments"] == 0
+    assert found["kept_share"] == pytest.approx(0.5, abs=0.05)  # one of two equal tracks
+    assert "whole track" in str(found["rule"])
+    assert population({})["kept_share"] is None  # a table that records nothing

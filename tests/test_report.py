@@ -175,6 +175,7 @@ def test_report_opens_with_the_safety_reviewers_section(
     entry["views"] = {"paper": {"accuracy": 0.95, "error": {"Dangerous": 0.05}}}
     entry["now"] = {"accuracy": 0.97, "error": {"Dangerous": 0.0412, "Alert": 0.02}, "n": 9}
     entry["error_per_horizon"] = {"model": {"1": {"Dangerous": 0.0567}, "2": {"Dangerous": 0.08}}}
+    entry["protocol"] = {"population": {"kept_share": 0.587, "rule": "kept in hindsight"}}
     (metrics / "risk.json").write_text(json.dumps(risk))
     levels = {
         "Dangerous": {"x": 6.0, "y": 0.5, "vx": -4.0, "vy": 0.0, "ttc": 1.5},
@@ -202,7 +203,8 @@ def test_report_opens_with_the_safety_reviewers_section(
     for text in ("persistence", "constant velocity", "0.610", "0.420", "0.880", "0.900",
                  "0.75", "paper", "on a collision course soon and close", "TTC 1.5 s",
                  "challenger", "champion", "Dangerous &lt; 0.05", "[0.600, 0.800]",
-                 "0.041", "0.057", "k=0"):  # fmt: skip
+                 "0.041", "0.057", "k=0",
+                 "Scored population (59% of the states a vehicle predicts): kept in"):  # fmt: skip
         assert text in safety, text
     assert "fig13" in safety and safety.count("data:image/png;base64,") == 1
     assert page.count("data:image/png;base64,") == 5  # the 4 plots + Fig. 13

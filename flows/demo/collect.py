@@ -121,6 +121,8 @@ def _collect_risk(night: NightSummary, root: Path, dataset: str) -> None:
     lead = (raw.get("lead_time") or {}).get("model") or {}
     night.lead_time = {k: as_number(v) for k, v in lead.items() if not isinstance(v, dict)}
     night.operating_point = dict(raw.get("operating_point") or {})
+    share = ((raw.get("protocol") or {}).get("population") or {}).get("kept_share")
+    night.scored_share = as_number(share) if share is not None else None
     night.plain_vote = dict(raw.get("plain_vote") or {})
     now = ((raw.get("now") or {}).get("error") or {}).get("Dangerous")
     per_k = (raw.get("error_per_horizon") or {}).get("model") or {}

@@ -34,6 +34,8 @@ class NightSummary:
         history_drives: Drives of the fleet history present (already tracks, not perceived).
         pedestrians: Pedestrian tracks in the tracks table.
         interacting: Tracks kept by the features stage (interacting with the ego vehicle).
+        scored_share: Share of the 6.5 fps rows before the features stage's selection that
+            the risk numbers score (``risk.json`` ``protocol.population.kept_share``).
         states: Feature states (6.5 fps) the models learned from.
         perceived_states: Of those, states from bags perceived by the real pipeline (every
             night's, not only tonight's).
@@ -75,6 +77,7 @@ class NightSummary:
     interacting: int = 0
     states: int = 0
     perceived_states: int = 0
+    scored_share: float | None = None
     t_pred: int = 5
     ade: dict[str, float] = field(default_factory=dict)
     served: str = "?"
@@ -163,6 +166,15 @@ def describe_level(name: str, centroid: dict[str, float]) -> str:
     )
 
 
+def _scored(share: float | None) -> str:
+    if share is None or share != share:
+        return ""
+    return (
+        f"; the risk numbers score these interacting pedestrians, chosen with their whole track "
+        f"as in the paper: {share:.0%} of the states a vehicle predicts"
+    )
+
+
 def _f(value: float, digits: int = 3, unit: str = "") -> str:
     return "n/a" if value is None or value != value else f"{value:.{digits}f}{unit}"
 
@@ -190,7 +202,7 @@ def _night_rows(n: NightSummary) -> list[tuple[str, str]]:
         (
             "pedestrians",
             f"{n.pedestrians} tracks, {n.interacting} interacting with the ego vehicle, "
-            f"{n.states} states at 6.5 fps{share}",
+            f"{n.states} states at 6.5 fps{share}{_scored(n.scored_share)}",
         )
     )
     lstm, cv = n.ade.get("lstm", float("nan")), n.ade.get("cv", float("nan"))

@@ -75,18 +75,22 @@ def features(
     """Tracks → features: resample, LOWESS-smooth, relative velocity, TTC, interaction rule."""
     from prlp.config import load_params
     from prlp.features import build_features
-    from prlp.features.settings import settings_metadata
+    from prlp.features.settings import selection_metadata, settings_metadata
     from prlp.io import read_parquet, write_parquet
 
     cfg = load_params(params)
     tracks = read_parquet(src)
     df, summary = build_features(tracks, cfg.features, source=src)
-    write_parquet(df, out, metadata=settings_metadata(cfg.features))
     s = summary
+    selection = selection_metadata(
+        s.rows, s.rows_before_selection, s.short_segments, s.no_interaction
+    )
+    write_parquet(df, out, metadata={**settings_metadata(cfg.features), **selection})
     typer.echo(
         f"wrote {out}: {s.tracks} tracks, {s.rows} rows at {cfg.features.fps} fps "
         f"(from {s.input_tracks} tracks / {s.segments} segments: {s.short_segments} too short, "
-        f"{s.no_interaction} without interaction)"
+        f"{s.no_interaction} without interaction; {s.rows} of {s.rows_before_selection} "
+        "rows kept)"
     )
     if s.rows_without_ego:
         typer.echo(

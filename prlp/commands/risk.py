@@ -344,6 +344,7 @@ def evaluate(
             df, definition, cfg, kernels["best"]["all"], kernels["best"].get("ttc"), kind,
             progress=lambda m: _say(f"{dataset} {m}"), source=features, jobs=resolve_jobs(jobs),
         )  # fmt: skip
+    result.setdefault("protocol", {})["population"] = _population(features, len(df))
     if metrics is not None:
         update_json(metrics, dataset, result)
     if plots_dir is not None:
@@ -357,6 +358,17 @@ def evaluate(
             f"{base['cv']['accuracy']:.3f}, persistence {base['persistence']['accuracy']:.3f}); "
             f"change frames {block['change_accuracy']}; miss rates {block['error']}"
         )
+
+
+def _population(features: Path, rows: int) -> dict[str, Any]:
+    """What the features table's selection kept; its shares only if they count these rows."""
+    from prlp.features.settings import population
+    from prlp.io import read_parquet_metadata
+
+    found = population(read_parquet_metadata(features))
+    if found.get("rows") != rows:  # another tool's table, or one dataset of a larger table
+        return {"rule": found["rule"], "kept_share": None}
+    return found
 
 
 @app.command("assemble")

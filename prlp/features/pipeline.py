@@ -47,6 +47,8 @@ class FeatureSummary:
 
     ``rows_without_ego`` counts kept rows whose ego speed or yaw rate is unknown: models that read
     ego motion (the ego frame, ``trajectory.extra_inputs``) take it as 0 there.
+    ``rows_before_selection`` counts the grid rows of every segment before the length and
+    interaction rules drop any (what serving, which applies neither rule, would see).
     """
 
     input_tracks: int = 0
@@ -57,6 +59,7 @@ class FeatureSummary:
     tracks: int = 0
     rows: int = 0
     rows_without_ego: int = 0
+    rows_before_selection: int = 0
 
     def to_dict(self) -> dict[str, int]:
         """The counts as a plain dict (for JSON and logs)."""
@@ -200,8 +203,13 @@ def build_features(
             seg = segment_features(group.iloc[part], name, params)
             if seg.empty:
                 summary.short_segments += 1
+                times = group["t"].to_numpy(dtype=float)[part]
+                summary.rows_before_selection += len(
+                    resample_times(times[0], times[-1], params.fps)
+                )
             else:
                 parts.append(seg)
+                summary.rows_before_selection += len(seg)
     if not parts:
         raise InputError(
             located(source, f"no track has {params.min_track_frames} frames at {params.fps} fps")

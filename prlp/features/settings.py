@@ -6,8 +6,10 @@ that shape the values into the Parquet file's metadata (:func:`settings_metadata
 ``prlp predict`` given a features table checks them against the settings the model was trained
 with (:func:`check_recorded`), so a table built another way is refused instead of served.
 
-The interaction rule and ``min_track_frames`` are not recorded: they choose which tracks are
-kept, not the values, and serving turns both off (:mod:`prlp.predict`).
+The interaction rule and ``min_track_frames`` are not settings of the values: they choose which
+tracks are kept, and serving turns both off (:mod:`prlp.predict`). What they kept is recorded
+apart (:data:`SELECTION_KEY`, :func:`selection_metadata`), so that the end-to-end evaluation can
+say which population its numbers are about (:func:`population`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,55 @@ RECORDED = (
     "ttc_cap_s",
 )
 """The settings that shape a features table's values."""
+
+
+SELECTION_KEY = "prlp.features.selection"
+"""The Parquet schema-metadata key holding what the length and interaction rules kept (JSON)."""
+SELECTION_RULE = (
+    "tracks kept by min_track_frames and the interaction rule, both decided on the whole track "
+    "(the paper's selection of interacting pedestrians); serving applies neither, so these "
+    "numbers are about pedestrians known in hindsight to interact"
+)
+
+
+def selection_metadata(
+    rows: int, rows_before_selection: int, short_segments: int, no_interaction: int
+) -> dict[str, str]:
+    """Parquet metadata recording what the features stage's selection kept.
+
+    Args:
+        rows: Rows kept.
+        rows_before_selection: Grid rows of every segment before the rules dropped any.
+        short_segments: Segments dropped by ``min_track_frames``.
+        no_interaction: Tracks dropped by the interaction rule.
+    """
+    content = {
+        "rows": rows,
+        "rows_before_selection": rows_before_selection,
+        "short_segments": short_segments,
+        "no_interaction_tracks": no_interaction,
+    }
+    return {SELECTION_KEY: json.dumps(content, sort_keys=True)}
+
+
+def population(metadata: Mapping[str, str]) -> dict[str, object]:
+    """The population an evaluation of this features table scores, in words and shares.
+
+    Returns:
+        ``{"rule", "rows", "rows_before_selection", "kept_share", ...}``; only ``rule`` (with
+        ``kept_share`` None) when the table records no selection (an older table).
+    """
+    out: dict[str, object] = {"rule": SELECTION_RULE, "kept_share": None}
+    try:
+        recorded = json.loads(metadata.get(SELECTION_KEY, "null"))
+    except json.JSONDecodeError:
+        recorded = None
+    if isinstance(recorded, dict):
+        out.update({k: recorded.get(k) for k in sorted(recorded)})
+        before, rows = recorded.get("rows_before_selection"), recorded.get("rows")
+        if isinstance(before, int) and isinstance(rows, int) and before > 0:
+            out["kept_share"] = rows / before
+    return out
 
 
 def recorded_settings(params: FeatureParams) -> dict[str, float]:

@@ -175,6 +175,7 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
     )
     out.append(
         f"<h4>End-to-end risk levels: model vs baselines{limits}</h4>"
+        + _population(entry)
         + _table(
             [
                 "view",
@@ -225,6 +226,16 @@ def _risk(entry: dict[str, Any], gate: dict[str, Any]) -> str:
             )
         )
     return "".join(out)
+
+
+def _population(entry: dict[str, Any]) -> str:
+    """Which pedestrians the numbers score (``protocol.population``), as one sentence."""
+    found = (entry.get("protocol") or {}).get("population") or {}
+    if not found:
+        return ""
+    share = _num(found.get("kept_share"))
+    kept = f" ({share:.0%} of the states a vehicle predicts)" if share == share else ""
+    return f"<p>Scored population{kept}: {html.escape(str(found.get('rule', '')))}.</p>"
 
 
 def _misses_by_horizon(entry: dict[str, Any]) -> str:
