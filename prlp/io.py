@@ -9,7 +9,9 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import math
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -20,7 +22,18 @@ import pandas as pd
 
 from prlp.errors import InputError, located
 
-__all__ = ["atomic_path", "read_json", "read_parquet", "update_json", "write_json", "write_parquet"]
+__all__ = [
+    "atomic_dir",
+    "atomic_path",
+    "check_updatable",
+    "missing_as_null",
+    "read_json",
+    "read_json_object",
+    "read_parquet",
+    "update_json",
+    "write_json",
+    "write_parquet",
+]
 
 
 @functools.cache
@@ -69,9 +82,44 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
         if tmp.exists():  # mkstemp makes 0600: give the output the mode a plain open() would
             os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
+    except OSError as exc:
+        if exc.filename not in (None, tmp_name) or exc.errno is None:
+            raise  # about another file (its own name is in it), or not a system error
+        # disk full, a size limit, permissions: the same OSError (retried as I/O), naming the
+        # output rather than its hidden temporary file; the target is left as it was
+        raise OSError(exc.errno, f"{exc.strerror}, writing", str(target)) from exc
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+@contextmanager
+def atomic_dir(target: str | Path) -> Iterator[Path]:
+    """Yield a fresh temporary folder beside ``target`` that replaces it on success.
+
+    The folder then holds exactly what the block wrote: no file of an earlier output is left
+    behind (a reused predictor folder keeps no stale model). On failure ``target`` is left as
+    it was and the temporary folder is removed.
+
+    Raises:
+        InputError: ``target`` is a file.
+    """
+    target = Path(target)
+    if target.exists() and not target.is_dir():
+        raise InputError(located(target, "is a file, not an output folder"))
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
+    old = target.parent / f"{tmp.name}.old"
+    try:
+        yield tmp
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
+        if target.exists():
+            os.replace(target, old)
+        os.replace(tmp, target)
+    finally:
+        for leftover in (tmp, old):
+            if leftover.exists():
+                shutil.rmtree(leftover)
 
 
 def write_parquet(
@@ -162,6 +210,21 @@ def write_json(data: Any, path: str | Path) -> Path:
     return path
 
 
+def missing_as_null(data: Any) -> Any:
+    """``data`` with every non-finite float (a number that could not be measured) as None.
+
+    Strict JSON has no NaN: :func:`write_json` refuses one, so outputs whose numbers may be
+    undefined (a recall with no true pedestrian in range) are written through this.
+    """
+    if isinstance(data, float) and not math.isfinite(data):
+        return None
+    if isinstance(data, Mapping):
+        return {key: missing_as_null(value) for key, value in data.items()}
+    if isinstance(data, list | tuple):
+        return [missing_as_null(value) for value in data]
+    return data
+
+
 def read_json(path: str | Path) -> Any:
     """Read a JSON file, or raise an :class:`InputError` naming it."""
     path = Path(path)
@@ -169,8 +232,35 @@ def read_json(path: str | Path) -> Any:
         return json.loads(path.read_text())
     except FileNotFoundError as exc:
         raise InputError(located(path, "no such file")) from exc
+    except IsADirectoryError as exc:
+        raise InputError(located(path, "is a directory, not a JSON file")) from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(located(path, "not a JSON file (not UTF-8 text)")) from exc
     except json.JSONDecodeError as exc:
         raise InputError(located(path, f"not valid JSON ({exc})")) from exc
+
+
+def read_json_object(path: str | Path) -> dict[str, Any]:
+    """Read a JSON file that must hold an object, or raise an :class:`InputError` naming it."""
+    content = read_json(path)
+    if not isinstance(content, dict):
+        raise InputError(located(path, f"expected a JSON object, found {type(content).__name__}"))
+    return content
+
+
+def check_updatable(*paths: str | Path | None) -> None:
+    """Refuse, before any work, metrics files that :func:`update_json` could not update.
+
+    Raises:
+        InputError: A path is a directory, or an existing file is not a JSON object.
+    """
+    for path in paths:
+        if path is None:
+            continue
+        if Path(path).is_dir():
+            raise InputError(located(path, "is a directory, not a metrics file"))
+        if Path(path).exists():
+            read_json_object(path)
 
 
 def update_json(path: str | Path, key: str, value: Any) -> Path:
@@ -185,6 +275,6 @@ def update_json(path: str | Path, key: str, value: Any) -> Path:
         The metrics path.
     """
     path = Path(path)
-    data = read_json(path) if path.exists() else {}
+    data = read_json_object(path) if path.exists() else {}
     data[key] = value
     return write_json(data, path)

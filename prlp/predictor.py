@@ -44,7 +44,7 @@ from prlp.config import FeatureParams
 from prlp.errors import InputError, located
 from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.history import Histories, build_histories, infer_fps, view_columns
-from prlp.io import read_json, write_json
+from prlp.io import atomic_dir, read_json, write_json
 from prlp.risk.classifier import LevelClassifier
 from prlp.schema import empty, probability_columns, validate
 
@@ -326,9 +326,17 @@ class RiskPredictor:
         return validate(out, "risk", source="risk predictor")
 
     def save(self, directory: str | Path) -> Path:
-        """Write the predictor to ``directory`` (safe formats only; see module docstring)."""
-        directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
+        """Write the predictor to ``directory`` (safe formats only; see module docstring).
+
+        The folder is replaced as a whole (:func:`prlp.io.atomic_dir`): it then holds exactly
+        this predictor's files (no stale ``trajectory.pt`` of an earlier LSTM predictor under a
+        constant-velocity one), and a failed save leaves the earlier folder as it was.
+        """
+        with atomic_dir(directory) as tmp:
+            self._write(tmp)
+        return Path(directory)
+
+    def _write(self, directory: Path) -> None:
         kind = "cv" if type(self.trajectory).__name__ == "ConstantVelocityPredictor" else "lstm"
         if kind == "lstm":
             from prlp.trajectory import save_model
@@ -352,7 +360,6 @@ class RiskPredictor:
             "levels": list(LEVELS),
         }
         write_json(config, directory / "predictor.json")
-        return directory
 
     @classmethod
     def load(cls, directory: str | Path) -> RiskPredictor:

@@ -95,3 +95,99 @@ def test_predict_refuses_a_figures_path_that_is_a_file_before_writing(tmp_path: 
     line = one_error_line(run(*args, cwd=tmp_path))
     assert "figures: is a file, not a folder for the figures" in line
     assert not out.exists()
+
+
+def test_a_write_that_fails_names_its_file_and_keeps_the_old_one(tmp_path: Path) -> None:
+    """A full disk (a file-size limit here): the error names the output, the old file stays."""
+    target = tmp_path / "model.json"
+    target.write_text('{"old": true}\n')
+    code = (
+        "import resource, sys\n"
+        "from prlp.io import write_json\n"
+        "resource.setrlimit(resource.RLIMIT_FSIZE, (1024, 1024))\n"
+        "write_json({'x': 'y' * 5000}, sys.argv[1])\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(target)], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode != 0
+    assert f"File too large, writing: '{target}'" in proc.stderr
+    assert target.read_text() == '{"old": true}\n'
+    assert [p.name for p in tmp_path.iterdir()] == ["model.json"]  # no temporary left
+
+
+def test_a_predictor_folder_holds_only_what_was_last_saved(tmp_path: Path) -> None:
+    """Re-saving into a folder leaves no stale file; a failed save keeps the earlier folder."""
+    from prlp.io import atomic_dir
+    from prlp.registry.model_files import ModelParts
+
+    folder = tmp_path / "predictor"
+    with atomic_dir(folder) as tmp:
+        (tmp / "trajectory.pt").write_text("an earlier LSTM")
+        (tmp / "predictor.json").write_text('{"trajectory": "lstm"}')
+    with atomic_dir(folder) as tmp:
+        (tmp / "predictor.json").write_text('{"trajectory": "cv"}')
+    assert sorted(p.name for p in folder.iterdir()) == ["predictor.json"]
+    with pytest.raises(RuntimeError), atomic_dir(folder) as tmp:
+        (tmp / "predictor.json").write_text("half")
+        raise RuntimeError("crash mid-save")
+    assert (folder / "predictor.json").read_text() == '{"trajectory": "cv"}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor"]
+    # registration takes the trajectory model predictor.json names (tests/test_predictor.py)
+    (folder / "predictor.json").write_text('{"trajectory": "lstm"}')
+    with pytest.raises(
+        InputError, match=r"trajectory\.pt: missing: predictor\.json serves an LSTM"
+    ):
+        ModelParts.from_predictor_dir(folder)
+
+
+def test_json_inputs_that_are_not_json_objects_are_named(tmp_path: Path) -> None:
+    from prlp.io import read_json, read_json_object, update_json
+
+    binary = tmp_path / "b.json"
+    binary.write_bytes(b"\x90\x00")
+    with pytest.raises(InputError, match=r"b\.json: not a JSON file \(not UTF-8 text\)"):
+        read_json(binary)
+    with pytest.raises(InputError, match="is a directory, not a JSON file"):
+        read_json(tmp_path)
+    listed = tmp_path / "l.json"
+    listed.write_text("[1, 2]")
+    with pytest.raises(InputError, match=r"l\.json: expected a JSON object, found list"):
+        read_json_object(listed)
+    with pytest.raises(InputError, match=r"l\.json: expected a JSON object"):
+        update_json(listed, "kitti", {})
+    assert listed.read_text() == "[1, 2]"
+
+
+def test_perception_scores_with_nothing_to_count_are_written_as_null(tmp_path: Path) -> None:
+    truth = tmp_path / "truth.parquet"
+    pd.DataFrame({"frame": [0, 1], "track_id": ["p", "p"], "x": [5.0, 5.1], "y": [0.0, 0.0]}
+                 ).to_parquet(truth)  # fmt: skip
+    tracks = tmp_path / "tracks.parquet"
+    empty = {"frame": int, "track_id": str, "x": float, "y": float}
+    pd.DataFrame({k: pd.Series(dtype=v) for k, v in empty.items()}).to_parquet(tracks)
+    out = tmp_path / "perception.json"
+    proc = run("perception", "evaluate", "--tracks", tracks, "--truth", truth, "-o", out,
+               cwd=tmp_path)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    scores = json.loads(out.read_text())["tracks"]
+    assert scores["recall"] == 0.0 and scores["precision"] is None  # no detection: undefined
+
+
+def test_a_summary_of_no_metrics_is_refused_and_keeps_the_last_one(tmp_path: Path) -> None:
+    out = tmp_path / "summary.json"
+    out.write_text('{"a": 1}\n')
+    (tmp_path / "params.yaml").write_text("{}\n")  # the stage's --params default
+    line = one_error_line(run("pipeline", "summary", "kitti", tmp_path / "none", "-o", out,
+                              cwd=tmp_path))  # fmt: skip
+    assert "no metrics part of dataset 'kitti'" in line
+    assert out.read_text() == '{"a": 1}\n'
+
+
+def test_registry_log_refuses_a_missing_plots_folder_before_a_run(tmp_path: Path) -> None:
+    line = one_error_line(run("registry", "log", "--metrics-dir", tmp_path, "--plots-dir",
+                              tmp_path / "missing", cwd=tmp_path))  # fmt: skip
+    assert "missing: no such folder of figures (--plots-dir)" in line
+    assert not (tmp_path / "mlruns").exists() and not list(tmp_path.glob("*.db"))

@@ -150,3 +150,27 @@ def test_merge_keeps_the_params_order_and_refuses_a_foreign_key(tmp_path):
         merge_metrics(["kitti"], parts, tmp_path / "out", ["risk"])
     summary = write_summary("vci-dut", parts, tmp_path / "summary.json")
     assert json.loads(summary.read_text())["risk_accuracy"] == 0.75
+
+
+# ----------------------------------------------------------------------------- import stage
+
+
+def test_the_import_stage_refuses_a_folder_holding_other_files_and_deletes_nothing(tmp_path):
+    """`-o data/interim` (the ingest's store) or `-o .` by mistake must not wipe a folder."""
+    from prlp.config import Params
+    from prlp.pipeline.sources import EXTERNAL
+    from prlp.pipeline.stages import import_dataset
+
+    (tmp_path / EXTERNAL / "kitti").mkdir(parents=True)
+    out = tmp_path / "data" / "interim"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "manifest.parquet").write_bytes(b"the ingest's manifest")
+    (out / "tracks.parquet").write_bytes(b"old")
+    with pytest.raises(InputError, match=r"holds files this stage does not write \(manifest"):
+        import_dataset("kitti", Params(), tmp_path, out)
+    assert (out / "manifest.parquet").read_bytes() == b"the ingest's manifest"
+    assert (out / "tracks.parquet").read_bytes() == b"old"
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(InputError, match="is a file, not the stage's output folder"):
+        import_dataset("kitti", Params(), tmp_path, afile)

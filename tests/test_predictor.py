@@ -194,6 +194,16 @@ def test_save_load_round_trip_lstm(
     assert not any(p.suffix == ".pkl" for p in (tmp_path / "p").iterdir())
     loaded = RiskPredictor.load(tmp_path / "p")
     pd.testing.assert_frame_equal(loaded.predict(features), composed.predict(features))
+    # the same folder re-saved with constant velocity: no stale LSTM is left to be registered
+    from prlp.registry.model_files import ModelParts
+
+    assert (
+        ModelParts.from_predictor_dir(tmp_path / "p").trajectory == tmp_path / "p" / "trajectory.pt"
+    )
+    predictor.save(tmp_path / "p")
+    assert not (tmp_path / "p" / "trajectory.pt").exists()
+    assert ModelParts.from_predictor_dir(tmp_path / "p").trajectory is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p"]  # no temporary folder left
 
 
 def test_short_tracks_give_no_rows(setup: tuple[pd.DataFrame, RiskPredictor]) -> None:

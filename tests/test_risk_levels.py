@@ -186,3 +186,37 @@ def test_discovery_aligned_to_a_reference_keeps_its_names(features: pd.DataFrame
     from prlp.risk.naming import check_names
 
     assert again.naming["missing"] == check_names(again.centroids["all"], again.names["all"])
+
+
+def test_cli_risk_outputs_are_checked_before_the_work_and_inputs_by_name(
+    tmp_path: Path, features: pd.DataFrame
+) -> None:
+    """A folder where the clusters file goes, a missing or non-object clusters file, another
+    dataset's name: refused naming the file, nothing written."""
+    fpath = tmp_path / "f.features.parquet"
+    write_parquet(features.iloc[:200], fpath)
+    (tmp_path / "cdir").mkdir()
+    proc = _prlp("risk", "cluster", fpath, "-o", tmp_path / "cdir", cwd=tmp_path)
+    _one_error_line(proc, "cdir", "is a directory")
+    assert not (tmp_path / "cdir.labels.parquet").exists()  # refused before the clustering
+
+    labels = features.iloc[:200][["track_id", "frame"]].assign(level="Dangerous", level_ttc="x")
+    write_parquet(labels, tmp_path / "c.labels.parquet")
+    proc = _prlp("risk", "train", fpath, "--clusters", tmp_path / "c.json", "-o", tmp_path / "m",
+                 cwd=tmp_path)  # fmt: skip
+    _one_error_line(proc, "c.json", "no such file")  # its mirror flag is not silently dropped
+    (tmp_path / "c.json").write_text("[]")
+    proc = _prlp("risk", "train", fpath, "--clusters", tmp_path / "c.json", "-o", tmp_path / "m",
+                 cwd=tmp_path)  # fmt: skip
+    _one_error_line(proc, "c.json", "expected a JSON object, found list")
+    assert not (tmp_path / "m").exists()
+
+    name = str(features["dataset"].iloc[0])
+    proc = _prlp("risk", "cluster", fpath, "-d", "vci-dut", "-o", tmp_path / "o.json",
+                 cwd=tmp_path)  # fmt: skip
+    _one_error_line(proc, "f.features.parquet", f"no rows of dataset 'vci-dut' (found ['{name}'])")
+    (tmp_path / "m.json").write_bytes(b"\x90\x00binary")
+    proc = _prlp("risk", "cluster", fpath, "-o", tmp_path / "o.json", "--metrics",
+                 tmp_path / "m.json", cwd=tmp_path)  # fmt: skip
+    _one_error_line(proc, "m.json", "not UTF-8 text")
+    assert not (tmp_path / "o.json").exists()

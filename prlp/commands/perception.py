@@ -83,7 +83,7 @@ def evaluate(
 ) -> None:
     """Recall, precision, position RMSE (and ID switches) against labels or simulator truth."""
     from prlp.config import load_params
-    from prlp.io import write_json
+    from prlp.io import missing_as_null, write_json
 
     if sum(x is not None for x in (kitti, bag, tracks)) != 1:
         raise InputError("give exactly one of --kitti, --bag or --tracks (with --truth)")
@@ -138,7 +138,7 @@ def evaluate(
         }
         typer.echo(_line("tracks", result["tracks"]))
     if output is not None:
-        write_json(result, output)
+        write_json(missing_as_null(result), output)  # a rate with nothing to count is null
         _say(f"wrote {output}")
 
 
@@ -158,6 +158,8 @@ def train_classifier(
 
     if not folder.is_dir():
         raise InputError(located(folder, "not a folder"))
+    if output is not None and output.is_dir():  # known before minutes of training
+        raise InputError(located(output, "is a directory, not the model file (-o)"))
     if not find_scans(folder):  # a model of simulated scans alone must not replace the shipped one
         raise InputError(located(folder, "no labelled KITTI object frame found"))
     cfg = load_params(params)

@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 
 from prlp.commands.options import ParamsOpt
-from prlp.errors import EXIT_REJECTED
+from prlp.errors import EXIT_REJECTED, InputError, located
 
 app = typer.Typer(
     help="MLflow runs, registered models and the promotion gate.", no_args_is_help=True
@@ -50,20 +50,24 @@ def log_command(
 ) -> None:
     """Log a retrain (parent run + one child per dataset); optionally register and gate it."""
     from prlp.config import load_params
+    from prlp.registry.model_files import ModelParts
     from prlp.registry.tracking import log_retrain
 
     params = load_params(params_path)
+    if plots_dir is not None and not plots_dir.is_dir():  # asked for figures: none is not done
+        raise InputError(located(plots_dir, "no such folder of figures (--plots-dir)"))
+    # the predictor is checked before a run is created: a bad one leaves no orphan run
+    parts = ModelParts.from_predictor_dir(predictor_dir) if predictor_dir is not None else None
     run = log_retrain(
         params, metrics_dir, plots_dir=plots_dir, data_summary=data_summary, bag_ids=bag or ()
     )
     typer.echo(f"run {run.run_id} ({len(run.children)} dataset run(s))")
-    if predictor_dir is not None:
-        from prlp.registry.model_files import ModelParts
+    if parts is not None:
         from prlp.registry.register import register_and_gate
 
         decision = register_and_gate(
             run.run_id,
-            ModelParts.from_predictor_dir(predictor_dir),
+            parts,
             metrics_dir,
             params,
             dataset=dataset or params.orchestration.register_dataset or params.datasets[0],

@@ -51,7 +51,7 @@ def _features(path: Path, dataset: str | None) -> tuple[Any, str]:
         dataset = names[0]
     elif dataset in names:
         df = df[df["dataset"] == dataset].reset_index(drop=True)
-    elif len(names) != 1:
+    else:  # metrics under another dataset's name would be that dataset's in every file
         raise InputError(located(path, f"no rows of dataset {dataset!r} (found {names})"))
     return df, dataset
 
@@ -100,10 +100,21 @@ def cluster(
     ``<stem>.labels.parquet`` (track_id, frame, cluster ids, ``level``, ``level_ttc``).
     """
     from prlp.config import load_params
-    from prlp.io import read_json, update_json, write_json, write_parquet
+    from prlp.io import (
+        atomic_path,
+        check_updatable,
+        read_json_object,
+        update_json,
+        write_json,
+        write_parquet,
+    )
     from prlp.risk.levels import discover_levels
 
     cfg = load_params(params)
+    check_updatable(metrics)  # before the work, not after it
+    for target in (output, _labels_path(output)):
+        if target.is_dir():  # known before the clustering's minutes
+            raise InputError(located(target, "is a directory, not an output file"))
     df, dataset = _features(features, dataset)
     ref = None
     if reference is None and cfg.risk.reference is not None:
@@ -113,7 +124,7 @@ def cluster(
 
         if not Path(reference).exists():
             raise InputError(located(reference, "no such reference level definition"))
-        ref = read_definition(read_json(reference), reference)
+        ref = read_definition(read_json_object(reference), reference)
     _say(f"clustering {len(df)} states of {dataset}")
     with _one_blas_thread():
         found = discover_levels(
@@ -124,8 +135,10 @@ def cluster(
     description = found.describe()
     description["dataset"] = dataset
     description["definition"] = found.definition(dataset)
-    write_parquet(found.labels, _labels_path(output))
-    write_json(description, output)
+    # the pair is replaced together: a failed write leaves the earlier pair as it was
+    with atomic_path(_labels_path(output)) as labels_tmp, atomic_path(output) as json_tmp:
+        write_parquet(found.labels, labels_tmp)
+        write_json(description, json_tmp)
     if metrics is not None:
         update_json(metrics, dataset, description)
     if plots_dir is not None:
@@ -179,12 +192,13 @@ def train(
     from dataclasses import asdict
 
     from prlp.config import load_params
-    from prlp.io import read_parquet, update_json, write_json
+    from prlp.io import check_updatable, read_parquet, update_json, write_json
     from prlp.protocol import scene_groups
     from prlp.risk.naming import STATE_COLUMNS
     from prlp.risk.training import classifier_study, require_levels
 
     cfg = load_params(params)
+    check_updatable(metrics, speed)  # before the work, not after it
     rp = cfg.risk
     df, dataset = _features(features, dataset)
     labels_path = _labels_path(clusters)
@@ -207,10 +221,10 @@ def train(
     states = data[list(STATE_COLUMNS)].to_numpy(dtype=float)
     # the classifiers embed states as the clustering that labelled them did (prlp.risk.symmetry);
     # a clusters.json without the flag (older files) labelled raw states
-    from prlp.io import read_json
+    from prlp.io import read_json_object
 
-    content = read_json(clusters) if Path(clusters).exists() else {}
-    definition = content.get("definition") if isinstance(content, dict) else None
+    content = read_json_object(clusters)  # its mirror_symmetric flag decides the embedding
+    definition = content.get("definition")
     source = definition if isinstance(definition, dict) else content
     mirror = bool(isinstance(source, dict) and source.get("mirror_symmetric", False))
     study: dict[str, Any] = {"best": {}}
@@ -320,15 +334,16 @@ def evaluate(
     the ``--study``'s choice, LSTM or constant velocity, so the gate judges what is served.
     """
     from prlp.config import load_params
-    from prlp.io import read_json, update_json
+    from prlp.io import check_updatable, read_json_object, update_json
     from prlp.risk.definition import read_definition
     from prlp.risk.evaluation import evaluate_risk
     from prlp.trajectory.audit import served_audit
 
     cfg = load_params(params)
+    check_updatable(metrics)  # before the work, not after it
     df, dataset = _features(features, dataset)
-    definition = read_definition(read_json(clusters), clusters)
-    kernels = read_json(Path(classifiers) / "classifier_study.json")
+    definition = read_definition(read_json_object(clusters), clusters)
+    kernels = read_json_object(Path(classifiers) / "classifier_study.json")
     kind = trajectory or cfg.risk.trajectory
     if kind not in ("served", "lstm", "cv"):
         raise InputError(f"--trajectory must be served, lstm or cv, got {kind!r}")

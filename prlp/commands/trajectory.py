@@ -49,7 +49,7 @@ def _load(
         raise InputError(located(features, "no such features file"))
     table = validate(read_parquet(features), "features", features)
     names = set(table["dataset"])
-    if dataset is not None and len(names) > 1:
+    if dataset is not None:  # metrics under another dataset's name would be that dataset's
         if dataset not in names:
             raise InputError(
                 located(features, f"no rows of dataset {dataset!r} (has {sorted(names)})")
@@ -114,7 +114,7 @@ def evaluate(
     """
     from rich.console import Console
 
-    from prlp.io import update_json
+    from prlp.io import check_updatable, update_json
     from prlp.parallel import worker_cpu_seconds
     from prlp.trajectory import evaluate_study
     from prlp.trajectory.plots import write_plot_csv, write_plot_png
@@ -122,6 +122,8 @@ def evaluate(
     dataset = _safe_dataset(dataset)
     console = Console(stderr=True)
     params, table = _load(features, params_path, dataset)
+    speed = speed if speed is not None else Path("metrics") / "speed" / f"{dataset}.json"
+    check_updatable(output, speed)  # before the study's minutes, not after them
     start, cpu = time.perf_counter(), time.process_time() + worker_cpu_seconds()
     with console.status(f"{dataset}: cross-validating") as status:
         result = evaluate_study(
@@ -139,7 +141,6 @@ def evaluate(
     update_json(output, dataset, result)
     write_plot_csv(result, plots_dir / f"trajectory_{dataset}.csv")
     write_plot_png(result, dataset, plots_dir / f"trajectory_{dataset}.png")
-    speed = speed if speed is not None else Path("metrics") / "speed" / f"{dataset}.json"
     update_json(speed, "trajectory", {"study_wall_s": wall, "study_cpu_s": cpu})
     horizons = result["t_pred_study"]
     k = horizons.index(result["t_pred"]) if result["t_pred"] in horizons else len(horizons) - 1

@@ -66,10 +66,12 @@ class PedestrianModel:
         }
 
     def save(self, path: Path) -> Path:
-        """Write the model as JSON."""
+        """Write the model as JSON, atomically (a failed write leaves the old model whole)."""
+        from prlp.io import atomic_path
+
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(self.to_json(), indent=1) + "\n")
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(self.to_json(), indent=1) + "\n")
         return path
 
 

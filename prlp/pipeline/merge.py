@@ -59,4 +59,10 @@ def write_summary(dataset: str, parts: Path, out: Path) -> Path:
     cannot show lists, so the contract files are too wide to read there; this summary, one file
     per dataset (one table row each), is what the pipeline declares as DVC metrics.
     """
-    return write_json(headline(parts / dataset, dataset), out)
+    folder = parts / dataset
+    scalars = headline(folder, dataset)
+    if not scalars:  # an empty summary would replace the last one and exit 0
+        raise InputError(
+            located(folder, f"no metrics part of dataset {dataset!r} (run its stages first)")
+        )
+    return write_json(scalars, out)

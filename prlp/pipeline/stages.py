@@ -66,13 +66,24 @@ def import_dataset(dataset: str, params: Params, root: Path, out: Path) -> Path:
     src = root / EXTERNAL / dataset
     if not src.exists():
         raise InputError(located(src, "source link missing (run the `sources` stage first)"))
-    tracks, bag_ids = _tracks(dataset, src, params)
     out = root / out
+    if out.exists() and not out.is_dir():
+        raise InputError(located(out, "is a file, not the stage's output folder"))
+    present = out.iterdir() if out.is_dir() else iter(())
+    others = sorted(p.name for p in present if p.name not in {TRACKS_FILE, BAGS_FILE})
+    if others:  # the folder holds exactly what this stage writes
+        raise InputError(
+            located(
+                out,
+                f"holds files this stage does not write ({', '.join(others[:5])}): give the "
+                "stage's own folder (dvc.yaml: data/interim/<dataset>) or an empty one; "
+                "nothing was deleted",
+            )
+        )
+    tracks, bag_ids = _tracks(dataset, src, params)
     out.mkdir(parents=True, exist_ok=True)
-    keep = {TRACKS_FILE, BAGS_FILE} if bag_ids is not None else {TRACKS_FILE}
-    for old in out.iterdir():  # the folder holds exactly what this stage writes
-        if old.name not in keep and old.is_file():
-            old.unlink()
+    if bag_ids is None:
+        (out / BAGS_FILE).unlink(missing_ok=True)  # another source's bag list would be stale
     path = write_parquet(tracks, out / TRACKS_FILE)
     if bag_ids is not None:
         write_json({"dataset": dataset, "bag_ids": bag_ids}, out / BAGS_FILE)

@@ -85,18 +85,23 @@ class ModelParts:
         the LSTM (the constant-velocity baseline has no weights to register).
 
         Raises:
-            InputError: ``predictor.json`` is missing.
+            InputError: ``predictor.json`` is missing, or names an LSTM without its weights.
         """
         directory = Path(directory)
         if not (directory / "predictor.json").exists():
             raise InputError(located(directory, "no predictor.json: not a saved RiskPredictor"))
+        from prlp.io import read_json_object
         from prlp.risk.classifier import LevelClassifier
 
+        # what predictor.json says it serves, not whichever trajectory.pt lies in the folder
+        serves_lstm = read_json_object(directory / "predictor.json").get("trajectory") == "lstm"
         trajectory = directory / "trajectory.pt"
+        if serves_lstm and not trajectory.is_file():
+            raise InputError(located(trajectory, "missing: predictor.json serves an LSTM"))
         return cls(
             predictor=directory,
             classifier=LevelClassifier.load(directory, "phi_all"),
-            trajectory=trajectory if trajectory.exists() else None,
+            trajectory=trajectory if serves_lstm else None,
         )
 
 
