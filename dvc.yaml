@@ -79,6 +79,7 @@ stages:
         - prlp/pipeline/sources.py
         - prlp/pipeline/stages.py
         - prlp/schema.py
+        - prlp/timeseries.py
       params:
         - import
       outs:

@@ -256,7 +256,7 @@ def rotated_velocity_error(tracks: pd.DataFrame, clip_ped: Path, fps: float) -> 
     """
     peds = pd.read_csv(clip_ped)
     vehs = pd.read_csv(str(clip_ped).replace("_ped_", "_veh_"))
-    errors, naive = [], []
+    errors, naive, agree = [], [], []
     for tid, g in tracks.groupby("track_id"):
         vid, pid = (int(s[1:]) for s in tid.split(":")[-2:])
         veh = vehs[vehs["id"] == vid].sort_values("frame").set_index("frame")
@@ -271,7 +271,12 @@ def rotated_velocity_error(tracks: pd.DataFrame, clip_ped: Path, fps: float) -> 
         inner = np.r_[False, (np.diff(frames) == 1)[1:] & (np.diff(frames) == 1)[:-1], False]
         if inner.sum() < 5:
             continue
-        t, x, y, w = (g[c].to_numpy() for c in ("t", "x", "y", "ego_yaw_rate"))
+        t, x, y, causal_w = (g[c].to_numpy() for c in ("t", "x", "y", "ego_yaw_rate"))
+        # the kinematic identity holds at an instant: the central yaw rate of the vehicle file
+        # (the adapter's own is a backward difference, what a vehicle knows; checked beside)
+        central = pd.Series(-np.gradient(np.unwrap(psi_v), tv), index=veh.index)
+        w = central.loc[frames].to_numpy()
+        agree.append((w, causal_w))
         psi = veh.loc[frames, "psi_est"].to_numpy()
         h = np.column_stack([np.cos(psi), np.sin(psi)])
         left = np.column_stack([np.sin(psi), -np.cos(psi)])
@@ -286,6 +291,9 @@ def rotated_velocity_error(tracks: pd.DataFrame, clip_ped: Path, fps: float) -> 
         "median": float(np.median(np.concatenate(errors))),
         "p90": float(np.quantile(np.concatenate(errors), 0.9)),
         "naive_median": float(np.median(np.concatenate(naive))),
+        "yaw_rate_correlation": float(
+            np.corrcoef(*(np.concatenate(side) for side in zip(*agree, strict=True)))[0, 1]
+        ),
     }
 
 
@@ -313,3 +321,17 @@ def test_vci_public_velocities_agree_with_converted_positions(
     assert err["median"] < 0.3, err
     assert err["p90"] < 0.6, err
     assert err["naive_median"] > 5 * err["median"], err
+    # the adapter's causal yaw rate (one-frame backward difference): the same signal and sign,
+    # noisier than the two-frame central one (measured pooled correlation 0.80-0.87)
+    assert err["yaw_rate_correlation"] > 0.7, err
+
+
+def test_the_vci_yaw_rate_uses_no_later_frame() -> None:
+    """A vehicle knows its yaw rate at frame k from the headings up to frame k."""
+    frames = np.arange(30)
+    psi = 0.02 * frames
+    veh = pd.DataFrame({"frame": frames, "psi_est": psi})
+    later = veh.assign(psi_est=np.where(frames == 21, psi + 0.5, psi))  # only frame 21 changes
+    a, b = ego_motion(veh, 23.976)["yaw_rate"], ego_motion(later, 23.976)["yaw_rate"]
+    np.testing.assert_array_equal(a[:21], b[:21])
+    assert a[21] != b[21]

@@ -107,3 +107,14 @@ def test_relative_velocity_integrates_back_to_positions(
     xy = np.array(points)
     v = relative_velocity(xy, dt)
     np.testing.assert_allclose(xy[0] + np.cumsum(v * dt, axis=0), xy, atol=1e-9)
+
+
+def test_past_rate_is_a_backward_difference_that_never_reads_ahead() -> None:
+    from prlp.timeseries import past_rate
+
+    t = np.array([0.0, 0.1, 0.3, 0.4])
+    v = np.array([1.0, 2.0, 2.0, 5.0])
+    np.testing.assert_allclose(past_rate(v, t), [10.0, 10.0, 0.0, 30.0])
+    changed = v.copy()
+    changed[3] = -7.0  # only the last sample
+    np.testing.assert_array_equal(past_rate(changed, t)[:3], past_rate(v, t)[:3])

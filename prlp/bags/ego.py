@@ -18,6 +18,7 @@ from prlp.bags.frames import EgoState
 from prlp.bags.reader import open_bag, read_messages, topic_types
 from prlp.bags.sensors import Sensors, autodetect
 from prlp.errors import BagError, located
+from prlp.timeseries import past_rate
 
 MAX_EGO_SPEED_MPS = 100.0
 """An ego speed beyond this (360 km/h) is corrupt data, not a drive."""
@@ -76,8 +77,8 @@ def _odometry_table(messages: list[Any]) -> pd.DataFrame:
     xy = table[["x", "y"]].to_numpy(float)
     if np.hypot(*np.diff(xy, axis=0).T).sum() <= MIN_POSE_PATH_M or np.any(np.diff(t) <= 0):
         return table  # standing still (or stamps the caller refuses)
-    table["speed"] = np.hypot(np.gradient(xy[:, 0], t), np.gradient(xy[:, 1], t))
-    table["yaw_rate"] = np.gradient(np.unwrap(table["yaw"].to_numpy(float)), t)
+    table["speed"] = np.hypot(past_rate(xy[:, 0], t), past_rate(xy[:, 1], t))
+    table["yaw_rate"] = past_rate(np.unwrap(table["yaw"].to_numpy(float)), t)
     return table
 
 
@@ -109,10 +110,10 @@ def _gps_table(fixes: list[Any], imus: list[Any]) -> pd.DataFrame:
     x = _EARTH_RADIUS_M * np.cos(lat[0]) * (lon - lon[0])
     y = _EARTH_RADIUS_M * (lat - lat[0])
     ts = (stamps - stamps[0]) / 1e9
-    vx, vy = np.gradient(x, ts), np.gradient(y, ts)
+    vx, vy = past_rate(x, ts), past_rate(y, ts)  # never from a later fix
     speed = np.hypot(vx, vy)
     yaw = np.unwrap(np.arctan2(vy, vx))  # the course over ground
-    yaw_rate = np.gradient(yaw, ts)
+    yaw_rate = past_rate(yaw, ts)
     if imus:
         istamps = np.array([decode.stamp_ns(m) for m in imus], dtype=np.int64)
         it = (istamps - stamps[0]) / 1e9

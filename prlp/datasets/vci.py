@@ -17,7 +17,8 @@ least ``min_covisible_frames`` dataset frames.
 A **scene** is one clip seen from one ego vehicle (``<clip>/veh<id>``), so a pedestrian seen by
 two vehicles gives two tracks, ``<dataset>:<clip>:v<veh>:p<ped>``. ``t`` counts seconds from the
 ego vehicle's first frame. ``ego_speed`` is the EKF speed ``vel_est``; ``ego_yaw_rate`` is
-``−d(psi)/dt`` (rad/s, positive = turning left, as in a right-handed vehicle frame).
+``−d(psi)/dt`` by backward differences (rad/s, positive = turning left, as in a right-handed
+vehicle frame; a frame's rate uses no later frame, :func:`prlp.timeseries.past_rate`).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from prlp.config import ImportParams, VciImport
 from prlp.datasets._files import read_csv_table, require_path
 from prlp.errors import InputError, located
 from prlp.schema import validate
+from prlp.timeseries import past_rate
 
 VCI_FPS: dict[str, float] = {"vci-dut": 23.976, "vci-citr": 29.97}
 """Video frame rate of each VCI dataset (Hz)."""
@@ -164,7 +166,7 @@ def ego_motion(veh: pd.DataFrame, fps: float) -> pd.DataFrame:
     veh["t"] = t
     if len(veh) >= 2:
         # The drone frame is left-handed: a growing psi turns right in the vehicle frame.
-        veh["yaw_rate"] = -np.gradient(np.unwrap(veh["psi_est"].to_numpy()), t)
+        veh["yaw_rate"] = -past_rate(np.unwrap(veh["psi_est"].to_numpy()), t)
     else:
         veh["yaw_rate"] = np.nan
     return veh

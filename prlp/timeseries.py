@@ -1,0 +1,28 @@
+"""Causal derivatives of sampled signals: what a vehicle can compute when a sample arrives."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["past_rate"]
+
+
+def past_rate(values: ArrayLike, t: ArrayLike) -> np.ndarray:
+    """Rate of change by backward differences: sample k uses samples k−1 and k only.
+
+    A vehicle knows a rate (its yaw rate from successive headings, its speed from successive
+    positions) only once the newer sample has arrived, so a model input is never computed
+    from a later sample (``np.gradient``'s central difference would use sample k+1). The first
+    sample, which has no past, takes the first difference.
+
+    Args:
+        values: Samples, shape ``(n,)``, n >= 2.
+        t: Their strictly increasing times (s), shape ``(n,)``.
+
+    Returns:
+        Rates, shape ``(n,)``.
+    """
+    v, times = np.asarray(values, dtype=float), np.asarray(t, dtype=float)
+    rate = np.diff(v) / np.diff(times)
+    return np.r_[rate[:1], rate]
