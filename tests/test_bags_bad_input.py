@@ -268,6 +268,21 @@ def test_cli_ingest_reads_the_sensors_file_beside_the_bags(
     assert result.exit_code == 0, result.output  # no file: topics found by message type
 
 
+def test_cli_ingest_of_only_bad_bags_says_nothing_was_ingested(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from typer.testing import CliRunner
+
+    from prlp.cli import app
+
+    monkeypatch.chdir(tmp_path)
+    bad = tmp_path / "bad.bag"
+    bad.write_bytes(make_bag(tmp_path / "g.bag", "ros1", sweeps=3).read_bytes()[:5000])
+    result = CliRunner().invoke(app, ["ingest", str(bad), "-o", "o", "--no-progress"])
+    assert result.exit_code == EXIT_PARTIAL, result.output
+    assert "no bag ingested" in result.output and "wrote" not in result.output
+
+
 def test_duplicate_sweep_stamps(tmp_path: Path) -> None:
     stamps = [START_NS + k * 100_000_000 for k in range(5)]
     stamps[2] = stamps[1]

@@ -191,3 +191,9 @@ def test_registry_log_refuses_a_missing_plots_folder_before_a_run(tmp_path: Path
                               tmp_path / "missing", cwd=tmp_path))  # fmt: skip
     assert "missing: no such folder of figures (--plots-dir)" in line
     assert not (tmp_path / "mlruns").exists() and not list(tmp_path.glob("*.db"))
+
+
+def test_perception_evaluate_of_a_missing_bag_names_the_bag(tmp_path: Path) -> None:
+    line = one_error_line(run("perception", "evaluate", "--bag", tmp_path / "gone.mcap",
+                              cwd=tmp_path))  # fmt: skip
+    assert f"{tmp_path / 'gone.mcap'}: no such bag" in line

@@ -63,10 +63,15 @@ def ingest(
     run = ingest_bags(bags, outdir, sensors, cfg.ingest, progress=progress)
     new = [r for r in run.rows if r.status == "ingested" and r.bag_id not in run.reused]
     reused = sum(r.bag_id in run.reused for r in run.rows)
-    if new or run.quarantined:
+    if new:
         typer.echo(
             f"wrote {outdir / 'tracks'}: {sum(r.tracks for r in new)} tracks from {len(new)} "
             f"new bag(s) ({reused} already ingested); manifest {outdir / 'manifest.parquet'}"
+        )
+    elif run.quarantined:
+        typer.echo(
+            f"no bag ingested ({reused} already ingested); the quarantined are recorded in "
+            f"{outdir / 'manifest.parquet'}"
         )
     else:
         typer.echo(f"{outdir}: up to date, {reused} bag(s) already ingested; nothing written")

@@ -120,6 +120,8 @@ def evaluate(
             from prlp.perception.pipeline import perceive
             from prlp.sim.drive import truth_path
 
+            if not bag.exists():
+                raise InputError(located(bag, "no such bag"))
             truth = truth if truth is not None else truth_path(bag)
             if not truth.is_file():
                 raise InputError(located(truth, "truth table not found (pass --truth)"))
