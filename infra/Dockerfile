@@ -36,6 +36,8 @@ COPY flows ./flows
 RUN pip install --no-deps .
 
 COPY params.yaml prefect.yaml dvc.yaml .dvcignore ./
+# the cluster stage depends on data/reference (risk.reference files; git-tracked)
+COPY data/reference ./data/reference
 COPY .dvc/config ./.dvc/config
 COPY infra ./infra
 

@@ -244,8 +244,8 @@ REFERENCE_DIR = "data/reference"
 """Where ``risk.reference`` may point, relative to the project (git-tracked).
 
 The ``cluster`` stage of ``dvc.yaml`` lists this folder as a dependency, so a changed reference
-level definition makes the stage stale and ``dvc repro`` re-runs it: the audit sees the file's
-content, not only the params key naming it.
+level definition makes the stage stale and ``dvc repro`` re-runs it (and, through its outputs,
+the stages after it): the file's content counts, not only the params key naming it.
 """
 
 

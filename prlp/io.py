@@ -99,12 +99,16 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
 
     The folder then holds exactly what the block wrote: no file of an earlier output is left
     behind (a reused predictor folder keeps no stale model). On failure ``target`` is left as
-    it was and the temporary folder is removed.
+    it was and the temporary folder is removed. A symlinked ``target`` is resolved: the folder
+    it points to is replaced, the link stays. The caller decides whether an existing folder
+    may be replaced (:meth:`prlp.predictor.RiskPredictor.save` only replaces a predictor).
 
     Raises:
         InputError: ``target`` is a file.
     """
     target = Path(target)
+    if target.is_symlink():
+        target = target.resolve()
     if target.exists() and not target.is_dir():
         raise InputError(located(target, "is a file, not an output folder"))
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -115,7 +119,12 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
         if target.exists():
             os.replace(target, old)
-        os.replace(tmp, target)
+        try:
+            os.replace(tmp, target)
+        except OSError:
+            if old.exists():
+                os.replace(old, target)  # roll back: the earlier output stays
+            raise
     finally:
         for leftover in (tmp, old):
             if leftover.exists():

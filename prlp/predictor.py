@@ -331,10 +331,23 @@ class RiskPredictor:
         The folder is replaced as a whole (:func:`prlp.io.atomic_dir`): it then holds exactly
         this predictor's files (no stale ``trajectory.pt`` of an earlier LSTM predictor under a
         constant-velocity one), and a failed save leaves the earlier folder as it was.
+
+        Raises:
+            InputError: ``directory`` holds files but no ``predictor.json``.
         """
+        directory = Path(directory)
+        held = sorted(p.name for p in directory.iterdir()) if directory.is_dir() else []
+        if held and "predictor.json" not in held:  # never replace a folder of something else
+            raise InputError(
+                located(
+                    directory,
+                    f"holds files and is not a predictor folder ({', '.join(held[:5])}): give "
+                    "a new folder or an earlier predictor's; nothing was deleted",
+                )
+            )
         with atomic_dir(directory) as tmp:
             self._write(tmp)
-        return Path(directory)
+        return directory
 
     def _write(self, directory: Path) -> None:
         kind = "cv" if type(self.trajectory).__name__ == "ConstantVelocityPredictor" else "lstm"

@@ -9,12 +9,13 @@ __all__ = ["past_rate"]
 
 
 def past_rate(values: ArrayLike, t: ArrayLike) -> np.ndarray:
-    """Rate of change by backward differences: sample k uses samples k−1 and k only.
+    """Rate of change by backward differences: sample k >= 1 uses samples k−1 and k only.
 
     A vehicle knows a rate (its yaw rate from successive headings, its speed from successive
-    positions) only once the newer sample has arrived, so a model input is never computed
-    from a later sample (``np.gradient``'s central difference would use sample k+1). The first
-    sample, which has no past, takes the first difference.
+    positions) only once the newer sample has arrived, so a rate is not computed from a later
+    sample (``np.gradient``'s central difference uses sample k+1 everywhere). The exception is
+    the first sample, which has no past: it takes the first difference (a one-sample look-ahead
+    at the very start of a recording).
 
     Args:
         values: Samples, shape ``(n,)``, n >= 2.

@@ -133,6 +133,13 @@ def test_a_predictor_folder_holds_only_what_was_last_saved(tmp_path: Path) -> No
         raise RuntimeError("crash mid-save")
     assert (folder / "predictor.json").read_text() == '{"trajectory": "cv"}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor"]
+    link = tmp_path / "served"
+    link.symlink_to(folder)
+    with atomic_dir(link) as tmp:  # the folder the link names is replaced, the link stays
+        (tmp / "predictor.json").write_text('{"trajectory": "cv", "v": 2}')
+    assert link.is_symlink() and (folder / "predictor.json").read_text().endswith('"v": 2}')
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor", "served"]
+    link.unlink()
     # registration takes the trajectory model predictor.json names (tests/test_predictor.py)
     (folder / "predictor.json").write_text('{"trajectory": "lstm"}')
     with pytest.raises(
@@ -197,3 +204,27 @@ def test_perception_evaluate_of_a_missing_bag_names_the_bag(tmp_path: Path) -> N
     line = one_error_line(run("perception", "evaluate", "--bag", tmp_path / "gone.mcap",
                               cwd=tmp_path))  # fmt: skip
     assert f"{tmp_path / 'gone.mcap'}: no such bag" in line
+
+
+def test_a_folder_replacement_that_fails_rolls_back(tmp_path: Path, monkeypatch) -> None:
+    import os
+
+    import prlp.io as io_module
+
+    folder = tmp_path / "predictor"
+    folder.mkdir()
+    (folder / "predictor.json").write_text("earlier")
+    real, calls = os.replace, []
+
+    def second_rename_fails(src, dst):
+        calls.append(dst)
+        if len(calls) == 2:  # the new folder into place: fails after the old one moved aside
+            raise OSError(28, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(io_module.os, "replace", second_rename_fails)
+    with pytest.raises(OSError), io_module.atomic_dir(folder) as tmp:
+        (tmp / "predictor.json").write_text("new")
+    monkeypatch.undo()
+    assert (folder / "predictor.json").read_text() == "earlier"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor"]

@@ -145,3 +145,14 @@ def test_prefect_yaml_deploys_the_three_flows_on_a_process_pool():
         assert d["work_pool"]["name"] == "prlp-process"
         assert d["concurrency_limit"]["limit"] == 1
     assert deployments["prlp-nightly"]["schedules"][0]["cron"] == "0 2 * * *"
+
+
+def test_the_image_holds_every_git_tracked_input_of_the_pipeline():
+    """A project seeded from the image must `dvc repro`: data/reference (a dep of the cluster
+    stage) is copied, and the build context does not drop it."""
+    from prlp.config import REFERENCE_DIR
+
+    text = (INFRA / "Dockerfile").read_text()
+    assert re.search(rf"^COPY {REFERENCE_DIR} \./{REFERENCE_DIR}$", text, flags=re.M)
+    ignore = (INFRA / "Dockerfile.dockerignore").read_text().splitlines()
+    assert ignore.index(f"!{REFERENCE_DIR}") > ignore.index("data")  # the exception comes after

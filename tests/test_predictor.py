@@ -204,6 +204,12 @@ def test_save_load_round_trip_lstm(
     assert not (tmp_path / "p" / "trajectory.pt").exists()
     assert ModelParts.from_predictor_dir(tmp_path / "p").trajectory is None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p"]  # no temporary folder left
+    other = tmp_path / "models"
+    other.mkdir()
+    (other / "clusters.json").write_text("{}")  # `-o models/kitti` by mistake
+    with pytest.raises(InputError, match="is not a predictor folder"):
+        predictor.save(other)
+    assert [p.name for p in other.iterdir()] == ["clusters.json"]  # nothing deleted
 
 
 def test_short_tracks_give_no_rows(setup: tuple[pd.DataFrame, RiskPredictor]) -> None:

@@ -16,6 +16,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
+from prlp.config import REFERENCE_DIR
 from prlp.errors import ConfigError, InputError, located
 from prlp.paths import REPO_ROOT
 
@@ -38,7 +39,6 @@ PROJECT_FILES: tuple[str, ...] = (
     ".dvc/plots/ade.json",
     "data/.gitignore",
     "data/README.md",
-    "data/reference/README.md",
     "data/sensors.yaml",
 )
 """Repository files the workspace's pipeline needs (missing optional ones are skipped)."""
@@ -81,6 +81,8 @@ def prepare_workspace(workdir: Path, overrides: Mapping[str, Any]) -> Path:
         if (REPO_ROOT / name).exists() and not name.startswith(".dvc/"):
             (root / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(REPO_ROOT / name, root / name)
+    # every reference level definition a risk.reference override may name (a cluster stage dep)
+    shutil.copytree(REPO_ROOT / REFERENCE_DIR, root / REFERENCE_DIR, dirs_exist_ok=True)
     params = yaml.safe_load((root / "params.yaml").read_text()) or {}
     for dotted, value in overrides.items():
         set_dotted(params, dotted, value)

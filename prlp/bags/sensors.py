@@ -117,11 +117,13 @@ def load_sensors(path: str | Path) -> Sensors:
 
 
 def sensors_beside(bags: Iterable[str | Path], configured: str | Path) -> Path | None:
-    """The sensors file of some bags as the ingest flow finds it: beside them, else configured.
+    """The sensors file of some bags: the one beside them, else the configured one.
 
-    The rule of the ingest flow and of the DVC import stage, for the CLI (``prlp ingest``,
-    ``prlp predict BAG``): the ``sensors.yaml`` in the bags' folder, else ``configured``
-    (``ingest.sensors``) when that file exists, else None (topics found by message type).
+    The CLI's rule (``prlp ingest``, ``prlp predict BAG``): the ``sensors.yaml`` in the bags'
+    folder, else ``configured`` (``ingest.sensors``) when that file exists, else None (topics
+    found by message type). A bag stored by the ingest flow in ``data/raw`` is so read with the
+    file the flow read it with (the flow also applies ``data/raw/sensors.yaml`` to bags still in
+    its landing zone, which it moves there).
 
     Args:
         bags: The bags read together with one sensors file.

@@ -83,7 +83,11 @@ def features(
     df, summary = build_features(tracks, cfg.features, source=src)
     s = summary
     selection = selection_metadata(
-        s.rows, s.rows_before_selection, s.short_segments, s.no_interaction
+        s.rows,
+        s.rows_before_selection,
+        s.short_segments,
+        s.no_interaction,
+        cfg.features.interaction.enabled,
     )
     write_parquet(df, out, metadata={**settings_metadata(cfg.features), **selection})
     typer.echo(

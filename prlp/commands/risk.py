@@ -135,7 +135,8 @@ def cluster(
     description = found.describe()
     description["dataset"] = dataset
     description["definition"] = found.definition(dataset)
-    # the pair is replaced together: a failed write leaves the earlier pair as it was
+    # both are written before either replaces its file: a failed write leaves the earlier pair
+    # (only a crash between the two renames, clusters.json first, could split them)
     with atomic_path(_labels_path(output)) as labels_tmp, atomic_path(output) as json_tmp:
         write_parquet(found.labels, labels_tmp)
         write_json(description, json_tmp)
@@ -198,9 +199,11 @@ def train(
     from prlp.risk.training import classifier_study, require_levels
 
     cfg = load_params(params)
-    check_updatable(metrics, speed)  # before the work, not after it
     rp = cfg.risk
     df, dataset = _features(features, dataset)
+    if speed is None and metrics is not None:  # the pipeline's untracked timing side file
+        speed = Path("metrics") / "speed" / f"{dataset}.json"
+    check_updatable(metrics, speed)  # before the work, not after it
     labels_path = _labels_path(clusters)
     if not labels_path.exists():
         raise InputError(located(labels_path, "no such labels file (run `prlp risk cluster`)"))
@@ -279,7 +282,6 @@ def train(
     write_json(chosen, Path(output) / "classifier_study.json")
     if metrics is not None:
         update_json(metrics, dataset, study)
-        speed = speed if speed is not None else Path("metrics") / "speed" / f"{dataset}.json"
     if speed is not None:
         update_json(speed, "classifier", speeds)
 

@@ -37,15 +37,27 @@ RECORDED = (
 
 SELECTION_KEY = "prlp.features.selection"
 """The Parquet schema-metadata key holding what the length and interaction rules kept (JSON)."""
-SELECTION_RULE = (
-    "tracks kept by min_track_frames and the interaction rule, both decided on the whole track "
-    "(the paper's selection of interacting pedestrians); serving applies neither, so these "
-    "numbers are about pedestrians known in hindsight to interact"
-)
+_RULE_WORDS = {
+    True: (
+        "tracks kept by min_track_frames and the interaction rule, both decided on the whole "
+        "track (the paper's selection of interacting pedestrians); serving applies neither, so "
+        "these numbers are about pedestrians known in hindsight to interact"
+    ),
+    False: (
+        "segments kept by min_track_frames, decided on the whole segment (the interaction rule "
+        "is off); serving predicts every segment from its min_obs-th frame"
+    ),
+}
+SELECTION_RULE = _RULE_WORDS[True]
+"""The scored population in words, with the default (interaction rule on) settings."""
 
 
 def selection_metadata(
-    rows: int, rows_before_selection: int, short_segments: int, no_interaction: int
+    rows: int,
+    rows_before_selection: int,
+    short_segments: int,
+    no_interaction: int,
+    interaction_rule: bool = True,
 ) -> dict[str, str]:
     """Parquet metadata recording what the features stage's selection kept.
 
@@ -54,12 +66,14 @@ def selection_metadata(
         rows_before_selection: Grid rows of every segment before the rules dropped any.
         short_segments: Segments dropped by ``min_track_frames``.
         no_interaction: Tracks dropped by the interaction rule.
+        interaction_rule: Whether the interaction rule was on.
     """
     content = {
         "rows": rows,
         "rows_before_selection": rows_before_selection,
         "short_segments": short_segments,
         "no_interaction_tracks": no_interaction,
+        "interaction_rule": interaction_rule,
     }
     return {SELECTION_KEY: json.dumps(content, sort_keys=True)}
 
@@ -78,6 +92,7 @@ def population(metadata: Mapping[str, str]) -> dict[str, object]:
         recorded = None
     if isinstance(recorded, dict):
         out.update({k: recorded.get(k) for k in sorted(recorded)})
+        out["rule"] = _RULE_WORDS[recorded.get("interaction_rule") is not False]
         before, rows = recorded.get("rows_before_selection"), recorded.get("rows")
         if isinstance(before, int) and isinstance(rows, int) and before > 0:
             out["kept_share"] = rows / before

@@ -152,6 +152,8 @@ def dvc_dir_md5(folder: Path) -> str:
     DVC hashes a directory as the md5 of the JSON list of its files (``{"md5", "relpath"}``,
     sorted by path, keys sorted), each file by the md5 of its bytes; computed here without
     importing DVC (``tests/test_registry_candidate.py`` checks it against ``dvc``'s own).
+    ``.dvcignore`` is not applied: a file DVC would skip (a ``__pycache__``) is counted here and
+    the folder is refused, never wrongly passed; a predictor folder holds no such file.
     """
     entries = [
         {
