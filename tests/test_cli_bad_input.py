@@ -228,3 +228,10 @@ def test_a_folder_replacement_that_fails_rolls_back(tmp_path: Path, monkeypatch)
     monkeypatch.undo()
     assert (folder / "predictor.json").read_text() == "earlier"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor"]
+
+
+@pytest.mark.parametrize("command", [["ingest", "x.bag"], ["synth", "--duration", "1"]])
+def test_an_output_folder_that_is_a_file_is_named(tmp_path: Path, command: list[str]) -> None:
+    (tmp_path / "afile").write_text("x")
+    line = one_error_line(run(*command, "-o", tmp_path / "afile", cwd=tmp_path))
+    assert f"{tmp_path / 'afile'}: is a file, not the" in line
