@@ -232,6 +232,7 @@ stages:
         - prlp/io.py
         - prlp/parallel.py
         - prlp/predictor.py
+        - prlp/predictor_config.py
         - prlp/protocol.py
         - prlp/risk
         - prlp/schema.py
@@ -272,6 +273,7 @@ stages:
         - prlp/history.py
         - prlp/io.py
         - prlp/predictor.py
+        - prlp/predictor_config.py
         - prlp/parallel.py
         - prlp/protocol.py
         - prlp/report
@@ -310,6 +312,7 @@ stages:
         - prlp/history.py
         - prlp/io.py
         - prlp/predictor.py
+        - prlp/predictor_config.py
         - prlp/parallel.py
         - prlp/protocol.py
         - prlp/risk

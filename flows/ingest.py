@@ -181,9 +181,8 @@ def _sensors(root: Path, params: Params) -> Path | None:
                 landing,
                 f"differs (byte for byte) from {raw}, the sensors file of the stored bags; "
                 "the bags of one store share one sensors file: ingest bags of another rig into "
-                "another project, "
-                f"or, if the new file describes every stored bag, replace {raw} with it (the "
-                "stored bags are then read again)",
+                f"another project, or, if the new file describes every stored bag, replace {raw} "
+                "with it (the stored bags are then read again)",
             )
         )
     for candidate in (raw, landing, root / params.ingest.sensors):

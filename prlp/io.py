@@ -30,6 +30,7 @@ __all__ = [
     "read_json",
     "read_json_object",
     "read_parquet",
+    "require_folder",
     "update_json",
     "write_json",
     "write_parquet",
@@ -93,24 +94,45 @@ def atomic_path(target: str | Path, suffix: str | None = None) -> Iterator[Path]
             tmp.unlink()
 
 
+def require_folder(path: str | Path, role: str) -> Path:
+    """``path`` as an output folder: absent or a folder, never a file.
+
+    Raises:
+        InputError: A file stands there (named, with the folder's ``role``).
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(located(path, f"is a file, not {role}"))
+    return path
+
+
 @contextmanager
-def atomic_dir(target: str | Path) -> Iterator[Path]:
+def atomic_dir(target: str | Path, marker: str, what: str = "output") -> Iterator[Path]:
     """Yield a fresh temporary folder beside ``target`` that replaces it on success.
 
     The folder then holds exactly what the block wrote: no file of an earlier output is left
     behind (a reused predictor folder keeps no stale model). On failure ``target`` is left as
     it was and the temporary folder is removed. A symlinked ``target`` is resolved: the folder
-    it points to is replaced, the link stays. The caller decides whether an existing folder
-    may be replaced (:meth:`prlp.predictor.RiskPredictor.save` only replaces a predictor).
+    it points to is replaced, the link stays. Only an earlier output is replaced: an existing
+    folder that holds files but not ``marker`` (the file every such output has, e.g.
+    ``predictor.json``) is refused and nothing is deleted; ``what`` names the kind of output in
+    that error.
 
     Raises:
-        InputError: ``target`` is a file.
+        InputError: ``target`` is a file, or a folder of something else.
     """
     target = Path(target)
     if target.is_symlink():
         target = target.resolve()
-    if target.exists() and not target.is_dir():
-        raise InputError(located(target, "is a file, not an output folder"))
+    held = sorted(p.name for p in require_folder(target, "an output folder").glob("*"))
+    if held and marker not in held:
+        raise InputError(
+            located(
+                target,
+                f"holds files and is not a {what} folder ({', '.join(held[:5])}; no {marker}): "
+                "give a new folder or an earlier one; nothing was deleted",
+            )
+        )
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
     old = target.parent / f"{tmp.name}.old"
@@ -264,12 +286,8 @@ def check_updatable(*paths: str | Path | None) -> None:
         InputError: A path is a directory, or an existing file is not a JSON object.
     """
     for path in paths:
-        if path is None:
-            continue
-        if Path(path).is_dir():
-            raise InputError(located(path, "is a directory, not a metrics file"))
-        if Path(path).exists():
-            read_json_object(path)
+        if path is not None and Path(path).exists():
+            read_json_object(path)  # a folder, binary or non-object content is named
 
 
 def update_json(path: str | Path, key: str, value: Any) -> Path:

@@ -41,14 +41,14 @@ import pandas as pd
 
 from prlp import LEVELS
 from prlp.config import FeatureParams
-from prlp.errors import InputError, located
+from prlp.errors import InputError
 from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.history import Histories, build_histories, infer_fps, view_columns
 from prlp.io import atomic_dir, read_json, write_json
+from prlp.predictor_config import FORMAT, checked_config, feature_settings
 from prlp.risk.classifier import LevelClassifier
 from prlp.schema import empty, probability_columns, validate
 
-FORMAT = "prlp.predictor/1"
 STATE = ("x", "y", "vx", "vy", "ttc")  # canonical state columns (prlp.history.STATE)
 
 
@@ -333,21 +333,11 @@ class RiskPredictor:
         constant-velocity one), and a failed save leaves the earlier folder as it was.
 
         Raises:
-            InputError: ``directory`` holds files but no ``predictor.json``.
+            InputError: ``directory`` holds files but no ``predictor.json`` (never replaced).
         """
-        directory = Path(directory)
-        held = sorted(p.name for p in directory.iterdir()) if directory.is_dir() else []
-        if held and "predictor.json" not in held:  # never replace a folder of something else
-            raise InputError(
-                located(
-                    directory,
-                    f"holds files and is not a predictor folder ({', '.join(held[:5])}): give "
-                    "a new folder or an earlier predictor's; nothing was deleted",
-                )
-            )
-        with atomic_dir(directory) as tmp:
+        with atomic_dir(directory, marker="predictor.json", what="predictor") as tmp:
             self._write(tmp)
-        return directory
+        return Path(directory)
 
     def _write(self, directory: Path) -> None:
         kind = "cv" if type(self.trajectory).__name__ == "ConstantVelocityPredictor" else "lstm"
@@ -384,8 +374,8 @@ class RiskPredictor:
                 served) or an untrusted classifier type.
         """
         directory = Path(directory)
-        config = _checked_config(read_json(directory / "predictor.json"), directory)
-        features = _feature_settings(config["features"], directory / "predictor.json")
+        config = checked_config(read_json(directory / "predictor.json"), directory)
+        features = feature_settings(config["features"], directory / "predictor.json")
         if config["trajectory"] == "lstm":
             from prlp.trajectory import load_model
 
@@ -409,58 +399,3 @@ class RiskPredictor:
             view=config["view"],
             features=features,
         )
-
-
-def _checked_config(config: Any, directory: Path) -> dict[str, Any]:
-    """``predictor.json`` with every key :meth:`RiskPredictor.load` reads checked (InputError)."""
-    path = directory / "predictor.json"
-    if not isinstance(config, dict) or config.get("format") != FORMAT:
-        raise InputError(located(path, "not a PRLP risk predictor"))
-
-    def integer(v: Any, low: int) -> bool:
-        return isinstance(v, int) and not isinstance(v, bool) and v >= low
-
-    def positive(v: Any) -> bool:
-        return isinstance(v, int | float) and not isinstance(v, bool) and v > 0
-
-    min_obs = config.get("min_obs")
-    checks = {
-        "trajectory": (config.get("trajectory") in ("lstm", "cv"), "'lstm' or 'cv'"),
-        "t_pred": (integer(config.get("t_pred"), 1), "an integer >= 1"),
-        "fps": (positive(config.get("fps")), "a positive number"),
-        "input_columns": (
-            isinstance(config.get("input_columns"), list)
-            and all(isinstance(c, str) for c in config["input_columns"]),
-            "a list of column names",
-        ),
-        "min_obs": (integer(min_obs, 1), "an integer >= 1"),
-        "max_obs": (
-            integer(min_obs, 1)
-            and integer(config.get("max_obs"), min_obs if isinstance(min_obs, int) else 1),
-            "an integer >= min_obs",
-        ),
-        "ttc_cap_s": (positive(config.get("ttc_cap_s")), "a positive number"),
-        "phi_ttc": (isinstance(config.get("phi_ttc"), bool), "true or false"),
-        "view": (
-            config.get("view") == "runtime",
-            "'runtime' (causal inputs; a predictor saved without it read whole-track smoothing)",
-        ),
-        "features": (isinstance(config.get("features"), dict), "the feature settings"),
-        "levels": (config.get("levels", list(LEVELS)) == list(LEVELS), f"{list(LEVELS)}"),
-    }
-    for key, (ok, what) in checks.items():
-        if not ok:
-            raise InputError(located(path, f"'{key}' must be {what} (got {config.get(key)!r})"))
-    return config
-
-
-def _feature_settings(section: dict[str, Any], path: Path) -> FeatureParams:
-    """The recorded ``features`` section as :class:`FeatureParams` (InputError naming the key)."""
-    from pydantic import ValidationError
-
-    try:
-        return FeatureParams.model_validate(section)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        key = ".".join(str(p) for p in first["loc"])
-        raise InputError(located(path, f"'features.{key}': {first['msg']}")) from None

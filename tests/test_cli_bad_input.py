@@ -122,20 +122,22 @@ def test_a_predictor_folder_holds_only_what_was_last_saved(tmp_path: Path) -> No
     from prlp.registry.model_files import ModelParts
 
     folder = tmp_path / "predictor"
-    with atomic_dir(folder) as tmp:
+    with atomic_dir(folder, "predictor.json") as tmp:
         (tmp / "trajectory.pt").write_text("an earlier LSTM")
         (tmp / "predictor.json").write_text('{"trajectory": "lstm"}')
-    with atomic_dir(folder) as tmp:
+    with atomic_dir(folder, "predictor.json") as tmp:
         (tmp / "predictor.json").write_text('{"trajectory": "cv"}')
     assert sorted(p.name for p in folder.iterdir()) == ["predictor.json"]
-    with pytest.raises(RuntimeError), atomic_dir(folder) as tmp:
+    with pytest.raises(RuntimeError), atomic_dir(folder, "predictor.json") as tmp:
         (tmp / "predictor.json").write_text("half")
         raise RuntimeError("crash mid-save")
     assert (folder / "predictor.json").read_text() == '{"trajectory": "cv"}'
     assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor"]
     link = tmp_path / "served"
     link.symlink_to(folder)
-    with atomic_dir(link) as tmp:  # the folder the link names is replaced, the link stays
+    with atomic_dir(
+        link, "predictor.json"
+    ) as tmp:  # the folder the link names is replaced, the link stays
         (tmp / "predictor.json").write_text('{"trajectory": "cv", "v": 2}')
     assert link.is_symlink() and (folder / "predictor.json").read_text().endswith('"v": 2}')
     assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor", "served"]
@@ -223,7 +225,7 @@ def test_a_folder_replacement_that_fails_rolls_back(tmp_path: Path, monkeypatch)
         return real(src, dst)
 
     monkeypatch.setattr(io_module.os, "replace", second_rename_fails)
-    with pytest.raises(OSError), io_module.atomic_dir(folder) as tmp:
+    with pytest.raises(OSError), io_module.atomic_dir(folder, "predictor.json") as tmp:
         (tmp / "predictor.json").write_text("new")
     monkeypatch.undo()
     assert (folder / "predictor.json").read_text() == "earlier"

@@ -321,7 +321,9 @@ def test_the_features_table_records_which_population_it_kept(tmp_path) -> None:
     assert found["kept_share"] == pytest.approx(0.5, abs=0.05)  # one of two equal tracks
     assert "whole track" in str(found["rule"])
     assert population({})["kept_share"] is None  # a table that records nothing
+    from prlp.features import FeatureSummary
     from prlp.features.settings import selection_metadata
 
-    off = population(selection_metadata(10, 12, 1, 0, interaction_rule=False))
+    counts = FeatureSummary(rows=10, rows_before_selection=12, short_segments=1)
+    off = population(selection_metadata(counts, interaction_rule=False))
     assert off["kept_share"] == pytest.approx(10 / 12) and "interaction rule is off" in off["rule"]

@@ -53,11 +53,11 @@ def ingest(
     from prlp.bags.ingest import ingest_bags
     from prlp.bags.sensors import sensors_beside
     from prlp.config import load_params
-    from prlp.errors import EXIT_PARTIAL, InputError, located
+    from prlp.errors import EXIT_PARTIAL
+    from prlp.io import require_folder
 
     cfg = load_params(params)
-    if outdir.exists() and not outdir.is_dir():
-        raise InputError(located(outdir, "is a file, not the store folder (-o)"))
+    require_folder(outdir, "the store folder (-o)")
     if sensors is None:
         sensors = sensors_beside(bags, cfg.ingest.sensors)
         if sensors is not None:
@@ -121,12 +121,12 @@ def synth(
     from prlp.bags.sensors import dump_sensors
     from prlp.bags.write import FORMATS, bag_target
     from prlp.config import load_params
-    from prlp.errors import InputError, located
+    from prlp.errors import InputError
+    from prlp.io import require_folder
     from prlp.sim.camera import CameraSpec
     from prlp.sim.drive import DriveOptions, synthetic_sensors, write_drive
 
-    if outdir.exists() and not outdir.is_dir():
-        raise InputError(located(outdir, "is a file, not the output folder (-o)"))
+    require_folder(outdir, "the output folder (-o)")
     formats = list(FORMATS) if fmt == "all" else [fmt]
     if any(f not in FORMATS for f in formats):
         raise InputError(f"unknown --format {fmt!r}; expected ros1, sqlite3, mcap or all")

@@ -82,13 +82,7 @@ def features(
     tracks = read_parquet(src)
     df, summary = build_features(tracks, cfg.features, source=src)
     s = summary
-    selection = selection_metadata(
-        s.rows,
-        s.rows_before_selection,
-        s.short_segments,
-        s.no_interaction,
-        cfg.features.interaction.enabled,
-    )
+    selection = selection_metadata(s, cfg.features.interaction.enabled)
     write_parquet(df, out, metadata={**settings_metadata(cfg.features), **selection})
     typer.echo(
         f"wrote {out}: {s.tracks} tracks, {s.rows} rows at {cfg.features.fps} fps "

@@ -18,9 +18,13 @@ import json
 import math
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from prlp.config import FeatureParams
 from prlp.errors import InputError, located
+
+if TYPE_CHECKING:
+    from prlp.features.pipeline import FeatureSummary
 
 METADATA_KEY = "prlp.features"
 """The Parquet schema-metadata key holding the settings (JSON)."""
@@ -52,27 +56,19 @@ SELECTION_RULE = _RULE_WORDS[True]
 """The scored population in words, with the default (interaction rule on) settings."""
 
 
-def selection_metadata(
-    rows: int,
-    rows_before_selection: int,
-    short_segments: int,
-    no_interaction: int,
-    interaction_rule: bool = True,
-) -> dict[str, str]:
+def selection_metadata(summary: FeatureSummary, interaction_rule: bool) -> dict[str, str]:
     """Parquet metadata recording what the features stage's selection kept.
 
     Args:
-        rows: Rows kept.
-        rows_before_selection: Grid rows of every segment before the rules dropped any.
-        short_segments: Segments dropped by ``min_track_frames``.
-        no_interaction: Tracks dropped by the interaction rule.
+        summary: The features stage's counts (rows kept and before the selection, short
+            segments, tracks without interaction).
         interaction_rule: Whether the interaction rule was on.
     """
     content = {
-        "rows": rows,
-        "rows_before_selection": rows_before_selection,
-        "short_segments": short_segments,
-        "no_interaction_tracks": no_interaction,
+        "rows": summary.rows,
+        "rows_before_selection": summary.rows_before_selection,
+        "short_segments": summary.short_segments,
+        "no_interaction_tracks": summary.no_interaction,
         "interaction_rule": interaction_rule,
     }
     return {SELECTION_KEY: json.dumps(content, sort_keys=True)}

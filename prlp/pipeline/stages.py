@@ -13,7 +13,7 @@ import pandas as pd
 
 from prlp.config import Params
 from prlp.errors import ConfigError, InputError, located
-from prlp.io import write_json, write_parquet
+from prlp.io import require_folder, write_json, write_parquet
 from prlp.pipeline.sources import EXTERNAL, SOURCES
 
 __all__ = ["BAGS_FILE", "TRACKS_FILE", "import_dataset"]
@@ -66,11 +66,9 @@ def import_dataset(dataset: str, params: Params, root: Path, out: Path) -> Path:
     src = root / EXTERNAL / dataset
     if not src.exists():
         raise InputError(located(src, "source link missing (run the `sources` stage first)"))
-    out = root / out
-    if out.exists() and not out.is_dir():
-        raise InputError(located(out, "is a file, not the stage's output folder"))
-    present = out.iterdir() if out.is_dir() else iter(())
-    others = sorted(p.name for p in present if p.name not in {TRACKS_FILE, BAGS_FILE})
+    out = require_folder(root / out, "the stage's output folder")
+    present = sorted(p.name for p in out.glob("*"))
+    others = [name for name in present if name not in {TRACKS_FILE, BAGS_FILE}]
     if others:  # the folder holds exactly what this stage writes
         raise InputError(
             located(

@@ -73,6 +73,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from prlp.config import GateParams
+from prlp.io import missing_as_null
 from prlp.metrics import ALERT, DANGEROUS
 from prlp.registry.gate_inputs import DatasetMetrics, GateMetrics, finite, naming_ok
 
@@ -101,10 +102,7 @@ class Check:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data; a non-finite value or limit (a missing number) is None."""
-        out = asdict(self)
-        for key in ("value", "limit"):
-            out[key] = out[key] if finite(out[key]) else None
-        return out
+        return missing_as_null(asdict(self))
 
 
 @dataclass(frozen=True)

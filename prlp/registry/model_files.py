@@ -36,6 +36,7 @@ BUNDLED_MODULES = (
     "io.py",
     "paths.py",
     "predictor.py",
+    "predictor_config.py",
     "protocol.py",
     "schema.py",
 )

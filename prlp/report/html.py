@@ -292,7 +292,7 @@ def _describe_level(name: str, c: dict[str, Any], mirrored: bool = False) -> str
     values = [c.get(k) for k in ("x", "y", "vx", "vy")]
     if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
         return "no centroid recorded"
-    x, y, vx, vy = (float(v) for v in values)
+    x, y, vx, vy = (float(v) for v in values if isinstance(v, int | float))
     dist = (x * x + y * y) ** 0.5
     closing = -(vx * x + vy * y) / dist if dist > 0 else 0.0
     side = "side" if mirrored else "left" if y > 0 else "right"
