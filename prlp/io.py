@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import hashlib
 import json
 import math
 import os
@@ -151,6 +152,11 @@ def atomic_dir(target: str | Path, marker: str, what: str = "output") -> Iterato
         for leftover in (tmp, old):
             if leftover.exists():
                 shutil.rmtree(leftover)
+
+
+def file_md5(path: str | Path) -> str:
+    """The md5 hex digest of a file's bytes (the digest ``dvc.lock`` records for a file)."""
+    return hashlib.md5(Path(path).read_bytes(), usedforsecurity=False).hexdigest()
 
 
 def write_parquet(

@@ -116,3 +116,32 @@ def test_unreadable_candidate_metrics_name_the_file(project, content):
     (metrics / "risk.json").write_text(content)
     with pytest.raises(InputError, match=r"risk\.json"):
         CandidateMetrics.load(metrics)
+
+
+def test_outputs_linked_from_a_cache_are_still_checked(project, tmp_path):
+    """With DVC's ``cache.type: symlink`` an output resolves into the cache, not its own path.
+
+    The check knows a file by its path as given too, so a linked risk.json that changed since
+    the recorded repro is still refused (the resolved path alone matched no lock entry).
+    """
+    metrics, tags = project
+    cache = tmp_path / "cache" / "files" / "md5" / "ab"
+    cache.mkdir(parents=True)
+    stored = cache / "cdef0123"
+    stored.write_text(json.dumps({"kitti": {"accuracy": 0.99}}))  # not what the lock recorded
+    (metrics / "risk.json").unlink()
+    (metrics / "risk.json").symlink_to(stored)
+    with pytest.raises(InputError, match=r"risk\.json.*not the file the run's dvc.lock recorded"):
+        check_lineage(CandidateFiles.locate(metrics), tags)
+    tags = {**tags, "prlp.dvc.metrics.out.metrics/risk.json": _md5(stored)}
+    check_lineage(CandidateFiles.locate(metrics), tags)  # the same bytes pass
+
+
+def test_a_path_is_matched_as_its_tag_key_writes_it(tmp_path):
+    """MLflow tag keys replace characters such as '@' or '+': a path holding one still matches."""
+    metrics = tmp_path / "proj" / "data" / "metrics" / "kitti+dut"
+    metrics.mkdir(parents=True)
+    (metrics / "risk.json").write_text("{}")
+    tags = {"prlp.dvc.metrics.out.data/metrics/kitti_dut/risk.json": "0" * 32}
+    with pytest.raises(InputError, match=r"not the file the run's dvc\.lock recorded"):
+        check_lineage(CandidateFiles.locate(metrics), tags)

@@ -563,3 +563,34 @@ def test_the_recipe_id_follows_code_and_params_not_data(tmp_path):
     assert ids["base"] is not None and ids["new data"] == ids["base"]
     assert len({ids["base"], ids["new code"], ids["new params"]}) == 3
     assert recipe_id_from_lock(tmp_path / "absent.lock") is None
+
+
+def test_a_new_reference_file_is_a_new_recipe(tmp_path):
+    """The cluster stage reads data/reference; evaluate only reads its clusters (under models/).
+
+    Same code, params and audit data but another level definition gives other metrics: the
+    same-recipe tie rule must not apply, so the recipe id must change.
+    """
+
+    def lock(reference: str | None) -> str:
+        cluster = (
+            "  cluster@kitti:\n    cmd: prlp risk cluster x\n    deps:\n"
+            f"    - path: data/reference\n      md5: {reference}.dir\n"
+            if reference
+            else ""
+        )
+        return (
+            "schema: '2.0'\nstages:\n" + cluster + "  evaluate@kitti:\n"
+            "    cmd: prlp risk evaluate x\n    deps:\n"
+            "    - path: data/processed/kitti/features.parquet\n      md5: aaa\n"
+            "    - path: models/kitti/clusters.json\n      md5: m1\n"
+            "    - path: prlp/risk\n      md5: c1\n"
+        )
+
+    ids = {}
+    for name, reference in {"r1": "r1", "r1 again": "r1", "r2": "r2", "none": None}.items():
+        path = tmp_path / f"{name}.lock"
+        path.write_text(lock(reference))
+        ids[name] = recipe_id_from_lock(path)
+    assert ids["r1"] == ids["r1 again"]
+    assert len({ids["r1"], ids["r2"], ids["none"]}) == 3

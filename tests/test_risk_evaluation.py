@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 
 import numpy as np
+import pandas as pd
 import pytest
 from risk_fixtures import small_risk_params
 from threadpoolctl import threadpool_limits
@@ -168,6 +169,7 @@ def test_cli_evaluates_the_served_trajectory_model(tmp_path) -> None:
     from typer.testing import CliRunner
 
     from prlp.cli import app
+    from prlp.io import file_md5
 
     feats = tmp_path / "features.parquet"
     crossing_features(40, frames=16, seed=5).to_parquet(feats)
@@ -184,6 +186,16 @@ def test_cli_evaluates_the_served_trajectory_model(tmp_path) -> None:
     done = runner.invoke(app, ["risk", "cluster", str(feats), "-o", str(clusters), *common])
     assert done.exit_code == 0, done.output
     train = ["risk", "train", str(feats), "--clusters", str(clusters), "-o", str(classifiers)]
+    # clusters.json names its labels file by md5: a pair split by a crash between the two
+    # renames (or a swapped labels file) is refused, not trained on
+    labels = tmp_path / "clusters.labels.parquet"
+    assert json.loads(clusters.read_text())["labels_md5"] == file_md5(labels)
+    written = labels.read_bytes()
+    pd.read_parquet(labels).iloc[::-1].to_parquet(labels)
+    done = runner.invoke(app, [*train, *common])
+    assert isinstance(done.exception, InputError) and "not the labels file" in str(done.exception)
+    assert not classifiers.exists()
+    labels.write_bytes(written)
     done = runner.invoke(app, [*train, *common])
     assert done.exit_code == 0, done.output
     evaluate = ["risk", "evaluate", str(feats), "--clusters", str(clusters),

@@ -141,6 +141,18 @@ def test_pooled_training_adds_windows_but_scores_the_same_windows(synthetic) -> 
     assert pooled["ade"]["lstm"] != alone["ade"]["lstm"]
 
 
+def test_a_pool_holding_scored_scenes_is_refused(synthetic, tmp_path) -> None:
+    """The pool joins every training fold: a scored scene in it would be trained on when tested."""
+    params = TINY.model_copy(update={"repeats": 1, "t_pred_study": [3]})
+    scene = str(synthetic["scene"].iloc[0])
+    leaked = synthetic[synthetic["scene"] == scene].copy()
+    with pytest.raises(InputError, match=rf"f\.parquet: --pool shares 1 scene\(s\) \(.*{scene}"):
+        evaluate_study(synthetic, params, 0, "s", source=tmp_path / "f.parquet", pool=leaked)
+    renamed = leaked.assign(scene="elsewhere")  # the same pedestrians under another scene name
+    with pytest.raises(InputError, match=r"shares \d+ pedestrian\(s\)"):
+        evaluate_study(synthetic, params, 0, "s", pool=renamed)
+
+
 def _result(lstm: list[float], cv: list[float]) -> dict:
     from prlp.protocol import fold_summary
 

@@ -103,6 +103,7 @@ def cluster(
     from prlp.io import (
         atomic_path,
         check_updatable,
+        file_md5,
         read_json_object,
         update_json,
         write_json,
@@ -135,11 +136,12 @@ def cluster(
     description = found.describe()
     description["dataset"] = dataset
     description["definition"] = found.definition(dataset)
-    # both are written before either replaces its file: a failed write leaves the earlier pair
-    # (only a crash between the two renames, clusters.json first, could split them)
+    # both are written before either replaces its file: a failed write leaves the earlier pair;
+    # clusters.json records its labels file's md5, so a pair split by a crash between the two
+    # renames (or a hand-swapped labels file) is refused by `risk train`, never trained on
     with atomic_path(_labels_path(output)) as labels_tmp, atomic_path(output) as json_tmp:
         write_parquet(found.labels, labels_tmp)
-        write_json(description, json_tmp)
+        write_json(description | {"labels_md5": file_md5(labels_tmp)}, json_tmp)
     if metrics is not None:
         update_json(metrics, dataset, description)
     if plots_dir is not None:
@@ -207,6 +209,18 @@ def train(
     labels_path = _labels_path(clusters)
     if not labels_path.exists():
         raise InputError(located(labels_path, "no such labels file (run `prlp risk cluster`)"))
+    from prlp.io import file_md5, read_json_object
+
+    content = read_json_object(clusters)  # its mirror_symmetric flag decides the embedding
+    paired = content.get("labels_md5")  # absent in files of older versions: not checked
+    if paired is not None and paired != file_md5(labels_path):
+        raise InputError(
+            located(
+                labels_path,
+                f"not the labels file {clusters} was written with (md5 {file_md5(labels_path)}, "
+                f"recorded {paired}): run `prlp risk cluster` again",
+            )
+        )
     labels = read_parquet(labels_path)
     data = df.merge(labels[["track_id", "frame", "level", "level_ttc"]], on=["track_id", "frame"])
     if len(data) != len(df):
@@ -224,9 +238,6 @@ def train(
     states = data[list(STATE_COLUMNS)].to_numpy(dtype=float)
     # the classifiers embed states as the clustering that labelled them did (prlp.risk.symmetry);
     # a clusters.json without the flag (older files) labelled raw states
-    from prlp.io import read_json_object
-
-    content = read_json_object(clusters)  # its mirror_symmetric flag decides the embedding
     definition = content.get("definition")
     source = definition if isinstance(definition, dict) else content
     mirror = bool(isinstance(source, dict) and source.get("mirror_symmetric", False))

@@ -11,14 +11,16 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from prlp.errors import InputError, located
-from prlp.io import read_json
+from prlp.io import file_md5, read_json
 from prlp.metrics import RiskMetrics, parse_risk, read_trajectory
+from prlp.registry.tracking import tag_safe
 
 __all__ = [
     "CandidateFiles",
@@ -157,7 +159,7 @@ def dvc_dir_md5(folder: Path) -> str:
     """
     entries = [
         {
-            "md5": hashlib.md5(path.read_bytes(), usedforsecurity=False).hexdigest(),
+            "md5": file_md5(path),
             "relpath": path.relative_to(folder).as_posix(),
         }
         for path in folder.rglob("*")
@@ -166,6 +168,20 @@ def dvc_dir_md5(folder: Path) -> str:
     entries.sort(key=lambda entry: entry["relpath"])
     listing = json.dumps(entries, sort_keys=True).encode("utf-8")
     return hashlib.md5(listing, usedforsecurity=False).hexdigest() + ".dir"
+
+
+def _lock_names(path: Path) -> set[str]:
+    """The paths a lock entry may know ``path`` by: as given (absolute) and with links resolved.
+
+    Both count: an output that DVC links from its cache (``cache.type: symlink``) resolves into
+    ``.dvc/cache``, and a project reached through a linked folder resolves elsewhere. Each is
+    written as its tag key writes it (:func:`prlp.registry.tracking.tag_safe`).
+    """
+    return {tag_safe(Path(os.path.abspath(path)).as_posix()), tag_safe(path.resolve().as_posix())}
+
+
+def _ends_with(name: str, recorded: str) -> bool:
+    return name == recorded or name.endswith("/" + recorded)
 
 
 def check_lineage(
@@ -177,9 +193,10 @@ def check_lineage(
     come from the ``dvc.lock`` its lineage was read from; that lock also records the md5 of every
     stage output (tags ``prlp.dvc.<stage>.out.<path>``). When it recorded the ``risk.json`` or
     ``clustering.json`` being gated, or the ``predictor`` folder being registered (a recorded
-    path the file's path ends with), it must still be that one: otherwise the numbers are not
-    what the lineage describes, or the model registered is not the one they measured (a stale
-    lock, another workspace's files, a hand edit or a swapped model since ``dvc repro``).
+    path the file's path ends with, as given or with its links resolved), it must still be that
+    one: otherwise the numbers are not what the lineage describes, or the model registered is
+    not the one they measured (a stale lock, another workspace's files, a hand edit or a
+    swapped model since ``dvc repro``).
     Files the lock does not know (outside a DVC project) are not checked.
 
     Raises:
@@ -196,14 +213,11 @@ def check_lineage(
     for path, kind in checked:
         if not (path.is_file() if kind == "file" else path.is_dir()):
             continue
-        text = path.resolve().as_posix()
-        digests = {v for p, v in recorded.items() if text == p or text.endswith("/" + p)}
+        known_as = _lock_names(path)
+        digests = {v for p, v in recorded.items() if any(_ends_with(n, p) for n in known_as)}
         if not digests:
             continue
-        if kind == "file":
-            actual = hashlib.md5(path.read_bytes(), usedforsecurity=False).hexdigest()
-        else:
-            actual = dvc_dir_md5(path)
+        actual = file_md5(path) if kind == "file" else dvc_dir_md5(path)
         if actual not in digests:
             why = (
                 "the run's audit and recipe ids describe other numbers"

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from prlp.config import Params, flatten
+from prlp.config import REFERENCE_DIR, Params, flatten
 from prlp.errors import InputError, located
 from prlp.registry.client import check_reachable, ensure_experiment, make_client, with_retries
 from prlp.registry.run_metrics import dataset_metrics, headline_metrics, read_metrics
@@ -177,10 +177,11 @@ def recipe_id_from_lock(lock: Path, stage: str = "evaluate") -> str | None:
 
     A digest of what ``dvc.lock`` records for ``stage`` and its ``foreach`` instances besides
     their data: the command, the hashes of the dependencies outside ``data/`` and ``models/``
-    (the code; models and their choices are derived from the data by this recipe) and the
-    params values. Two retrains with the same recipe on the same audit set give the same
-    metrics (the pipeline is deterministic); on different audit sets, the champion's recipe
-    evaluated on the candidate's audit set *is* the candidate's evaluation.
+    (the code; models and their choices are derived from the data by this recipe), the
+    params values, and the level-definition files under ``data/reference`` that any stage
+    (the cluster stages) reads. Two retrains with the same recipe on the same audit set give
+    the same metrics (the pipeline is deterministic); on different audit sets, the champion's
+    recipe evaluated on the candidate's audit set *is* the candidate's evaluation.
 
     Returns:
         16 hex digits; None without a lock file or an evaluation stage in it.
@@ -203,8 +204,28 @@ def _recipe_id(stages: Mapping[str, Any], stage: str = "evaluate") -> str | None
         recipe.append([name, body.get("cmd"), code, body.get("params")])
     if not recipe:
         return None
+    recipe.append(["reference", _reference_deps(stages)])
     text = json.dumps(recipe, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _reference_deps(stages: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """Hashes of the level-definition files any stage reads (``data/reference``, deduplicated).
+
+    The reference is part of the recipe, not of the audit data: the cluster stages read it and
+    the evaluation reads their clusters, so a new reference file gives new metrics on the same
+    audit set, which the same-recipe rule must not take for a tie.
+    """
+    found = {
+        (str(dep["path"]), str(dep.get("md5") or dep.get("hash")))
+        for body in stages.values()
+        if isinstance(body, dict)
+        for dep in body.get("deps") or []
+        if isinstance(dep, dict)
+        and "path" in dep
+        and (str(dep["path"]) == REFERENCE_DIR or str(dep["path"]).startswith(REFERENCE_DIR + "/"))
+    }
+    return sorted(found)
 
 
 def collect_lineage(
@@ -373,8 +394,13 @@ def _load_summary(data_summary: Mapping[str, Any] | Path | None) -> Any:
         raise InputError(located(path, f"data summary is not readable JSON ({exc})")) from exc
 
 
+def tag_safe(text: str) -> str:
+    """``text`` with the characters MLflow refuses in a tag key replaced by ``_``."""
+    return re.sub(r"[^0-9a-zA-Z_\-./ ]+", "_", text)
+
+
 def _tag_key(key: str) -> str:
-    key = re.sub(r"[^0-9a-zA-Z_\-./ ]+", "_", key)
+    key = tag_safe(key)
     return key if len(key) <= 250 else key[:233] + "~" + hashlib.sha1(key.encode()).hexdigest()[:16]
 
 

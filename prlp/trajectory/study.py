@@ -33,7 +33,7 @@ import pandas as pd
 from prlp.config import TrajectoryParams
 from prlp.errors import InputError, located
 from prlp.parallel import map_folds
-from prlp.protocol import fold_summary, grouped_folds
+from prlp.protocol import fold_summary, grouped_folds, pedestrian_id
 from prlp.trajectory.baseline import ConstantVelocityPredictor
 from prlp.trajectory.training import feature_windows, fit_windows
 from prlp.trajectory.windows import Windows
@@ -85,8 +85,10 @@ def evaluate_study(
         timings: the result is a DVC metrics entry and must be byte-identical run after run.
 
     Raises:
-        InputError: Fewer groups than folds, or no track long enough for a window.
+        InputError: Fewer groups than folds, no track long enough for a window, or a ``pool``
+            that holds a scene or a pedestrian of ``features`` (it would train on test scenes).
     """
+    check_pool_disjoint(features, pool, source)
     results = {
         view: study_view(features, params, seed, view, dataset, progress, source, pool, jobs)
         for view in views
@@ -100,6 +102,43 @@ def evaluate_study(
     if len(views) > 1:
         out["views"] = {view: results[view] for view in views[1:]}
     return out
+
+
+def check_pool_disjoint(
+    features: pd.DataFrame, pool: pd.DataFrame | None, source: str | Path | None = None
+) -> None:
+    """Refuse pooled training data that shares a scene or a pedestrian with the scored table.
+
+    The pool is added to every training fold, so a scene in both would be trained on in the
+    fold that tests it: the study would score a model on scenes it saw.
+
+    Raises:
+        InputError: Names up to three shared scenes (``dataset|scene``) or pedestrians.
+    """
+    if pool is None or not len(pool):
+        return
+    shared: list[str] = []
+    for name, key in (("scene", _scene_keys), ("pedestrian", _pedestrian_keys)):
+        both = sorted(key(features) & key(pool))
+        if both:
+            more = f" and {len(both) - 3} more" if len(both) > 3 else ""
+            shared.append(f"{len(both)} {name}(s) ({', '.join(both[:3])}{more})")
+    if shared:
+        raise InputError(
+            located(
+                source,
+                f"--pool shares {' and '.join(shared)} with the scored data: pooled training "
+                "would train on the test scenes; pool other datasets or other drives only",
+            )
+        )
+
+
+def _scene_keys(table: pd.DataFrame) -> set[str]:
+    return set(table["dataset"].astype(str) + "|" + table["scene"].astype(str))
+
+
+def _pedestrian_keys(table: pd.DataFrame) -> set[str]:
+    return {pedestrian_id(t) for t in table["track_id"].astype(str).unique()}
 
 
 def study_view(
