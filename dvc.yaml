@@ -103,6 +103,7 @@ stages:
         - prlp/history.py
         - prlp/io.py
         - prlp/schema.py
+        - prlp/timeseries.py
       params:
         - features
       outs:
@@ -236,6 +237,7 @@ stages:
         - prlp/protocol.py
         - prlp/risk
         - prlp/schema.py
+        - prlp/timeseries.py
         - prlp/trajectory
       params:
         - seed
@@ -279,6 +281,7 @@ stages:
         - prlp/report
         - prlp/risk
         - prlp/schema.py
+        - prlp/timeseries.py
         - prlp/trajectory
       params:
         - seed
@@ -317,6 +320,7 @@ stages:
         - prlp/protocol.py
         - prlp/risk
         - prlp/schema.py
+        - prlp/timeseries.py
         - prlp/trajectory
       params:
         - trajectory

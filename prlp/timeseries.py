@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["past_rate"]
+__all__ = ["hold_newest", "past_rate"]
 
 
 def past_rate(values: ArrayLike, t: ArrayLike) -> np.ndarray:
@@ -27,3 +27,16 @@ def past_rate(values: ArrayLike, t: ArrayLike) -> np.ndarray:
     v, times = np.asarray(values, dtype=float), np.asarray(t, dtype=float)
     rate = np.diff(v) / np.diff(times)
     return np.r_[rate[:1], rate]
+
+
+def hold_newest(grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The newest finite sample at or before each grid time (NaN before the first): causal.
+
+    Interpolating would read the next sample after ``g``, up to one raw interval ahead.
+    """
+    ok = np.isfinite(values)
+    if not ok.any():
+        return np.full(len(grid), np.nan)
+    t_ok, v_ok = t[ok], values[ok]
+    newest = np.searchsorted(t_ok, grid + 1e-9, side="right") - 1
+    return np.where(newest >= 0, v_ok[np.maximum(newest, 0)], np.nan)

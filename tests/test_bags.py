@@ -484,6 +484,48 @@ def test_gps_ego_ignores_an_unknown_imu_orientation_and_repeated_fixes() -> None
     np.testing.assert_allclose(table["speed"], 10.0, rtol=1e-6)
 
 
+def test_ego_at_a_sweep_comes_from_the_messages_up_to_it() -> None:
+    """Dead-reckoned from the newest message at or before the stamp, never from the next one."""
+    from prlp.bags.ego import PastEgo
+
+    speed, rate = 2.0, 0.5  # a constant-speed, constant-turn-rate arc of radius 4 m
+    t = np.array([0.0, 1.0, 2.0])
+    arc = pd.DataFrame(
+        {
+            "stamp_ns": (t * 1e9).astype(np.int64),
+            "x": 4.0 * np.sin(rate * t),
+            "y": 4.0 * (1 - np.cos(rate * t)),
+            "yaw": rate * t,
+            "speed": speed,
+            "yaw_rate": rate,
+        }
+    )
+    state = PastEgo(arc).at(1_600_000_000)
+    assert state is not None
+    assert (state.x, state.y) == pytest.approx((4.0 * np.sin(0.8), 4.0 * (1 - np.cos(0.8))))
+    assert state.yaw == pytest.approx(0.8) and state.speed == speed
+    later = arc.assign(x=arc["x"].where(arc.index < 2, 99.0), speed=[2.0, 2.0, 7.0])
+    assert PastEgo(later).at(1_600_000_000) == state  # the message at 2 s is not read at 1.6 s
+    straight = PastEgo(arc.assign(yaw_rate=0.0, yaw=0.0, y=0.0, x=2.0 * t)).at(500_000_000)
+    assert straight is not None and straight.x == pytest.approx(1.0) and straight.y == 0.0
+    first = PastEgo(arc).at(-200_000_000)  # before the first message (within the gap): held
+    assert first is not None and first.x == 0.0
+    assert PastEgo(arc).at(-600_000_000) is None and PastEgo(arc).at(2_600_000_000) is None
+
+
+def test_gps_ego_takes_the_newest_imu_sample_at_or_before_each_fix() -> None:
+    from prlp.bags.ego import _gps_table
+
+    fixes = [_fix(s, 10.0 * s) for s in np.arange(0, 3, 1.0)]
+    imus = [_imu(s, known=False) for s in np.arange(0.05, 3, 0.1)]
+    for i, imu in enumerate(imus):
+        imu.angular_velocity.z = float(i)  # a rate that names its sample
+    table = _gps_table(fixes, imus)
+    # fix 0 precedes every IMU sample (the GPS rate, 0 driving straight); fix 1 s takes the
+    # sample at 0.95 s (index 9), not the one at 1.05 s
+    np.testing.assert_allclose(table["yaw_rate"], [0.0, 9.0, 19.0])
+
+
 def test_a_lidar_on_another_clock_than_the_odometry_is_refused(tmp_path: Path) -> None:
     """GPS vs UTC time: every sweep 18 s after the odometry ends; no frame would get ego."""
     from prlp.bags.fixtures import START_NS

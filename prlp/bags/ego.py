@@ -1,8 +1,8 @@
 """Ego motion from a bag: ``nav_msgs/Odometry``, or ``NavSatFix`` + ``Imu`` when there is none.
 
 The result is a table ``stamp_ns, t, x, y, yaw, speed, yaw_rate`` in a planar world frame
-(odometry frame, or a local east-north frame at the first GPS fix) and an interpolator giving
-the :class:`~prlp.bags.frames.EgoState` at any sensor stamp.
+(odometry frame, or a local east-north frame at the first GPS fix) and :class:`PastEgo`, giving
+the :class:`~prlp.bags.frames.EgoState` at any sensor stamp from the messages up to it.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from prlp.bags.frames import EgoState
 from prlp.bags.reader import open_bag, read_messages, topic_types
 from prlp.bags.sensors import Sensors, autodetect
 from prlp.errors import BagError, located
-from prlp.timeseries import past_rate
+from prlp.timeseries import hold_newest, past_rate
 
 MAX_EGO_SPEED_MPS = 100.0
 """An ego speed beyond this (360 km/h) is corrupt data, not a drive."""
@@ -114,14 +114,16 @@ def _gps_table(fixes: list[Any], imus: list[Any]) -> pd.DataFrame:
     speed = np.hypot(vx, vy)
     yaw = np.unwrap(np.arctan2(vy, vx))  # the course over ground
     yaw_rate = past_rate(yaw, ts)
-    if imus:
+    if imus:  # the newest IMU sample at or before each fix (the GPS value before the first)
         istamps = np.array([decode.stamp_ns(m) for m in imus], dtype=np.int64)
         it = (istamps - stamps[0]) / 1e9
-        yaw_rate = np.interp(ts, it, [m.angular_velocity.z for m in imus])
+        rates = hold_newest(ts, it, np.array([m.angular_velocity.z for m in imus], dtype=float))
+        yaw_rate = np.where(np.isfinite(rates), rates, yaw_rate)
         oriented = [m for m in imus if _known_orientation(m)]
         if len(oriented) == len(imus):  # an IMU without orientation keeps the GPS course
             iyaw = np.unwrap([decode.quaternion_yaw(m.orientation) for m in imus])
-            yaw = np.interp(ts, it, iyaw)
+            held = hold_newest(ts, it, np.asarray(iyaw, dtype=float))
+            yaw = np.where(np.isfinite(held), held, yaw)
     yaw = np.arctan2(np.sin(yaw), np.cos(yaw))
     return pd.DataFrame(
         {"stamp_ns": stamps, "x": x, "y": y, "yaw": yaw, "speed": speed, "yaw_rate": yaw_rate}
@@ -223,8 +225,14 @@ def read_ego_motion(bag: str | Path, sensors: Sensors | None = None) -> pd.DataF
     return table
 
 
-class EgoInterpolator:
-    """Ego state at any stamp by linear interpolation of an ego table (yaw unwrapped).
+class PastEgo:
+    """Ego state at any stamp from the ego messages up to it (yaw unwrapped).
+
+    A vehicle knows its state at a LiDAR sweep only from the messages that arrived before it:
+    the newest sample at or before the stamp, dead-reckoned to the stamp with its own speed and
+    yaw rate (constant speed and turn rate over at most one message period), never interpolated
+    towards the next message. Before the first sample, that sample is held (the one look-ahead,
+    at the very start of a recording).
 
     Args:
         table: Output of :func:`read_ego_motion`.
@@ -233,24 +241,30 @@ class EgoInterpolator:
 
     def __init__(self, table: pd.DataFrame, max_gap_s: float = 0.5) -> None:
         self.stamps = table["stamp_ns"].to_numpy(dtype=np.int64)
-        self.values = {
-            "x": table["x"].to_numpy(float),
-            "y": table["y"].to_numpy(float),
-            "yaw": np.unwrap(table["yaw"].to_numpy(float)),
-            "speed": table["speed"].to_numpy(float),
-            "yaw_rate": table["yaw_rate"].to_numpy(float),
-        }
+        self.x = table["x"].to_numpy(float)
+        self.y = table["y"].to_numpy(float)
+        self.yaw = np.unwrap(table["yaw"].to_numpy(float))
+        self.speed = table["speed"].to_numpy(float)
+        self.yaw_rate = table["yaw_rate"].to_numpy(float)
         self.max_gap_ns = int(max_gap_s * 1e9)
-        self._rel = (self.stamps - self.stamps[0]).astype(float)
 
     def at(self, stamp_ns: int) -> EgoState | None:
-        """The interpolated ego state at ``stamp_ns``, or None outside the recorded span."""
+        """The ego state at ``stamp_ns`` from the messages up to it, or None outside the span."""
         if (
             stamp_ns < self.stamps[0] - self.max_gap_ns
             or stamp_ns > self.stamps[-1] + self.max_gap_ns
         ):
             return None
-        q = float(stamp_ns - self.stamps[0])
-        v = {k: float(np.interp(q, self._rel, arr)) for k, arr in self.values.items()}
-        yaw = float(np.arctan2(np.sin(v["yaw"]), np.cos(v["yaw"])))
-        return EgoState(x=v["x"], y=v["y"], yaw=yaw, speed=v["speed"], yaw_rate=v["yaw_rate"])
+        i = max(int(np.searchsorted(self.stamps, stamp_ns, side="right")) - 1, 0)
+        dt = max(stamp_ns - int(self.stamps[i]), 0) / 1e9
+        speed, rate, yaw0 = float(self.speed[i]), float(self.yaw_rate[i]), float(self.yaw[i])
+        yaw = yaw0 + rate * dt
+        if abs(rate * dt) > 1e-9:  # along the arc of constant speed and turn rate
+            radius = speed / rate
+            x = float(self.x[i]) + radius * (np.sin(yaw) - np.sin(yaw0))
+            y = float(self.y[i]) - radius * (np.cos(yaw) - np.cos(yaw0))
+        else:
+            x = float(self.x[i]) + speed * np.cos(yaw0) * dt
+            y = float(self.y[i]) + speed * np.sin(yaw0) * dt
+        wrapped = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+        return EgoState(x=x, y=y, yaw=wrapped, speed=speed, yaw_rate=rate)

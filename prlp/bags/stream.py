@@ -3,9 +3,10 @@
 Frames are triggered by LiDAR sweeps (by camera images when the bag has no LiDAR). Each frame
 carries the decoded cloud, the camera image and recorded detections nearest in header time
 (within ``sync_tolerance_s``), the extrinsics from ``/tf_static`` (or the sensors file) and the
-ego state interpolated from odometry/GPS. The bag is read in two passes: small topics first
-(odometry, GPS, IMU, ``/tf_static``, camera_info), then one streaming pass over clouds, images and
-detections that holds only a few messages at a time.
+ego state from the odometry/GPS messages up to the sweep (:class:`~prlp.bags.ego.PastEgo`). The
+bag is read in two passes: small topics first (odometry, GPS, IMU, ``/tf_static``,
+camera_info), then one streaming pass over clouds, images and detections that holds only a few
+messages at a time.
 
 Bad input policy (each raises :class:`~prlp.errors.BagError` naming the bag and the problem):
 missing topic, wrong message type, no LiDAR or camera topic, header time going backwards on a
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from prlp.bags import decode, msgs
-from prlp.bags.ego import EgoInterpolator, ego_from_reader, require_topic
+from prlp.bags.ego import PastEgo, ego_from_reader, require_topic
 from prlp.bags.frames import CameraModel, SensorFrame
 from prlp.bags.reader import open_bag, read_messages, topic_types
 from prlp.bags.sensors import Extrinsic, Sensors, autodetect
@@ -242,7 +243,7 @@ def iter_frames(
             tf_msgs = [m for *_, m in read_messages(reader, bag, [sensors.tf_static])]
         tree = static_tree(tf_msgs)
         ego_table = ego_from_reader(reader, bag, sensors)
-        ego = EgoInterpolator(ego_table, ego_max_gap_s) if ego_table is not None else None
+        ego = PastEgo(ego_table, ego_max_gap_s) if ego_table is not None else None
         camera = None
         if sensors.camera_image is not None:
             info_topics = [sensors.camera_info] if sensors.camera_info else []

@@ -35,10 +35,11 @@ from prlp.features.causal import CAUSAL_COLUMNS, causal_positions, causal_state
 from prlp.features.interaction import interacting_tracks
 from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.schema import validate
+from prlp.timeseries import hold_newest
 
 CARRIED = ("dataset", "scene", "source")
 EGO_INPUTS = ("ego_speed", "ego_yaw_rate")
-"""Model inputs carried to the grid causally (:func:`hold_newest`), the same in both views."""
+"""Model inputs carried to the grid causally (:func:`prlp.timeseries.hold_newest`), both views."""
 
 
 @dataclass
@@ -109,19 +110,6 @@ def resample_times(t0: float, t1: float, fps: float) -> np.ndarray:
     """The grid ``t0 + k/fps`` for ``k = 0, 1, ...`` up to ``t1`` (inclusive, 1e-9 s slack)."""
     count = int(np.floor((t1 - t0) * fps + 1e-9)) + 1
     return t0 + np.arange(count) / fps
-
-
-def hold_newest(grid: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """The newest finite sample at or before each grid time (NaN before the first): causal.
-
-    Interpolating would read the next sample after ``g``, up to one raw interval ahead.
-    """
-    ok = np.isfinite(values)
-    if not ok.any():
-        return np.full(len(grid), np.nan)
-    t_ok, v_ok = t[ok], values[ok]
-    newest = np.searchsorted(t_ok, grid + 1e-9, side="right") - 1
-    return np.where(newest >= 0, v_ok[np.maximum(newest, 0)], np.nan)
 
 
 def segment_features(seg: pd.DataFrame, track_id: str, params: FeatureParams) -> pd.DataFrame:

@@ -39,6 +39,7 @@ BUNDLED_MODULES = (
     "predictor_config.py",
     "protocol.py",
     "schema.py",
+    "timeseries.py",
 )
 """Top-level modules of prlp that inference imports (the explicit list; nothing else)."""
 BUNDLED_SUBPACKAGES = ("features", "risk", "trajectory")
