@@ -46,6 +46,7 @@ class RetrainResult:
         repro: Last lines of ``dvc repro``.
         gate: The gate's decision as JSON-able data (what ``gate.json`` of the report holds).
         report: The run report (``<project>/reports/report.html``), logged to the run.
+        report_error: Why the run report failed (the flow then fails, after the artifact).
     """
 
     run_id: str
@@ -56,17 +57,23 @@ class RetrainResult:
     repro: str = ""
     gate: dict[str, Any] = field(default_factory=dict)
     report: str | None = None
+    report_error: str | None = None
+
+    @property
+    def verdict(self) -> str:
+        """``promoted to champion`` or ``rejected``."""
+        return "promoted to champion" if self.promoted else "rejected"
 
     def to_markdown(self) -> str:
-        """The artifact text: verdict, reason, metrics table."""
-        verdict = "promoted to champion" if self.promoted else "rejected"
+        """The artifact text: verdict, reason, metrics table (and a failed report's error)."""
         lines = [
-            f"# Retrain: prlp-risk v{self.version or '?'} {verdict}",
+            f"# Retrain: prlp-risk v{self.version or '?'} {self.verdict}",
             "",
             f"**Gate:** {self.reason}",
             "",
             f"MLflow run: `{self.run_id}`",
             "",
+            *([f"**Run report failed:** {self.report_error}", ""] if self.report_error else []),
             "| dataset | accuracy | Dangerous miss rate | Alert miss rate | false warnings |",
             "|---|---|---|---|---|",
         ]
@@ -193,7 +200,10 @@ def retrain(
         if targets:
             _refuse_stale(root, targets)
         result = register(root, params, _bag_ids(root, params))
-        result.report = report(root, params, result)
+        try:
+            result.report = report(root, params, result)
+        except Exception as exc:  # the gate has acted: say what it did, then fail the run
+            result.report_error = f"{type(exc).__name__}: {exc}"
     result.repro = output
     logger.info(
         "prlp-risk v%s: %s (%s)",
@@ -207,6 +217,11 @@ def retrain(
         )
     except Exception as exc:  # an artifact is a nicety, never a failure
         logging.getLogger("prlp.flows").warning("no retrain artifact: %s", exc)
+    if result.report_error is not None:
+        raise PRLPError(
+            f"prlp-risk v{result.version} was {result.verdict} ({result.reason}) and the "
+            f"registry keeps that decision, but the run report failed: {result.report_error}"
+        )
     return result
 
 

@@ -264,6 +264,20 @@ def test_retrain_reproduces_registers_and_gates_a_model(
     logged = [a.path for a in client.list_artifacts(result.run_id, "report")]
     assert logged == ["report/report.html"]
 
+    # a report that fails after the gate acted fails the run, saying what the gate did
+    import shutil
+
+    from prlp.errors import PRLPError
+
+    shutil.rmtree(project.root / "reports")
+    (project.root / "reports").write_text("a file where the report folder goes")
+    with pytest.raises(PRLPError, match=r"prlp-risk v2 was (promoted to champion|rejected) \("):
+        retrain(str(project.root))
+    assert client.get_model_version("prlp-risk", "2") is not None  # the gate's decision stays
+    artifact = Artifact.get("prlp-retrain")
+    assert artifact is not None and "Run report failed" in str(artifact.data)
+    assert "reports" in str(artifact.data)
+
 
 def test_cli_ingests_a_bag_given_by_path_by_copying_it(harness, bag_dir, tmp_path):
     from typer.testing import CliRunner
