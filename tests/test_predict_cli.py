@@ -255,17 +255,25 @@ def test_predict_never_unpickles_a_pyfunc_even_a_forged_champion(saved, store, t
     table = tmp_path / "features.parquet"
     features_file(features, table)
     version = _register_forged_champion(uri, model_dir)
+    from mlflow import MlflowClient
+
+    client = MlflowClient(tracking_uri=uri, registry_uri=uri)
+    gated = client.get_registered_model("prlp-risk").tags.get("prlp.gate.champion")
     try:
+        # the alias was moved outside the gate: refused before anything is downloaded
+        done = _predict(uri, "models:/prlp-risk@champion", table, tmp_path / "r.parquet", root)
+        assert done.returncode == 1, done.stdout + done.stderr
+        assert f"points at version {version} but the gate last made version" in done.stderr
+        # a forger who also rewrites the gate's record still gets no pickle run
+        client.set_registered_model_tag("prlp-risk", "prlp.gate.champion", version)
         for model in ("models:/prlp-risk@champion", str(model_dir)):
             done = _predict(uri, model, table, tmp_path / "r.parquet", root)
             assert done.returncode == 1, done.stdout + done.stderr
             assert "is a pickle (cloudpickle): refusing to unpickle it" in done.stderr
             assert not marker.exists(), "the pickle payload ran"
     finally:
-        from mlflow import MlflowClient
-
-        client = MlflowClient(tracking_uri=uri, registry_uri=uri)
         client.delete_model_version("prlp-risk", version)
+        client.set_registered_model_tag("prlp-risk", "prlp.gate.champion", str(gated))
         good = max(
             (v for v in client.search_model_versions("name='prlp-risk'")
              if v.tags.get("prlp.gate.decision") == "promoted"),

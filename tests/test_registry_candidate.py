@@ -46,13 +46,19 @@ def test_metrics_changed_since_the_recorded_repro_are_refused(project, name):
         check_lineage(CandidateFiles.locate(metrics), tags)
 
 
-def test_metrics_the_lock_does_not_know_are_not_checked(project, tmp_path):
+def test_metrics_outside_the_project_must_be_a_copy_of_what_the_lock_recorded(project, tmp_path):
+    """Hand-made numbers in another folder would be gated under the run's audit and recipe ids."""
     metrics, tags = project
     elsewhere = tmp_path / "hand-made"
     elsewhere.mkdir()
-    (elsewhere / "risk.json").write_text("{}")
-    check_lineage(CandidateFiles.locate(elsewhere), tags)  # no recorded path matches
-    check_lineage(CandidateFiles.locate(metrics), {})  # a run without a lock
+    (elsewhere / "risk.json").write_text(json.dumps({"kitti": {"accuracy": 0.99}}))
+    with pytest.raises(InputError, match=r"recorded for an output named risk\.json"):
+        check_lineage(CandidateFiles.locate(elsewhere), tags)
+    (elsewhere / "risk.json").write_bytes((metrics / "risk.json").read_bytes())  # a true copy
+    check_lineage(CandidateFiles.locate(elsewhere), tags)
+    check_lineage(CandidateFiles.locate(metrics), {})  # a run without a lock: nothing to check
+    with pytest.raises(InputError, match="given in memory"):
+        check_lineage(None, tags)  # in-memory numbers cannot be checked against the lock
 
 
 def _predictor(root):
@@ -94,9 +100,12 @@ def test_a_predictor_swapped_since_the_recorded_repro_is_refused(project):
     (folder / "classifier" / "phi_all.json").write_text('{"kernel": "linear"}')
     with pytest.raises(InputError, match=r"predictor: not the folder the run's dvc.lock recorded"):
         check_lineage(CandidateFiles.locate(metrics), tags, folder)
+    elsewhere = metrics.parent / "elsewhere" / "predictor"  # a swapped copy in another folder
+    elsewhere.parent.mkdir()
+    folder.rename(elsewhere)
     with pytest.raises(InputError, match="measured another model"):
-        check_lineage(None, tags, folder)  # metrics given in memory: the model is still checked
-    check_lineage(None, {}, folder)  # a run without a lock: nothing to compare
+        check_lineage(CandidateFiles.locate(metrics), tags, elsewhere)
+    check_lineage(None, {}, elsewhere)  # a run without a lock: nothing to compare
 
 
 def test_candidate_metrics_are_read_once_from_a_folder_or_its_risk_file(project):

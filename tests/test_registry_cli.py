@@ -159,15 +159,40 @@ def test_the_champion_is_rechecked_and_an_older_version_needs_a_regate(project, 
     failed = prlp(project, "promote", "--version", champion, params=tight)
     assert failed.returncode == EXIT_REJECTED, failed.stdout + failed.stderr
     assert "is already champion and no longer meets the rules" in failed.stdout
+    # a champion that fails its re-check is not served until it passes one again
+    from prlp.config import MlflowParams
+    from prlp.errors import UnsafeModelError
+    from prlp.registry.serving import promoted_version
+
+    at = "models:/prlp-risk@champion"
+    with pytest.raises(UnsafeModelError, match="failed its re-check"):
+        promoted_version(mlflow, at, MlflowParams(retries=0), alias="champion")
     ok = prlp(project, "promote", "--version", champion)
     assert ok.returncode == 0 and "still meets every rule" in ok.stdout, ok.stdout + ok.stderr
+    assert str(promoted_version(mlflow, at, MlflowParams(retries=0), alias="champion").version) == (
+        champion
+    )
     after = mlflow.get_model_version("prlp-risk", champion).tags
     for key in ("prlp.gate.reason", "prlp.gate.mode", "prlp.gate.champion_before"):
         assert after.get(key) == before.get(key), key  # the original decision is kept
     assert after["prlp.gate.recheck.decision"] == "promoted"
-    older = prlp(project, "promote", "--version", "1")
+    older = prlp(project, "promote", "--version", "2")
     assert older.returncode == EXIT_REJECTED, older.stdout + older.stderr
     assert f"older than champion {champion}: a rollback is an audited re-gate" in older.stdout
+    replaced = prlp(project, "promote", "--version", "1")  # the champion a re-gate replaced
+    assert replaced.returncode == EXIT_REJECTED, replaced.stdout + replaced.stderr
+    assert "replaced by an audited re-gate" in replaced.stdout
+    assert "only another re-gate (prlp registry regate) can promote it again" in replaced.stdout
+    # the rules a version was registered under can be tightened (above), never loosened
+    lax = tmp_path / "lax.yaml"
+    lax.write_text(
+        project["params"].read_text() + "gate:\n  max_dangerous_error: 1.0\n  min_accuracy: 0.0\n"
+    )
+    untouched = mlflow.get_model_version("prlp-risk", "2").tags
+    loosened = prlp(project, "promote", "--version", "2", params=lax)
+    assert loosened.returncode == EXIT_ERROR, loosened.stdout + loosened.stderr
+    assert "loosen max_dangerous_error 0.05 -> 1.0; min_accuracy 0.5 -> 0.0" in loosened.stderr
+    assert mlflow.get_model_version("prlp-risk", "2").tags == untouched  # refused before writes
     assert str(mlflow.get_model_version_by_alias("prlp-risk", "champion").version) == champion
     for bad in ("01", "\u0663", "9" * 30):
         done = prlp(project, "promote", "--version", bad)
@@ -247,3 +272,24 @@ def test_cli_main_exits_with_the_code_a_command_returns_or_raises(how, code):
         capture_output=True, text=True, timeout=120, cwd=REPO,
     )  # fmt: skip
     assert done.returncode == code, done.stderr
+
+
+def test_a_version_is_registered_under_the_project_rules_not_a_handed_file(project, tmp_path):
+    """In a DVC project, `registry log` refuses a params file whose gate differs from its own."""
+    root = tmp_path / "proj"
+    root.mkdir()
+    (root / "params.yaml").write_text(project["params"].read_text())
+    (root / "dvc.lock").write_text("schema: '2.0'\nstages: {}\n")
+    lax = root / "lax.yaml"
+    lax.write_text(project["params"].read_text() + "gate:\n  max_alert_error: 0.9\n")
+    env = {**os.environ, "MLFLOW_TRACKING_URI": project["uri"], "PRLP_HOME": str(root / "home")}
+    args = ["registry", "log", "--metrics-dir", str(project["good"])]
+    done = subprocess.run(
+        [*PRLP, *args, "--predictor-dir", str(project["predictor"]), "--params", str(lax)],
+        cwd=root, env=env, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode == EXIT_ERROR, done.stdout + done.stderr
+    assert "lax.yaml: its gate rules or datasets differ from the project's params.yaml" in (
+        done.stderr
+    )
+    assert not (root / "home").exists()  # refused before a run was created

@@ -594,3 +594,36 @@ def test_a_new_reference_file_is_a_new_recipe(tmp_path):
         ids[name] = recipe_id_from_lock(path)
     assert ids["r1"] == ids["r1 again"]
     assert len({ids["r1"], ids["r2"], ids["none"]}) == 3
+
+
+def test_every_stage_and_the_numeric_libraries_are_part_of_the_recipe(tmp_path):
+    """A new clustering command or classifier code, or another scikit-learn, is a new recipe."""
+
+    def lock(cluster_cmd: str, svm_code: str, features: str) -> str:
+        return (
+            "schema: '2.0'\nstages:\n"
+            f"  cluster@kitti:\n    cmd: {cluster_cmd}\n    deps:\n"
+            f"    - path: data/processed/kitti/features.parquet\n      md5: {features}\n"
+            f"  train_svm@kitti:\n    cmd: prlp risk train x\n    deps:\n"
+            f"    - path: prlp/risk\n      md5: {svm_code}\n"
+            "  evaluate@kitti:\n    cmd: prlp risk evaluate x\n    deps:\n"
+            f"    - path: data/processed/kitti/features.parquet\n      md5: {features}\n"
+        )
+
+    ids = {}
+    for name, args in {
+        "base": ("prlp risk cluster x", "c1", "f1"),
+        "new data": ("prlp risk cluster x", "c1", "f2"),
+        "new cluster command": ("prlp risk cluster x --reference alt.json", "c1", "f1"),
+        "new classifier code": ("prlp risk cluster x", "c2", "f1"),
+    }.items():
+        path = tmp_path / f"{name}.lock"
+        path.write_text(lock(*args))
+        ids[name] = recipe_id_from_lock(path)
+    assert ids["new data"] == ids["base"]
+    assert len({ids["base"], ids["new cluster command"], ids["new classifier code"]}) == 3
+    base = tmp_path / "base.lock"
+    env = {"scikit-learn": "1.7.0", "torch": "2.13.0"}
+    same = recipe_id_from_lock(base, environment=env)
+    assert same == recipe_id_from_lock(base, environment=dict(env))
+    assert same != recipe_id_from_lock(base, environment={**env, "scikit-learn": "1.8.0"})

@@ -46,6 +46,7 @@ from prlp.registry.promotion import (
     version_by_alias,
 )
 from prlp.registry.register import register_and_gate
+from prlp.registry.rules import rules_tags
 from prlp.registry.tracking import log_retrain
 
 pytestmark = pytest.mark.slow
@@ -160,7 +161,8 @@ def fresh(client) -> None:
 def candidate(logged, dangerous: float, alert: float, accuracy: float) -> str:
     client, run_id, models = logged
     metrics = gate_metrics(dangerous, alert, accuracy)
-    versions = register_bundle(client, run_id, models, {METRICS_TAG: metrics.to_json()}, FAST)
+    tags = {METRICS_TAG: metrics.to_json(), **rules_tags(GATE, ())}
+    versions = register_bundle(client, run_id, models, tags, FAST)
     return versions[RISK].version
 
 
@@ -342,7 +344,7 @@ def test_a_bundle_without_a_trajectory_model_leaves_no_stale_trajectory_alias(lo
     assert gate_version(client, first, GATE, FAST).promote
     assert version_by_alias(client, TRAJECTORY, CHAMPION) is not None
     without = {name: model for name, model in models.items() if name != TRAJECTORY}
-    tags = {METRICS_TAG: gate_metrics(0.01, 0.08, 0.93).to_json()}
+    tags = {METRICS_TAG: gate_metrics(0.01, 0.08, 0.93).to_json(), **rules_tags(GATE, ())}
     versions = register_bundle(client, run_id, without, tags, FAST)
     assert TRAJECTORY not in versions
     assert gate_version(client, versions[RISK].version, GATE, FAST).promote
@@ -397,6 +399,32 @@ def test_concurrent_promotions_leave_exactly_one_champion_the_better_one(logged,
 
     with pytest.raises(MlflowException):
         client.get_registered_model("prlp-gate-lock")  # released
+
+
+def test_a_gate_that_overran_its_lease_and_was_taken_over_writes_nothing(logged, sqlite_server):
+    """The lease is renewed before each group of writes: a holder taken over stops there."""
+    from prlp.registry.lock import GateLockLostError, RegistryLock
+
+    client = logged[0]
+    fresh(client)
+    base = candidate(logged, 0.03, 0.12, 0.90)
+    assert gate_version(client, base, GATE, FAST).promote
+    better = candidate(logged, 0.01, 0.05, 0.95)
+    short = FAST.model_copy(update={"lock_ttl_s": 0.5, "lock_timeout_s": 5.0})
+    other = RegistryLock(make_client(params_for(sqlite_server).mlflow), short)
+
+    def overrun() -> None:
+        time.sleep(0.8)  # past the lease: the other gate takes the lock over as stale
+        other.acquire()
+
+    try:
+        with pytest.raises(GateLockLostError, match="taken over"):
+            gate_version(client, better, GATE, short, critical_hook=overrun)
+    finally:
+        other.release()
+    assert champion(client) == base
+    tags = client.get_model_version(RISK, better).tags
+    assert "prlp.gate.decision" not in tags and version_by_alias(client, RISK, CHALLENGER) is None
 
 
 def test_two_processes_promoting_at_once_leave_one_champion(logged, sqlite_server, tmp_path):

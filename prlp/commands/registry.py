@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from prlp.commands.options import ParamsOpt
 from prlp.errors import EXIT_REJECTED, InputError, located
+
+if TYPE_CHECKING:
+    from prlp.config import Params
 
 app = typer.Typer(
     help="MLflow runs, registered models and the promotion gate.", no_args_is_help=True
@@ -54,6 +57,8 @@ def log_command(
     from prlp.registry.tracking import log_retrain
 
     params = load_params(params_path)
+    if predictor_dir is not None:
+        _require_project_rules(params, params_path)
     if plots_dir is not None and not plots_dir.is_dir():  # asked for figures: none is not done
         raise InputError(located(plots_dir, "no such folder of figures (--plots-dir)"))
     # the predictor is checked before a run is created: a bad one leaves no orphan run
@@ -75,6 +80,31 @@ def log_command(
         typer.echo(f"prlp-risk version {decision.version}: {decision.verdict}: {decision.reason}")
         if not decision.promote:
             raise typer.Exit(EXIT_REJECTED)
+
+
+def _require_project_rules(params: Params, params_path: Path | None) -> None:
+    """Refuse to register under gate rules other than the project's ``params.yaml``'s.
+
+    The version is held to the rules it is registered under (:mod:`prlp.registry.rules`); in a
+    DVC project (a ``params.yaml`` and a ``dvc.lock`` here) those are the project's, the file
+    its metrics were made with, not a file handed to this command.
+    """
+    from prlp.config import load_params
+
+    project = Path("params.yaml")
+    if params_path is None or not project.is_file() or not Path("dvc.lock").is_file():
+        return
+    if params_path.resolve() == project.resolve():
+        return
+    own = load_params(project)
+    if own.gate != params.gate or sorted(own.datasets) != sorted(params.datasets):
+        raise InputError(
+            located(
+                params_path,
+                "its gate rules or datasets differ from the project's params.yaml (the file "
+                "dvc.lock was made with): register under the project's rules",
+            )
+        )
 
 
 @app.command("promote")

@@ -191,13 +191,15 @@ def check_lineage(
 
     The run's audit and recipe ids (which decide whether, and how, the champion is compared)
     come from the ``dvc.lock`` its lineage was read from; that lock also records the md5 of every
-    stage output (tags ``prlp.dvc.<stage>.out.<path>``). When it recorded the ``risk.json`` or
-    ``clustering.json`` being gated, or the ``predictor`` folder being registered (a recorded
-    path the file's path ends with, as given or with its links resolved), it must still be that
-    one: otherwise the numbers are not what the lineage describes, or the model registered is
-    not the one they measured (a stale lock, another workspace's files, a hand edit or a
-    swapped model since ``dvc repro``).
-    Files the lock does not know (outside a DVC project) are not checked.
+    stage output (tags ``prlp.dvc.<stage>.out.<path>``). The ``risk.json`` and
+    ``clustering.json`` being gated and the ``predictor`` folder being registered must be such
+    outputs: a recorded path the file's path ends with (as given or with its links resolved)
+    must still hold what was recorded, and a file elsewhere (a copy) must hold what the lock
+    recorded for an output of its name. Otherwise the numbers are not what the lineage
+    describes, or the model registered is not the one they measured (a stale lock, another
+    workspace's files, a hand edit, hand-made numbers or a swapped model since ``dvc repro``).
+    Only a run without a lock (outside a DVC project), or a file of a name the lock records no
+    output of, is not checked; metrics given in memory are refused when the run has a lock.
 
     Raises:
         InputError: A gated file or the predictor differs from what the run's lock recorded.
@@ -207,7 +209,14 @@ def check_lineage(
         for key, value in run_tags.items()
         if key.startswith("prlp.dvc.") and _LOCK_OUT in key
     }
-    checked = [(path, "file") for path in (files.risk, files.clustering)] if files else []
+    if not recorded:
+        return
+    if files is None:
+        raise InputError(
+            "the metrics were given in memory, but the run's dvc.lock records its outputs: "
+            "gate the metrics folder it recorded, so its numbers can be checked"
+        )
+    checked = [(path, "file") for path in (files.risk, files.clustering)]
     if predictor is not None:
         checked.append((Path(predictor), "folder"))
     for path, kind in checked:
@@ -215,6 +224,10 @@ def check_lineage(
             continue
         known_as = _lock_names(path)
         digests = {v for p, v in recorded.items() if any(_ends_with(n, p) for n in known_as)}
+        where = "at its path"
+        if not digests:  # a copy elsewhere: what the lock recorded for an output of its name
+            digests = {v for p, v in recorded.items() if p.rsplit("/", 1)[-1] == path.name}
+            where = f"for an output named {path.name}"
         if not digests:
             continue
         actual = file_md5(path) if kind == "file" else dvc_dir_md5(path)
@@ -227,8 +240,8 @@ def check_lineage(
             raise InputError(
                 located(
                     path,
-                    f"not the {kind} the run's dvc.lock recorded (md5 {actual}, recorded "
-                    f"{', '.join(sorted(digests))}): {why}; run dvc repro and log the retrain "
-                    "again",
+                    f"not the {kind} the run's dvc.lock recorded {where} (md5 {actual}, "
+                    f"recorded {', '.join(sorted(digests))}): {why}; run dvc repro and log the "
+                    "retrain again",
                 )
             )

@@ -8,7 +8,9 @@ the clients are threads, processes or machines sharing the tracking server (sqli
 behind it, or direct database URIs). A file lock would only serialize one machine, and a
 PostgreSQL advisory lock is out of reach of clients that talk HTTP to the server. The lock
 carries its owner and an expiry; a holder that crashed is taken over after ``lock_ttl_s`` (at
-once when it was a process of this host that no longer exists).
+once when it was a process of this host that no longer exists). The holder renews its lease
+before each group of writes (:meth:`RegistryLock.renew`), which also fences it: a holder that
+overran its lease and was taken over stops there instead of writing beside the new holder.
 """
 
 from __future__ import annotations
@@ -28,13 +30,17 @@ from prlp.registry.client import with_retries
 if TYPE_CHECKING:
     from mlflow import MlflowClient
 
-__all__ = ["LOCK_MODEL", "GateLockTimeoutError", "RegistryLock"]
+__all__ = ["LOCK_MODEL", "GateLockLostError", "GateLockTimeoutError", "RegistryLock"]
 
 LOCK_MODEL = "prlp-gate-lock"
 
 
 class GateLockTimeoutError(PRLPError):
     """Another promotion held the gate lock for longer than the timeout."""
+
+
+class GateLockLostError(PRLPError):
+    """The gate overran its lease and another promotion took the lock over."""
 
 
 class RegistryLock:
@@ -106,6 +112,32 @@ class RegistryLock:
                     f"by {owner} after {self.params.lock_timeout_s:g} s"
                 )
             time.sleep(0.05 + random.random() * 0.2)
+
+    def renew(self) -> None:
+        """Fence a write: check this client still holds the lock and extend its lease.
+
+        Called before each group of registry writes of the gate, so a holder that overran
+        ``lock_ttl_s`` (and was taken over as stale) stops before it writes, instead of
+        racing the new holder.
+
+        Raises:
+            GateLockLostError: Another client holds the lock now (or nobody does).
+        """
+        holder = self._holder()
+        if holder is None or holder.get("owner") != self.token:
+            owner = holder.get("owner", "?") if holder else "nobody"
+            raise GateLockLostError(
+                f"promotion gate lock {self.name!r} on {self.client.tracking_uri} is held by "
+                f"{owner}, not by this gate (it overran lock_ttl_s={self.params.lock_ttl_s:g} s "
+                "and was taken over): nothing more is written; gate the version again"
+            )
+        expires = time.time() + self.params.lock_ttl_s
+        with_retries(
+            lambda: self.client.set_registered_model_tag(self.name, "expires_at", f"{expires:.3f}"),
+            "renew the gate lock",
+            self.params,
+            self.client.tracking_uri,
+        )
 
     def release(self) -> None:
         """Drop the lock if this client still owns it."""

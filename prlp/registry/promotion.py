@@ -14,9 +14,10 @@ is skipped, every other rule still applies, and who asked and why are recorded.
 **Concurrency.** An MLflow alias points at exactly one version, so there is always at most one
 champion; the danger of two retrains finishing together is a lost update. The read-decide-write
 section therefore runs under :class:`prlp.registry.lock.RegistryLock`, a mutex in the registry
-itself. As a fence, every decision increments ``prlp.gate.sequence`` on ``prlp-risk`` and the
-champion alias is read back after it is set: a mismatch (possible only after a stale-lock
-takeover race) raises.
+itself. As fences, the gate renews its lease before each group of writes and stops if it was
+taken over (:meth:`~prlp.registry.lock.RegistryLock.renew`), every decision increments
+``prlp.gate.sequence`` on ``prlp-risk``, and the champion alias is read back after it is set: a
+mismatch raises.
 """
 
 from __future__ import annotations
@@ -36,13 +37,15 @@ from prlp.registry.models import (
     RISK,
     TRAJECTORY,
 )
-from prlp.registry.regate import check_reason, record_regate, regate_tags
+from prlp.registry.regate import SUPERSEDED_TAG, check_reason, record_regate, regate_tags
+from prlp.registry.rules import check_rules
+from prlp.registry.serving import CHAMPION_ALIAS, CHAMPION_TAG
 
 if TYPE_CHECKING:
     from mlflow import MlflowClient
     from mlflow.entities.model_registry import ModelVersion
 
-CHAMPION = "champion"
+CHAMPION = CHAMPION_ALIAS
 CHALLENGER = "challenger"
 METRICS_TAG = "prlp.gate.metrics"
 SEQUENCE_TAG = "prlp.gate.sequence"
@@ -131,14 +134,16 @@ def gate_version(
             f"{RISK} version {version} is not fully registered "
             f"(prlp.status={candidate.tags.get('prlp.status')!r}); refusing to gate it"
         )
+    check_rules(candidate.tags or {}, gate, required, str(candidate.version))
     _require_active_run(client, candidate, retry)
-    with RegistryLock(client, mlflow_params):
+    with RegistryLock(client, mlflow_params) as lock:
         if critical_hook is not None:
             critical_hook()
         champ = version_by_alias(client, RISK, CHAMPION)
         cand_metrics = stored_metrics(candidate)
         early = _recheck_or_rollback(candidate, cand_metrics, champ, gate, required, regate_reason)
         if early is not None and "prlp.gate.decision" in (candidate.tags or {}):
+            lock.renew()
             for key, value in early.tags().items():  # the original decision tags stay
                 retry(
                     lambda k=key, v=value: client.set_model_version_tag(
@@ -148,6 +153,7 @@ def gate_version(
                 )
             return early
         components = _components(candidate)
+        lock.renew()  # every group of writes is fenced: a gate taken over stops here
         _clear_absent(client, components, CHALLENGER, retry)
         for name, ver in components.items():
             retry(
@@ -192,12 +198,14 @@ def gate_version(
             "prlp.gate.time": _now(),
             **regate_tags(regate_reason, champ_version),
         }
+        lock.renew()
         for key, value in tags.items():
             retry(
                 lambda k=key, v=value: client.set_model_version_tag(RISK, candidate.version, k, v),
                 "tag the version",
             )
         if decision.promote:
+            lock.renew()
             _clear_absent(client, components, CHAMPION, retry)
             for name, ver in components.items():  # RISK last: serving reads prlp-risk@champion
                 retry(
@@ -214,6 +222,10 @@ def gate_version(
                     f"concurrent promotion detected: {RISK}@champion is "
                     f"{now.version if now else 'unset'} right after setting it to {version}"
                 )
+            retry(  # what serving holds the alias to: a champion moved by hand is not served
+                lambda: client.set_registered_model_tag(RISK, CHAMPION_TAG, str(candidate.version)),
+                "record the champion",
+            )
         retry(
             lambda: client.set_registered_model_tag(RISK, SEQUENCE_TAG, str(sequence)),
             "record the gate sequence",
@@ -232,6 +244,7 @@ def gate_version(
                 regate_reason,
                 version=str(version),
                 champion_version=champ_version,
+                was_superseded=SUPERSEDED_TAG in (candidate.tags or {}),
             )
     _record_on_run(client, candidate, decision, tags, mlflow_params)
     return decision
@@ -294,15 +307,28 @@ def _recheck_or_rollback(
 ) -> GateDecision | None:
     """The decision when the candidate is the champion itself or older than it (else None).
 
-    The champion itself is re-checked against every rule but the comparison with itself; the
+    A version an audited re-gate replaced is rejected unless this is a re-gate too. The
+    champion itself is re-checked against every rule but the comparison with itself; the
     aliases stay. An older version does not take the champion back: a rollback is an audited
     re-gate (``prlp registry regate``); one gated for the first time after a newer version won
     (two retrains racing) is rejected the same way. A version that already carries a decision
     keeps its tags (the caller writes the re-check under ``prlp.gate.recheck.*``).
     """
+    numbers = stored or GateMetrics(datasets={})
+    superseded = (candidate.tags or {}).get(SUPERSEDED_TAG)
+    if superseded and regate_reason is None:
+        return GateDecision(
+            False,
+            f"version {candidate.version} was replaced by an audited re-gate ({superseded}): "
+            "only another re-gate (prlp registry regate) can promote it again",
+            numbers,
+            None,
+            [],
+            str(candidate.version),
+            str(champ.version) if champ is not None else None,
+        )
     if champ is None:
         return None
-    numbers = stored or GateMetrics(datasets={})
     version, champion = str(candidate.version), str(champ.version)
     if version == champion:
         recheck = decide(numbers, None, gate, required=required, version=version)

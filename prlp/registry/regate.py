@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from prlp.errors import InputError
 from prlp.registry.gate import GateDecision
 from prlp.registry.models import RISK
+from prlp.registry.serving import SUPERSEDED_TAG
 
 if TYPE_CHECKING:
     from mlflow import MlflowClient
@@ -32,6 +33,8 @@ MIN_REASON_CHARS = 10
 _TAG_CHARS = 5000  # MLflow's cap on a tag value
 
 Retry = Callable[[Callable[[], Any], str], Any]
+CLEARED_TAG = "prlp.gate.superseded_cleared"
+"""Version tag: the re-gate that promoted a superseded version again (its note moves here)."""
 
 
 def check_reason(reason: str | None) -> None:
@@ -84,6 +87,7 @@ def record_regate(
     *,
     version: str,
     champion_version: str | None,
+    was_superseded: bool = False,
 ) -> None:
     """Tag the registered model, and the champion a promoted re-gate replaced.
 
@@ -94,16 +98,27 @@ def record_regate(
         reason: The operator's reason.
         version: The re-gated ``prlp-risk`` version.
         champion_version: The champion before the decision (None: there was none).
+        was_superseded: The version carried :data:`SUPERSEDED_TAG`; a promoted re-gate records
+            itself under :data:`CLEARED_TAG` and removes it (serving refuses a superseded one).
     """
     note = f"v{version} {decision.verdict} by {actor()}: {reason.strip()}"[:_TAG_CHARS]
     retry(
         lambda: client.set_registered_model_tag(RISK, "prlp.gate.regate.last", note),
         "record the re-gate",
     )
-    if decision.promote and champion_version is not None and champion_version != version:
+    if decision.promote and was_superseded:
         retry(
             lambda: client.set_model_version_tag(
-                RISK, champion_version, "prlp.gate.superseded_by", note
+                RISK, version, "prlp.gate.superseded_cleared", note
             ),
+            "record the re-gate that cleared the version",
+        )
+        retry(
+            lambda: client.delete_model_version_tag(RISK, version, SUPERSEDED_TAG),
+            "clear the version's superseded tag",
+        )
+    if decision.promote and champion_version is not None and champion_version != version:
+        retry(
+            lambda: client.set_model_version_tag(RISK, champion_version, SUPERSEDED_TAG, note),
             "record the re-gate on the old champion",
         )

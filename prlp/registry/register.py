@@ -28,6 +28,7 @@ from prlp.registry.promotion import (
     stored_metrics,
     version_by_alias,
 )
+from prlp.registry.rules import rules_tags
 
 if TYPE_CHECKING:
     from mlflow import MlflowClient
@@ -107,6 +108,7 @@ def register_and_gate(
         tags["prlp.audit_id"] = audit_id
     if dataset:
         tags["prlp.registered_dataset"] = dataset
+    tags |= rules_tags(params.gate, params.datasets)  # the rules every later gate is held to
     versions = register_bundle(client, run_id, logged, tags, mp)
     overrides = _reevaluate_champion(client, cand, evaluate_champion, mp)
     return gate_version(

@@ -6,8 +6,10 @@
 
 * a folder written by :meth:`prlp.predictor.RiskPredictor.save` (``predictor.json``);
 * ``models:/prlp-risk@<alias>`` or ``models:/prlp-risk/<version>``: the version must be fully
-  registered (``prlp.status=registered``) and **promoted by the gate**
-  (``prlp.gate.decision=promoted``), or it is refused;
+  registered (``prlp.status=registered``), **promoted by the gate**
+  (``prlp.gate.decision=promoted``), not replaced by a re-gate and not failed by a re-check,
+  and ``@champion`` must name the version the gate made champion (``prlp.gate.champion``), or
+  it is refused;
 * a downloaded ``prlp-risk`` model folder (``MLmodel``).
 
 Every MLmodel is checked before anything in it is read (:func:`verify_model_dir`): exactly one
@@ -40,6 +42,11 @@ if TYPE_CHECKING:
     from prlp.predictor import RiskPredictor
 
 RISK_MODEL = "prlp-risk"
+CHAMPION_ALIAS = "champion"
+CHAMPION_TAG = "prlp.gate.champion"
+"""Registered-model tag: the version the gate last made champion (the alias must name it)."""
+SUPERSEDED_TAG = "prlp.gate.superseded_by"
+"""Version tag of a champion an audited re-gate replaced (never served)."""
 PREDICTOR_CLASS = "prlp.predictor:RiskPredictor"
 """The only predictor class a ``prlp-risk`` model may name (``model_config.predictor_class``)."""
 CODE_FILE = "risk_model_code.py"
@@ -147,7 +154,7 @@ def promoted_version(
                 f"(prlp.gate.decision={decision!r}); only promoted versions are loaded",
             )
         )
-    superseded = tags.get("prlp.gate.superseded_by")
+    superseded = tags.get(SUPERSEDED_TAG)
     if superseded:
         raise UnsafeModelError(
             located(
@@ -156,6 +163,33 @@ def promoted_version(
                 f"could not be trusted ({superseded}); it is no longer served",
             )
         )
+    if tags.get("prlp.gate.recheck.decision") == "rejected":
+        raise UnsafeModelError(
+            located(
+                uri,
+                f"version {mv.version} failed its re-check on "
+                f"{tags.get('prlp.gate.recheck.time', '?')} "
+                f"({tags.get('prlp.gate.recheck.reason', 'no reason recorded')}); a model that "
+                "no longer meets the gate's rules is not served",
+            )
+        )
+    if alias == CHAMPION_ALIAS:
+        registered = with_retries(
+            lambda: client.get_registered_model(RISK_MODEL),
+            "read the registered model",
+            params,
+            client.tracking_uri,
+        )
+        gated = (registered.tags or {}).get(CHAMPION_TAG)
+        if gated != str(mv.version):
+            raise UnsafeModelError(
+                located(
+                    uri,
+                    f"the {CHAMPION_ALIAS} alias points at version {mv.version} but the gate "
+                    f"last made version {gated or 'none'} champion ({CHAMPION_TAG}): an alias "
+                    "moved outside the gate is not served",
+                )
+            )
     return mv
 
 

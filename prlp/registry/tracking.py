@@ -172,28 +172,55 @@ def audit_id_from_lock(hashes: Mapping[str, str], stage: str = "evaluate") -> st
     return hashlib.sha256(json.dumps(items).encode()).hexdigest()[:16]
 
 
-def recipe_id_from_lock(lock: Path, stage: str = "evaluate") -> str | None:
-    """Identifier of the recipe behind an evaluation: its command, code and params.
+def recipe_id_from_lock(
+    lock: Path, stage: str = "evaluate", environment: Mapping[str, str] | None = None
+) -> str | None:
+    """Identifier of the recipe behind an evaluation: every stage's command, code and params.
 
-    A digest of what ``dvc.lock`` records for ``stage`` and its ``foreach`` instances besides
-    their data: the command, the hashes of the dependencies outside ``data/`` and ``models/``
-    (the code; models and their choices are derived from the data by this recipe), the
-    params values, and the level-definition files under ``data/reference`` that any stage
-    (the cluster stages) reads. Two retrains with the same recipe on the same audit set give
-    the same metrics (the pipeline is deterministic); on different audit sets, the champion's
-    recipe evaluated on the candidate's audit set *is* the candidate's evaluation.
+    A digest of what ``dvc.lock`` records for every stage besides its data: the command, the
+    hashes of the dependencies outside ``data/`` and ``models/`` (the code; models and their
+    choices are derived from the data by this recipe) and the params values; the
+    level-definition files under ``data/reference`` (which the cluster stages read); and
+    ``environment``, the versions of the numerical libraries (:func:`numeric_environment`).
+    Every stage counts, not only the evaluation: a new clustering command or classifier code
+    gives other metrics on the same audit set. Two retrains with the same recipe on the same
+    audit set give the same metrics (the pipeline is deterministic); on different audit sets,
+    the champion's recipe evaluated on the candidate's audit set *is* the candidate's
+    evaluation.
 
     Returns:
-        16 hex digits; None without a lock file or an evaluation stage in it.
+        16 hex digits; None without a lock file or an ``stage`` stage in it.
     """
-    return _recipe_id(_lock_stages(lock), stage)
+    return _recipe_id(_lock_stages(lock), stage, environment)
 
 
-def _recipe_id(stages: Mapping[str, Any], stage: str = "evaluate") -> str | None:
-    recipe = []
-    for name, body in sorted(stages.items()):
-        if not isinstance(body, dict) or (name != stage and not name.startswith(f"{stage}@")):
-            continue
+NUMERIC_LIBRARIES = ("numpy", "scipy", "pandas", "scikit-learn", "statsmodels", "torch")
+"""The libraries whose version can change a metric (part of the recipe id)."""
+
+
+def numeric_environment() -> dict[str, str]:
+    """Installed versions of :data:`NUMERIC_LIBRARIES` (``absent`` for one not installed)."""
+    from importlib import metadata
+
+    versions = {}
+    for name in NUMERIC_LIBRARIES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "absent"
+    return versions
+
+
+def _recipe_id(
+    stages: Mapping[str, Any],
+    stage: str = "evaluate",
+    environment: Mapping[str, str] | None = None,
+) -> str | None:
+    bodies = {name: body for name, body in sorted(stages.items()) if isinstance(body, dict)}
+    if not any(name == stage or name.startswith(f"{stage}@") for name in bodies):
+        return None
+    recipe: list[Any] = []
+    for name, body in bodies.items():
         code = sorted(
             (str(dep["path"]), str(dep.get("md5") or dep.get("hash")))
             for dep in body.get("deps") or []
@@ -202,9 +229,8 @@ def _recipe_id(stages: Mapping[str, Any], stage: str = "evaluate") -> str | None
             and not str(dep["path"]).startswith(("data/", "models/"))
         )
         recipe.append([name, body.get("cmd"), code, body.get("params")])
-    if not recipe:
-        return None
     recipe.append(["reference", _reference_deps(stages)])
+    recipe.append(["environment", dict(sorted((environment or {}).items()))])
     text = json.dumps(recipe, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -246,7 +272,7 @@ def collect_lineage(
         bag_ids=tuple(sorted(set(bag_ids))),
         datasets=tuple(datasets),
         audit_id=audit_id_from_lock(hashes),
-        recipe_id=_recipe_id(stages),
+        recipe_id=_recipe_id(stages, environment=numeric_environment()),
     )
 
 
