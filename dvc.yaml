@@ -325,6 +325,7 @@ stages:
       params:
         - trajectory
         - features
+        - ingest                 # recorded in predictor.json: a served bag is perceived so
       outs:
         - models/${item}/predictor
 

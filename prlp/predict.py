@@ -3,9 +3,10 @@
 This is what a vehicle's warning system (or an analyst) runs against the champion model:
 ``prlp predict --model models:/prlp-risk@champion INPUT``. The model is loaded by
 :func:`prlp.registry.serving.load_risk_model` (promoted versions only, safe formats only).
-The input is turned into features the same way as in training, with the feature settings the
-model records (:attr:`prlp.predictor.RiskPredictor.features`: rate, causal window, gaps, TTC
-cap), not those of the current folder's params.yaml; but *without* the interaction filter and
+The input is turned into features the same way as in training, with the settings the model
+records (:attr:`prlp.predictor.RiskPredictor.features`: rate, causal window, gaps, TTC cap; and
+for a bag :attr:`~prlp.predictor.RiskPredictor.ingest`, the perception), not those of the
+current folder's params.yaml; but *without* the interaction filter and
 the ``min_track_frames`` length rule, so every observed pedestrian gets a risk sequence from
 its ``min_obs``-th frame on (both rules look at the whole track, i.e. at the future: a served
 prediction never depends on what the track does later).
@@ -18,7 +19,7 @@ from typing import Any
 
 import pandas as pd
 
-from prlp.config import FeatureParams, Params
+from prlp.config import FeatureParams, IngestParams, Params
 from prlp.errors import InputError, located
 from prlp.paths import is_bag
 from prlp.schema import validate
@@ -27,25 +28,36 @@ SERVED_MIN_TRACK_FRAMES = 2
 """The smallest track the features accept: serving predicts once ``min_obs`` frames are seen."""
 
 
+LOCAL_INGEST_KEYS = ("sensors", "onnx_model", "lock_timeout_s")
+"""Ingest settings that name this machine's files or limits: always the local params'."""
+
+
 def input_features(
-    source: Path, params: Params, sensors: Path | None = None, features: FeatureParams | None = None
+    source: Path,
+    params: Params,
+    sensors: Path | None = None,
+    features: FeatureParams | None = None,
+    ingest: IngestParams | None = None,
 ) -> tuple[pd.DataFrame, int]:
     """Features of every pedestrian in a bag or a tracks/features table.
 
     Args:
         source: A bag, a tracks Parquet file, or a features Parquet file written by
-            ``prlp features`` (used as is when the settings it records are the model's:
-            :mod:`prlp.features.settings`).
+            ``prlp features`` (used as is when the settings it records are the model's and its
+            selection dropped nothing: :mod:`prlp.features.settings`).
         params: Parameters (the ``ingest`` section perceives a bag; ``features`` when the
             ``features`` argument is None).
         sensors: Sensors file for a bag (None: topics found by type).
         features: The model's feature settings (:attr:`RiskPredictor.features`).
+        ingest: The model's perception settings (:attr:`RiskPredictor.ingest`): a bag is
+            perceived with them (but for :data:`LOCAL_INGEST_KEYS`, taken from ``params``);
+            None: with ``params.ingest``.
 
     Returns:
         The features table and the number of input tracks.
     """
     from prlp.features import compute_features
-    from prlp.features.settings import check_recorded
+    from prlp.features.settings import check_recorded, check_servable
     from prlp.io import read_parquet, read_parquet_metadata
 
     if not source.exists():
@@ -53,13 +65,19 @@ def input_features(
     if is_bag(source):
         from prlp.bags.ingest import ingest_bag
 
-        tracks = ingest_bag(source, sensors, params.ingest).raise_for_status().tracks
+        perception = params.ingest
+        if ingest is not None:
+            local = {key: getattr(params.ingest, key) for key in LOCAL_INGEST_KEYS}
+            perception = ingest.model_copy(update=local)
+        tracks = ingest_bag(source, sensors, perception).raise_for_status().tracks
         if tracks.empty:
             raise InputError(located(source, "no pedestrian was tracked in this bag"))
     else:
         table = read_parquet(source)
         if {"vx", "vy", "ttc"} <= set(table.columns):
-            check_recorded(read_parquet_metadata(source), features or params.features, source)
+            metadata = read_parquet_metadata(source)
+            check_recorded(metadata, features or params.features, source)
+            check_servable(metadata, source)
             features = validate(table, "features", source)
             return features, int(features["track_id"].nunique())
         tracks = validate(table, "tracks", source)

@@ -40,12 +40,12 @@ import numpy as np
 import pandas as pd
 
 from prlp import LEVELS
-from prlp.config import FeatureParams
+from prlp.config import FeatureParams, IngestParams
 from prlp.errors import InputError
 from prlp.features.kinematics import relative_velocity, time_to_collision
 from prlp.history import Histories, build_histories, infer_fps, view_columns
 from prlp.io import atomic_dir, read_json, write_json
-from prlp.predictor_config import FORMAT, checked_config, feature_settings
+from prlp.predictor_config import FORMAT, checked_config, feature_settings, ingest_settings
 from prlp.risk.classifier import LevelClassifier
 from prlp.schema import empty, probability_columns, validate
 
@@ -199,6 +199,7 @@ class RiskPredictor:
         ttc_cap_s: float = 10.0,
         view: str = "runtime",
         features: FeatureParams | None = None,
+        ingest: IngestParams | None = None,
     ) -> None:
         view_columns((), view)  # validates the view
         _check_histories(trajectory, int(min_obs), int(max_obs))
@@ -217,6 +218,9 @@ class RiskPredictor:
         self.view = view
         # The feature settings the model was trained with: serving builds its inputs with them.
         self.features = features or FeatureParams(fps=self.fps, ttc_cap_s=self.ttc_cap_s)
+        # The perception settings of its pipeline (None: not recorded): a bag served to it is
+        # perceived with them, not with those of the folder it is served from.
+        self.ingest = ingest
         if abs(self.features.fps - self.fps) > 1e-9 or self.features.ttc_cap_s != self.ttc_cap_s:
             raise InputError(
                 f"feature settings (fps {self.features.fps}, TTC cap {self.features.ttc_cap_s}) "
@@ -359,6 +363,7 @@ class RiskPredictor:
             "ttc_cap_s": self.ttc_cap_s,
             "view": self.view,
             "features": self.features.model_dump(mode="json"),
+            **({"ingest": self.ingest.model_dump(mode="json")} if self.ingest else {}),
             "phi_ttc": self.phi_ttc is not None,
             "levels": list(LEVELS),
         }
@@ -376,6 +381,11 @@ class RiskPredictor:
         directory = Path(directory)
         config = checked_config(read_json(directory / "predictor.json"), directory)
         features = feature_settings(config["features"], directory / "predictor.json")
+        ingest = (
+            ingest_settings(config["ingest"], directory / "predictor.json")
+            if "ingest" in config
+            else None
+        )
         if config["trajectory"] == "lstm":
             from prlp.trajectory import load_model
 
@@ -398,4 +408,5 @@ class RiskPredictor:
             ttc_cap_s=config["ttc_cap_s"],
             view=config["view"],
             features=features,
+            ingest=ingest,
         )

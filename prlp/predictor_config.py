@@ -2,20 +2,25 @@
 
 :meth:`prlp.predictor.RiskPredictor.save` writes the file and
 :meth:`~prlp.predictor.RiskPredictor.load` reads it through :func:`checked_config` and
-:func:`feature_settings`, so a malformed or foreign file is refused with the key that is wrong
-instead of failing later inside a prediction.
+:func:`feature_settings` (and :func:`ingest_settings`, the optional perception settings), so a
+malformed or foreign file is refused with the key that is wrong instead of failing later inside
+a prediction.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+from pydantic import BaseModel
 
 from prlp import LEVELS
-from prlp.config import FeatureParams
+from prlp.config import FeatureParams, IngestParams
 from prlp.errors import InputError, located
 
-__all__ = ["FORMAT", "checked_config", "feature_settings"]
+__all__ = ["FORMAT", "checked_config", "feature_settings", "ingest_settings"]
+
+_S = TypeVar("_S", bound=BaseModel)
 
 FORMAT = "prlp.predictor/1"
 """Format tag of ``predictor.json``."""
@@ -66,11 +71,24 @@ def checked_config(config: Any, directory: Path) -> dict[str, Any]:
 
 def feature_settings(section: dict[str, Any], path: Path) -> FeatureParams:
     """The recorded ``features`` section as :class:`FeatureParams` (InputError naming the key)."""
+    return _section(FeatureParams, section, "features", path)
+
+
+def ingest_settings(section: Any, path: Path) -> IngestParams:
+    """The recorded ``ingest`` section as :class:`IngestParams` (InputError naming the key)."""
+    if not isinstance(section, dict):
+        raise InputError(
+            located(path, f"'ingest' must be the perception settings (got {section!r})")
+        )
+    return _section(IngestParams, section, "ingest", path)
+
+
+def _section(cls: type[_S], section: dict[str, Any], key: str, path: Path) -> _S:
     from pydantic import ValidationError
 
     try:
-        return FeatureParams.model_validate(section)
+        return cls.model_validate(section)
     except ValidationError as exc:
         first = exc.errors()[0]
-        key = ".".join(str(p) for p in first["loc"])
-        raise InputError(located(path, f"'features.{key}': {first['msg']}")) from None
+        where = ".".join(str(p) for p in first["loc"])
+        raise InputError(located(path, f"'{key}.{where}': {first['msg']}")) from None

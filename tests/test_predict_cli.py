@@ -25,13 +25,24 @@ def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, pd.DataFrame]
     return predictor.save(root / "predictor"), features
 
 
-def features_file(features: pd.DataFrame, path: Path, **settings) -> Path:
-    """A features table as ``prlp features`` writes it (its feature settings recorded)."""
+def features_file(
+    features: pd.DataFrame, path: Path, before: int | None = None, **settings
+) -> Path:
+    """A features table as ``prlp features`` writes it (settings and selection recorded).
+
+    ``before``: rows before the whole-track selection (default: as many as kept, nothing
+    dropped, which is what serving accepts).
+    """
+    import json
+
     from prlp.config import FeatureParams
-    from prlp.features.settings import settings_metadata
+    from prlp.features.settings import SELECTION_KEY, settings_metadata
     from prlp.io import write_parquet
 
-    return write_parquet(features, path, metadata=settings_metadata(FeatureParams(**settings)))
+    rows = len(features)
+    selection = {"rows": rows, "rows_before_selection": rows if before is None else before}
+    metadata = settings_metadata(FeatureParams(**settings)) | {SELECTION_KEY: json.dumps(selection)}
+    return write_parquet(features, path, metadata=metadata)
 
 
 def _run_predict(table: Path, model: Path, out: Path) -> subprocess.CompletedProcess:
@@ -46,7 +57,13 @@ def test_a_features_table_built_another_way_is_refused(saved, tmp_path: Path) ->
     bare = tmp_path / "bare.parquet"
     features.to_parquet(bare)  # not written by prlp features: its settings are unknown
     other = features_file(features, tmp_path / "other.parquet", causal_window_s=0.2)
-    for table, why in ((bare, "records no feature settings"), (other, "causal_window_s 0.2")):
+    chosen = features_file(features, tmp_path / "chosen.parquet", before=len(features) + 40)
+    for table, why in (
+        (bare, "records no feature settings"),
+        (other, "causal_window_s 0.2"),
+        (chosen, f"kept by the whole-track selection (min_track_frames, the interaction rule) "
+                 f"(it kept {len(features)} of {len(features) + 40} states)"),
+    ):  # fmt: skip
         done = _run_predict(table, directory, tmp_path / "r.parquet")
         assert done.returncode == 1 and why in done.stderr and str(table) in done.stderr
         assert not (tmp_path / "r.parquet").exists()
@@ -399,3 +416,29 @@ def test_bags_of_folders_with_different_sensors_files_are_refused(tmp_path) -> N
         sensors_beside([rigs[0] / "1.bag", rigs[1] / "2.bag"], "absent.yaml")
     with pytest.raises(ConfigError, match=r"c has no sensors.yaml"):
         sensors_beside([rigs[0] / "1.bag", rigs[2] / "3.bag"], "absent.yaml")
+
+
+def test_a_bag_is_perceived_with_the_models_perception_settings_not_the_folders(
+    tmp_path,
+) -> None:
+    """The same model and bag give the same input whatever the serving folder's ingest says."""
+    from test_registry_support import make_predictor
+
+    from prlp.config import IngestParams, Params
+    from prlp.predict import input_features
+    from prlp.predictor import RiskPredictor
+    from prlp.sim.drive import write_drive
+
+    bag = write_drive(tmp_path / "drive.mcap", "crossing", "mcap", seed=2, duration_s=6.0)
+    trained = IngestParams()
+    made, _ = make_predictor(lstm=False)
+    made.ingest = trained
+    predictor = RiskPredictor.load(made.save(tmp_path / "predictor"))
+    assert predictor.ingest == trained  # recorded in predictor.json
+    local = Params(ingest={"max_range_m": 8.0, "tracker": {"min_hits": 6, "gate_m": 0.4}})
+    served, _ = input_features(bag, local, features=predictor.features, ingest=predictor.ingest)
+    reference, _ = input_features(bag, Params(), features=predictor.features)
+    assert len(served) > 0
+    pd.testing.assert_frame_equal(served, reference)
+    folder_settings, _ = input_features(bag, local, features=predictor.features)
+    assert len(folder_settings) != len(served)  # what the folder's settings would have served

@@ -311,6 +311,25 @@ def test_per_horizon_study_trains_one_model_per_horizon(synthetic: pd.DataFrame)
     assert result["study_mode"] == "per_horizon" and len(result["ade"]["cv"]) == 2
 
 
+def test_the_served_choice_audits_a_network_trained_as_the_served_one(synthetic) -> None:
+    """slice mode scores a t_pred network at t_pred (the served kind), the cut T_max one elsewhere.
+
+    With the same folds and seeds, its ADE at t_pred is the per-horizon study's; at the other
+    horizons below T_max the cut network is scored, which the per-horizon study does not.
+    """
+    base = TINY.model_copy(
+        update={"epochs": 1, "repeats": 1, "t_pred_study": [1, 2, 3], "t_pred": 2}
+    )
+    sliced = evaluate_study(synthetic, base, seed=3, dataset="s", views=("runtime",))
+    each = evaluate_study(
+        synthetic, base.model_copy(update={"study_mode": "per_horizon"}), 3, "s", views=("runtime",)
+    )
+    assert sliced["ade"]["lstm"][1] == each["ade"]["lstm"][1]  # t_pred = 2: the same network
+    assert sliced["ade"]["lstm"][2] == each["ade"]["lstm"][2]  # T_max: trained at T_max in both
+    assert sliced["ade"]["lstm"][0] != each["ade"]["lstm"][0]  # T = 1: the cut T_max network
+    assert sliced["selection"]["ade"]["lstm"] == each["ade"]["lstm"][1]
+
+
 def _zero_motion_ade(windows) -> float:
     last = windows.history[:, -1:, :2]
     return float(

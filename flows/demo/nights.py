@@ -137,7 +137,7 @@ def predict_with_champion(
     source, sensors = predict_input(root, dataset)
     params = load_params(root / "params.yaml")
     risk_model = load_risk_model(model, params.mlflow)
-    features, _ = input_features(source, params, sensors, risk_model.features)
+    features, _ = input_features(source, params, sensors, risk_model.features, risk_model.ingest)
     risk = predict_risk(risk_model, features)
     out = root / "predict" / "risk.parquet"
     write_parquet(risk, out)

@@ -58,7 +58,9 @@ def predict(
     with console.status(f"loading {model}"):
         risk_model = load_risk_model(model, params.mlflow)
     with console.status(f"reading {source}"):
-        features, n_tracks = input_features(source, params, sensors, risk_model.features)
+        features, n_tracks = input_features(
+            source, params, sensors, risk_model.features, risk_model.ingest
+        )
     warning = missing_inputs_warning(risk_model, features)
     if warning:
         console.print(f"[yellow]warning:[/] {source}: {warning}", highlight=False)

@@ -437,6 +437,7 @@ def assemble(
         max_obs=cfg.trajectory.max_obs,
         ttc_cap_s=cfg.features.ttc_cap_s,
         features=cfg.features,
+        ingest=cfg.ingest,
     )
     predictor.save(output)
     _say(f"wrote {output}")

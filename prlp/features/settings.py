@@ -105,6 +105,36 @@ def settings_metadata(params: FeatureParams) -> dict[str, str]:
     return {METADATA_KEY: json.dumps(recorded_settings(params), sort_keys=True)}
 
 
+def check_servable(metadata: Mapping[str, str], source: str | Path) -> None:
+    """Refuse a features table whose rows were chosen by what their tracks do later.
+
+    The features stage keeps a segment only if it is ``min_track_frames`` long and (with the
+    interaction rule) its whole track interacts: both decided with the track's future. Served
+    predictions never depend on it, so such a table is not served; the tracks table is.
+
+    Raises:
+        InputError: The table records no selection, or its selection dropped rows.
+    """
+    try:
+        recorded = json.loads(metadata.get(SELECTION_KEY, "null"))
+    except json.JSONDecodeError:
+        recorded = None
+    rows = recorded.get("rows") if isinstance(recorded, dict) else None
+    before = recorded.get("rows_before_selection") if isinstance(recorded, dict) else None
+    if isinstance(rows, int) and isinstance(before, int) and rows == before:
+        return
+    kept = f" (it kept {rows} of {before} states)" if isinstance(before, int) else ""
+    raise InputError(
+        located(
+            source,
+            "a features table of segments kept by the whole-track selection (min_track_frames, "
+            f"the interaction rule){kept}: what it serves would depend on what each track does "
+            "later; give the tracks table instead, so every pedestrian is predicted from its "
+            "past only",
+        )
+    )
+
+
 def check_recorded(metadata: Mapping[str, str], params: FeatureParams, source: str | Path) -> None:
     """Refuse a features table not built with the settings of ``params``.
 

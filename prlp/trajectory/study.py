@@ -11,8 +11,9 @@ the one the platform serves and the gate reads — and ``paper`` — inputs from
 LOWESS, as in the paper. The truth is the whole-track future in both. The LSTM and the
 constant-velocity baseline are scored on exactly the same test windows of the same folds. With
 ``study_mode: slice`` one network per fold is trained for the largest horizon and its first
-``T`` outputs are scored for every ``T``; with ``per_horizon`` (the paper's protocol) a network is
-trained for each ``T``.
+``T`` outputs are scored for every ``T`` but ``t_pred``, where a network trained for ``t_pred``
+is scored (the one the choice of the served model audits is trained as the served one is);
+with ``per_horizon`` (the paper's protocol) a network is trained for each ``T``.
 
 Each view reports pooled ADE/FDE (over all test windows of all folds and repeats: the
 ``ade``/``fde`` curves), the per-fold values with mean and spread (``per_fold``), and the per-fold
@@ -182,7 +183,7 @@ def study_view(
     tasks = []
     for split in splits:
         test_groups = set(base.groups[split.test].astype(str).tolist())
-        train_t = horizons[-1:] if params.study_mode == "slice" else horizons
+        train_t = _trained_horizons(horizons, params)
         train = {t: _pooled(_select(by_t[t], test_groups, train=True), extra, t) for t in train_t}
         test = {t: _select(by_t[t], test_groups, train=False) for t in horizons}
         fold_seed = seed + 1000 * split.repeat + split.fold
@@ -301,8 +302,9 @@ def _split_errors(
     """Per-window ADE/FDE of the LSTM and constant velocity on one fold's test windows.
 
     A module-level function of plain inputs so that :func:`prlp.parallel.map_folds` can run it
-    in a worker. ``train`` holds the training windows of the largest horizon (``slice``) or of
-    every horizon (``per_horizon``); horizons without a test window are left out.
+    in a worker. ``train`` holds the training windows of the horizons a network is trained
+    for (:func:`_trained_horizons`); a horizon without its own network is scored on the cut
+    largest one; horizons without a test window are left out.
     """
     t_max = max(test)
     sliced = None
@@ -312,7 +314,7 @@ def _split_errors(
     for t, test_w in sorted(test.items()):
         if len(test_w) == 0:
             continue
-        if sliced is None:
+        if sliced is None or (t in train and t != t_max):  # its own network (the served one)
             model = fit_windows(train[t], params, fold_seed, fps=fps, columns=columns)
             pred = model.predict_padded(test_w.history, test_w.lengths)
         else:
@@ -323,6 +325,18 @@ def _split_errors(
             "cv": displacement_errors(cv, test_w.future),
         }
     return out
+
+
+def _trained_horizons(horizons: list[int], params: TrajectoryParams) -> list[int]:
+    """Horizons a network is trained for in each fold.
+
+    ``per_horizon``: every one. ``slice``: the largest (scored, cut, at every horizon) and
+    ``t_pred``, whose network is trained as the served one is (on ``t_pred`` windows), so
+    the audit that chooses the served model scores that network, not a cut longer one.
+    """
+    if params.study_mode != "slice":
+        return horizons
+    return sorted({horizons[-1]} | ({params.t_pred} & set(horizons)))
 
 
 def _select(windows: Windows, groups: set[str], *, train: bool) -> Windows:
