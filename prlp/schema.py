@@ -35,7 +35,13 @@ _ROW_KEY = [
     *_fields(pa.int64(), "frame"),
     *_fields(pa.float64(), "t"),
 ]
-"""The identity of a state: which pedestrian, at which frame and time (tracks and risk)."""
+"""The identity of a state: which pedestrian, at which frame and time (tracks and risk).
+
+``frame`` is the sensor frame in a tracks table, but the index on the segment's 6.5 fps grid
+(from 0 at its first sample, again from 0 after a gap renames it ``#k``) in features and risk
+tables: join a risk table to its tracks on ``track_id`` and the nearest ``t`` at or before,
+never on ``frame``.
+"""
 
 TRACKS = pa.schema(
     [
