@@ -51,7 +51,7 @@ trajectory:
   weight_decay: 0.0           # Adam weight decay
   folds: 5                    # k-fold cross-validation grouped by group_by (prlp.protocol); paper: 5
   repeats: 3                  # repeats of the k-fold study with reshuffled folds (prlp.protocol); paper: 10
-  study_mode: slice           # slice = one T=max network per fold scored at every T, plus the t_pred network (trained as the served one) scored at t_pred | per_horizon = one network per T (paper)
+  study_mode: slice           # slice = one T=max network per fold scored at every T, plus in the runtime view the t_pred network (trained as the served one) scored at t_pred | per_horizon = one network per T (paper)
   group_by: scene             # CV groups (prlp.protocol): scene (KITTI sequence; VCI clip x ego, merged when egos share a pedestrian; a bag) | track (paper: trajectories; leaks the scene's ego motion)
   threads: 1                  # torch intra-op threads (results are bit-reproducible for a given value)
   min_windows: 32             # training refuses fewer windows than this (and fewer tracks with a window than folds)

@@ -11,8 +11,8 @@ the one the platform serves and the gate reads — and ``paper`` — inputs from
 LOWESS, as in the paper. The truth is the whole-track future in both. The LSTM and the
 constant-velocity baseline are scored on exactly the same test windows of the same folds. With
 ``study_mode: slice`` one network per fold is trained for the largest horizon and its first
-``T`` outputs are scored for every ``T`` but ``t_pred``, where a network trained for ``t_pred``
-is scored (the one the choice of the served model audits is trained as the served one is);
+``T`` outputs are scored for every ``T``, but in the runtime view, whose audit chooses the served
+model, a network trained for ``t_pred`` (as the served one is) is scored at ``t_pred``;
 with ``per_horizon`` (the paper's protocol) a network is trained for each ``T``.
 
 Each view reports pooled ADE/FDE (over all test windows of all folds and repeats: the
@@ -91,7 +91,18 @@ def evaluate_study(
     """
     check_pool_disjoint(features, pool, source)
     results = {
-        view: study_view(features, params, seed, view, dataset, progress, source, pool, jobs)
+        view: study_view(
+            features,
+            params,
+            seed,
+            view,
+            dataset,
+            progress,
+            source,
+            pool,
+            jobs,
+            chooses=view == views[0],
+        )
         for view in views
     }
     out = dict(results[views[0]])
@@ -152,8 +163,12 @@ def study_view(
     source: str | Path | None = None,
     pool: pd.DataFrame | None = None,
     jobs: int = 1,
+    chooses: bool = True,
 ) -> dict[str, Any]:
     """The ADE/FDE study of one view (``pool``, ``jobs``: :func:`evaluate_study`).
+
+    ``chooses``: this view's audit chooses the served model, so in ``slice`` mode its folds
+    also train the ``t_pred`` network (:func:`_trained_horizons`); the other views' do not.
 
     Returns:
         ``{"view", "t_pred", "t_pred_study", "ade": {"lstm", "cv"}, "fde": {...}, "per_fold":
@@ -183,7 +198,7 @@ def study_view(
     tasks = []
     for split in splits:
         test_groups = set(base.groups[split.test].astype(str).tolist())
-        train_t = _trained_horizons(horizons, params)
+        train_t = _trained_horizons(horizons, params, chooses)
         train = {t: _pooled(_select(by_t[t], test_groups, train=True), extra, t) for t in train_t}
         test = {t: _select(by_t[t], test_groups, train=False) for t in horizons}
         fold_seed = seed + 1000 * split.repeat + split.fold
@@ -327,16 +342,20 @@ def _split_errors(
     return out
 
 
-def _trained_horizons(horizons: list[int], params: TrajectoryParams) -> list[int]:
+def _trained_horizons(
+    horizons: list[int], params: TrajectoryParams, chooses: bool = True
+) -> list[int]:
     """Horizons a network is trained for in each fold.
 
-    ``per_horizon``: every one. ``slice``: the largest (scored, cut, at every horizon) and
-    ``t_pred``, whose network is trained as the served one is (on ``t_pred`` windows), so
-    the audit that chooses the served model scores that network, not a cut longer one.
+    ``per_horizon``: every one. ``slice``: the largest (scored, cut, at every horizon) and,
+    in the view that ``chooses`` the served model, ``t_pred``, whose network is trained as the
+    served one is (on ``t_pred`` windows): that audit scores the served kind of network, not a
+    cut longer one.
     """
     if params.study_mode != "slice":
         return horizons
-    return sorted({horizons[-1]} | ({params.t_pred} & set(horizons)))
+    served = {params.t_pred} & set(horizons) if chooses else set()
+    return sorted({horizons[-1]} | served)
 
 
 def _select(windows: Windows, groups: set[str], *, train: bool) -> Windows:
