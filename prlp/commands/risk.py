@@ -213,11 +213,12 @@ def train(
 
     content = read_json_object(clusters)  # its mirror_symmetric flag decides the embedding
     paired = content.get("labels_md5")  # absent in files of older versions: not checked
-    if paired is not None and paired != file_md5(labels_path):
+    actual = file_md5(labels_path) if paired is not None else None
+    if actual != paired:
         raise InputError(
             located(
                 labels_path,
-                f"not the labels file {clusters} was written with (md5 {file_md5(labels_path)}, "
+                f"not the labels file {clusters} was written with (md5 {actual}, "
                 f"recorded {paired}): run `prlp risk cluster` again",
             )
         )

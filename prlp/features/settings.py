@@ -82,11 +82,8 @@ def population(metadata: Mapping[str, str]) -> dict[str, object]:
         ``kept_share`` None) when the table records no selection (an older table).
     """
     out: dict[str, object] = {"rule": SELECTION_RULE, "kept_share": None}
-    try:
-        recorded = json.loads(metadata.get(SELECTION_KEY, "null"))
-    except json.JSONDecodeError:
-        recorded = None
-    if isinstance(recorded, dict):
+    recorded = _recorded_selection(metadata)
+    if recorded:
         out.update({k: recorded.get(k) for k in sorted(recorded)})
         out["rule"] = _RULE_WORDS[recorded.get("interaction_rule") is not False]
         before, rows = recorded.get("rows_before_selection"), recorded.get("rows")
@@ -105,6 +102,15 @@ def settings_metadata(params: FeatureParams) -> dict[str, str]:
     return {METADATA_KEY: json.dumps(recorded_settings(params), sort_keys=True)}
 
 
+def _recorded_selection(metadata: Mapping[str, str]) -> dict[str, object]:
+    """The table's :data:`SELECTION_KEY` record ({} when absent or unreadable)."""
+    try:
+        recorded = json.loads(metadata.get(SELECTION_KEY, "null"))
+    except json.JSONDecodeError:
+        return {}
+    return recorded if isinstance(recorded, dict) else {}
+
+
 def check_servable(metadata: Mapping[str, str], source: str | Path) -> None:
     """Refuse a features table whose rows were chosen by what their tracks do later.
 
@@ -115,12 +121,8 @@ def check_servable(metadata: Mapping[str, str], source: str | Path) -> None:
     Raises:
         InputError: The table records no selection, or its selection dropped rows.
     """
-    try:
-        recorded = json.loads(metadata.get(SELECTION_KEY, "null"))
-    except json.JSONDecodeError:
-        recorded = None
-    rows = recorded.get("rows") if isinstance(recorded, dict) else None
-    before = recorded.get("rows_before_selection") if isinstance(recorded, dict) else None
+    recorded = _recorded_selection(metadata)
+    rows, before = recorded.get("rows"), recorded.get("rows_before_selection")
     if isinstance(rows, int) and isinstance(before, int) and rows == before:
         return
     kept = f" (it kept {rows} of {before} states)" if isinstance(before, int) else ""
